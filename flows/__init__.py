@@ -1,0 +1,1 @@
+"""flows package of scene3d."""

@@ -1,0 +1,33 @@
+"""The ``scene3d`` Typer application and options shared by every command.
+
+Command modules live in ``flows/commands/`` and register themselves on
+:data:`app`; ``flows/cli.py`` imports them all.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import typer
+
+app = typer.Typer(name="scene3d", add_completion=False, no_args_is_help=True,
+                  help="Complete 3D scene models from single RGB-D images — a dataset service.")
+
+WorkspaceOpt = typer.Option(None, "--workspace", "-w",
+                            help="Workspace folder or fsspec URL (default: $SCENE3D_WORKSPACE or ./workspace).")
+
+
+def workspace_url(value: str | None) -> str:
+    """The workspace location: the option, else $SCENE3D_WORKSPACE, else ./workspace."""
+    return value or os.environ.get("SCENE3D_WORKSPACE") or os.path.abspath("workspace")
+
+
+class UserError(Exception):
+    """A user mistake (bad input): printed as one line, exit code 2, no traceback."""
+
+
+def fail(message: str, code: int = 2) -> "typer.Exit":
+    """Print one clear error line to stderr and exit with ``code``."""
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code)

@@ -1,0 +1,1 @@
+"""scene3d CLI commands; each module registers on flows.app.app."""

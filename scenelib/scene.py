@@ -1,0 +1,398 @@
+"""The scene representation: RGB-D frames and complete 3D scene models.
+
+A :class:`SceneModel` holds layout surfaces (planar polygons with rectangular
+holes) and placed objects (meshes with a 4×4 transform), all in the camera
+frame (DESIGN §3, §4). Its JSON form ``scene3d.scene/1`` is a public contract.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from typing import Iterable
+
+import numpy as np
+
+from .camera import Camera
+
+__all__ = [
+    "LAYOUT_LABELS",
+    "LAYOUT_NAMES",
+    "SCENE_FORMAT",
+    "Frame",
+    "LayoutSurface",
+    "SceneObject",
+    "SceneModel",
+    "triangulate_surface",
+]
+
+SCENE_FORMAT = "scene3d.scene/1"
+#: Layout label ints (DESIGN §3); 0 is none / opening.
+LAYOUT_LABELS = {"floor": 1, "ceiling": 2, "left_wall": 3, "right_wall": 4, "front_wall": 5}
+LAYOUT_NAMES = {v: k for k, v in LAYOUT_LABELS.items()}
+
+
+@dataclass
+class Frame:
+    """One RGB-D image with its optional annotations.
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) uint8
+    depth : (H, W) float32, metres, 0 = missing (filled depth where available)
+    camera : Camera
+    depth_raw : (H, W) float32, optional, the sensor's unfilled depth
+    labels : (H, W) int32, optional, category id per pixel (0 = unlabelled)
+    instances : (H, W) int32, optional, instance id per pixel (0 = none)
+    image_id : str
+    gravity : (3,) float, optional, an accelerometer "up" direction in the
+        camera frame, used as a prior by pre-processing.
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    camera: Camera
+    depth_raw: np.ndarray | None = None
+    labels: np.ndarray | None = None
+    instances: np.ndarray | None = None
+    image_id: str = ""
+    gravity: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        name = f"frame {self.image_id!r}" if self.image_id else "frame"
+        rgb = np.asanyarray(self.rgb)
+        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+            raise ValueError(f"{name}: rgb must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+        depth = np.asanyarray(self.depth)
+        if depth.ndim != 2 or not np.issubdtype(depth.dtype, np.floating):
+            raise ValueError(f"{name}: depth must be (H, W) float metres, got {depth.shape} {depth.dtype}")
+        if depth.shape != rgb.shape[:2]:
+            raise ValueError(f"{name}: depth {depth.shape} and rgb {rgb.shape[:2]} differ in size")
+        if depth.shape != self.camera.shape:
+            raise ValueError(f"{name}: image {depth.shape} does not match camera {self.camera.shape}")
+        self.depth = depth.astype(np.float32, copy=False)
+        for attr in ("depth_raw", "labels", "instances"):
+            a = getattr(self, attr)
+            if a is not None:
+                a = np.asanyarray(a)
+                if a.shape != depth.shape:
+                    raise ValueError(f"{name}: {attr} must be {depth.shape}, got {a.shape}")
+                setattr(self, attr, a)
+        if self.depth_raw is not None:
+            self.depth_raw = self.depth_raw.astype(np.float32, copy=False)
+
+    def validate_depth(self) -> None:
+        """Raise ``ValueError`` if the depth holds no usable measurement."""
+        d = self.depth
+        if not np.isfinite(d).all():
+            raise ValueError(f"frame {self.image_id!r}: depth has NaN or inf values")
+        if not (d > 0).any():
+            raise ValueError(f"frame {self.image_id!r}: depth is all zero (no measurement)")
+
+
+@dataclass
+class LayoutSurface:
+    """A planar layout surface with a polygonal extent and rectangular holes.
+
+    Parameters
+    ----------
+    label : int
+        1 floor, 2 ceiling, 3 left wall, 4 right wall, 5 front wall.
+    plane : (4,) float64
+        ``(nx, ny, nz, d)`` with n·p + d = 0, unit n pointing into the room,
+        camera frame.
+    polygon : (K, 3) float64, metres, camera frame, planar, on ``plane``.
+    holes : list of (M, 3) float64 polygons on the plane (openings).
+    """
+
+    label: int
+    plane: np.ndarray
+    polygon: np.ndarray
+    holes: list[np.ndarray] = field(default_factory=list)
+    id: int = 0
+    score: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.label = int(self.label)
+        if self.label not in LAYOUT_NAMES:
+            raise ValueError(f"layout label must be one of {sorted(LAYOUT_NAMES)}, got {self.label}")
+        self.plane = np.asarray(self.plane, dtype=np.float64).reshape(4)
+        self.polygon = np.asarray(self.polygon, dtype=np.float64).reshape(-1, 3)
+        self.holes = [np.asarray(h, dtype=np.float64).reshape(-1, 3) for h in self.holes]
+
+    @property
+    def name(self) -> str:
+        return LAYOUT_NAMES[self.label]
+
+    def to_dict(self) -> dict:
+        return {"id": int(self.id), "label": self.name, "plane": self.plane.tolist(),
+                "polygon": self.polygon.tolist(), "holes": [h.tolist() for h in self.holes],
+                "score": float(self.score)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "LayoutSurface":
+        label = d["label"]
+        label = LAYOUT_LABELS[label] if isinstance(label, str) else int(label)
+        return cls(label=label, plane=d["plane"], polygon=d["polygon"],
+                   holes=d.get("holes", []), id=int(d.get("id", 0)),
+                   score=float(d.get("score", 0.0)))
+
+
+@dataclass
+class SceneObject:
+    """A placed object: a mesh in its own frame and its pose in the camera frame.
+
+    Parameters
+    ----------
+    vertices : (N, 3) float64, metres, object frame
+    faces : (M, 3) int64
+    object_to_camera : (4, 4) float64
+    category : str
+    exemplar : str
+        Id of the exemplar the mesh came from (``dataset/split/image/object``).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    object_to_camera: np.ndarray = field(default_factory=lambda: np.eye(4))
+    category: str = "object"
+    exemplar: str = ""
+    id: int = 0
+    score: float = 0.0
+    source_region: int = -1
+
+    def __post_init__(self) -> None:
+        self.vertices = np.asarray(self.vertices, dtype=np.float64).reshape(-1, 3)
+        self.faces = np.asarray(self.faces, dtype=np.int64).reshape(-1, 3)
+        self.object_to_camera = np.asarray(self.object_to_camera, dtype=np.float64).reshape(4, 4)
+        if len(self.faces) and (self.faces.min() < 0 or self.faces.max() >= len(self.vertices)):
+            raise ValueError(f"object {self.id}: face indices out of range of {len(self.vertices)} vertices")
+
+    def camera_vertices(self) -> np.ndarray:
+        """(N, 3) float64 vertices in the camera frame."""
+        T = self.object_to_camera
+        return self.vertices @ T[:3, :3].T + T[:3, 3]
+
+    def to_dict(self) -> dict:
+        return {"id": int(self.id), "category": self.category, "exemplar": self.exemplar,
+                "object_to_camera": self.object_to_camera.tolist(),
+                "vertices": np.round(self.vertices, 6).tolist(), "faces": self.faces.tolist(),
+                "score": float(self.score), "source_region": int(self.source_region)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SceneObject":
+        return cls(vertices=d["vertices"], faces=d["faces"],
+                   object_to_camera=d.get("object_to_camera", np.eye(4)),
+                   category=d.get("category", "object"), exemplar=d.get("exemplar", ""),
+                   id=int(d.get("id", 0)), score=float(d.get("score", 0.0)),
+                   source_region=int(d.get("source_region", -1)))
+
+
+def _plane_basis(surface: LayoutSurface) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Origin and in-plane axes (u, v) of a surface; u along its first long edge."""
+    n = surface.plane[:3] / np.linalg.norm(surface.plane[:3])
+    poly = surface.polygon
+    origin = poly[0]
+    edges = np.diff(np.vstack([poly, poly[:1]]), axis=0)
+    edges -= np.outer(edges @ n, n)
+    k = int(np.argmax(np.linalg.norm(edges, axis=1)))
+    u = edges[k] / max(np.linalg.norm(edges[k]), 1e-12)
+    v = np.cross(n, u)
+    return origin, u, v
+
+
+def _points_in_polygon(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Even-odd test of (N, 2) points against a (K, 2) polygon."""
+    x, y = pts[:, 0:1], pts[:, 1:2]
+    x0, y0 = poly[:, 0], poly[:, 1]
+    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+    cond = (y0 > y) != (y1 > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xc = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
+    return (np.sum(cond & (x < xc), axis=1) % 2) == 1
+
+
+def triangulate_surface(surface: LayoutSurface) -> tuple[np.ndarray, np.ndarray]:
+    """Triangulate a layout surface's polygon minus its holes.
+
+    The polygon and holes are rectilinear in the plane (the paper's layout
+    extents), so the surface is exactly the union of the cells of the grid
+    spanned by their vertex coordinates whose centres lie inside the polygon
+    and outside every hole. Non-rectilinear outlines are approximated.
+
+    Returns
+    -------
+    vertices : (N, 3) float64, camera frame
+    faces : (M, 3) int64
+    """
+    if len(surface.polygon) < 3:
+        return np.empty((0, 3)), np.empty((0, 3), np.int64)
+    origin, u, v = _plane_basis(surface)
+
+    def to2d(p: np.ndarray) -> np.ndarray:
+        d = p - origin
+        return np.stack([d @ u, d @ v], axis=1)
+
+    poly2 = to2d(surface.polygon)
+    holes2 = [to2d(h) for h in surface.holes if len(h) >= 3]
+    xs = np.unique(np.round(np.concatenate([poly2[:, 0]] + [h[:, 0] for h in holes2]), 6))
+    ys = np.unique(np.round(np.concatenate([poly2[:, 1]] + [h[:, 1] for h in holes2]), 6))
+    xs = xs[(xs >= poly2[:, 0].min() - 1e-9) & (xs <= poly2[:, 0].max() + 1e-9)]
+    ys = ys[(ys >= poly2[:, 1].min() - 1e-9) & (ys <= poly2[:, 1].max() + 1e-9)]
+    if len(xs) < 2 or len(ys) < 2:
+        return np.empty((0, 3)), np.empty((0, 3), np.int64)
+    cx = 0.5 * (xs[:-1] + xs[1:])
+    cy = 0.5 * (ys[:-1] + ys[1:])
+    gx, gy = np.meshgrid(cx, cy, indexing="ij")
+    centres = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    keep = _points_in_polygon(centres, poly2)
+    for h in holes2:
+        keep &= ~_points_in_polygon(centres, h)
+    ii, jj = np.unravel_index(np.flatnonzero(keep), gx.shape)
+    nx = len(xs)
+    # grid vertex (i, j) -> index j * nx + i
+    a = jj * nx + ii
+    b = jj * nx + ii + 1
+    c = (jj + 1) * nx + ii + 1
+    d = (jj + 1) * nx + ii
+    faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)]).astype(np.int64)
+    VX, VY = np.meshgrid(xs, ys, indexing="xy")
+    verts = origin + VX.reshape(-1, 1) * u + VY.reshape(-1, 1) * v
+    return verts, faces
+
+
+@dataclass
+class SceneModel:
+    """A complete 3D scene: layout surfaces and objects in the camera frame.
+
+    Parameters
+    ----------
+    camera : Camera
+    room_from_camera : (3, 3) float64
+        ``R_room``: maps camera-frame directions to the room frame (y up).
+    layouts : list of LayoutSurface
+    objects : list of SceneObject
+    """
+
+    camera: Camera
+    room_from_camera: np.ndarray = field(default_factory=lambda: np.eye(3))
+    layouts: list[LayoutSurface] = field(default_factory=list)
+    objects: list[SceneObject] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.room_from_camera = np.asarray(self.room_from_camera, dtype=np.float64).reshape(3, 3)
+
+    # -- JSON -----------------------------------------------------------------
+    def to_dict(self) -> dict:
+        return {"format": SCENE_FORMAT, "camera": self.camera.to_dict(),
+                "room_from_camera": self.room_from_camera.tolist(),
+                "layouts": [s.to_dict() for s in self.layouts],
+                "objects": [o.to_dict() for o in self.objects]}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SceneModel":
+        fmt = d.get("format")
+        if fmt != SCENE_FORMAT:
+            raise ValueError(f"scene JSON must have format {SCENE_FORMAT!r}, got {fmt!r}")
+        return cls(camera=Camera.from_dict(d["camera"]),
+                   room_from_camera=d.get("room_from_camera", np.eye(3)),
+                   layouts=[LayoutSurface.from_dict(s) for s in d.get("layouts", [])],
+                   objects=[SceneObject.from_dict(o) for o in d.get("objects", [])])
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), separators=(",", ":"))
+
+    @classmethod
+    def from_json(cls, text: str | bytes) -> "SceneModel":
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"scene JSON is not valid JSON: {e}") from None
+        return cls.from_dict(d)
+
+    def equals(self, other: "SceneModel", atol: float = 1e-6) -> bool:
+        """Structural equality up to ``atol`` (floats) — used by round-trip tests."""
+        if self.camera != other.camera or len(self.layouts) != len(other.layouts) \
+                or len(self.objects) != len(other.objects):
+            return False
+        if not np.allclose(self.room_from_camera, other.room_from_camera, atol=atol):
+            return False
+        for a, b in zip(self.layouts, other.layouts):
+            if a.label != b.label or a.id != b.id or len(a.holes) != len(b.holes):
+                return False
+            if not (np.allclose(a.plane, b.plane, atol=atol) and a.polygon.shape == b.polygon.shape
+                    and np.allclose(a.polygon, b.polygon, atol=atol)):
+                return False
+            if not all(h.shape == g.shape and np.allclose(h, g, atol=atol) for h, g in zip(a.holes, b.holes)):
+                return False
+        for a, b in zip(self.objects, other.objects):
+            if (a.category, a.exemplar, a.id) != (b.category, b.exemplar, b.id):
+                return False
+            if a.vertices.shape != b.vertices.shape or not np.allclose(a.vertices, b.vertices, atol=atol):
+                return False
+            if not np.array_equal(a.faces, b.faces) or not np.allclose(a.object_to_camera, b.object_to_camera, atol=atol):
+                return False
+        return True
+
+    # -- meshes and export ----------------------------------------------------
+    def layout_meshes(self) -> Iterable[tuple[LayoutSurface, np.ndarray, np.ndarray]]:
+        for s in self.layouts:
+            v, f = triangulate_surface(s)
+            yield s, v, f
+
+    def _trimesh_scene(self):
+        import trimesh
+
+        scene = trimesh.Scene()
+        palette = {1: (150, 110, 80), 2: (230, 230, 230), 3: (120, 160, 210),
+                   4: (120, 210, 160), 5: (210, 190, 120)}
+        for s, v, f in self.layout_meshes():
+            if len(f) == 0:
+                continue
+            m = trimesh.Trimesh(v, np.concatenate([f, f[:, ::-1]]), process=False)
+            m.visual.face_colors = (*palette[s.label], 255)
+            name = f"layout_{s.id}_{s.name}"
+            scene.add_geometry(m, node_name=name, geom_name=name)
+        rng = np.random.default_rng(0)
+        for o in self.objects:
+            if len(o.faces) == 0:
+                continue
+            m = trimesh.Trimesh(o.camera_vertices(), o.faces, process=False)
+            m.visual.face_colors = (*rng.integers(60, 230, 3).tolist(), 255)
+            name = f"object_{o.id}_{o.category}"
+            scene.add_geometry(m, node_name=name, geom_name=name)
+        return scene
+
+    def to_glb(self) -> bytes:
+        """glTF binary with one named node per surface (``layout_{id}_{label}``)
+        and per object (``object_{id}_{category}``), camera frame."""
+        return self._trimesh_scene().export(file_type="glb")
+
+    def to_ply(self) -> bytes:
+        """All surfaces and objects merged into one coloured PLY mesh."""
+        import trimesh
+
+        scene = self._trimesh_scene()
+        meshes = list(scene.dump()) if len(scene.geometry) else []
+        if not meshes:
+            return trimesh.Trimesh().export(file_type="ply")
+        return trimesh.util.concatenate(meshes).export(file_type="ply")
+
+    def save(self, path: str) -> None:
+        """Write ``.glb``, ``.ply`` or ``.json`` by the extension of ``path``."""
+        ext = str(path).rsplit(".", 1)[-1].lower()
+        if ext == "glb":
+            data = self.to_glb()
+        elif ext == "ply":
+            data = self.to_ply()
+        elif ext == "json":
+            data = self.to_json().encode()
+        else:
+            raise ValueError(f"scene export path must end in .glb, .ply or .json, got {path!r}")
+        with open(path, "wb") as fh:
+            fh.write(data)
+
+    @classmethod
+    def load(cls, path: str) -> "SceneModel":
+        with open(path, "rb") as fh:
+            return cls.from_json(fh.read())
