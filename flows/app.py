@@ -14,6 +14,11 @@ import typer
 app = typer.Typer(name="scene3d", add_completion=False, no_args_is_help=True,
                   help="Complete 3D scene models from single RGB-D images — a dataset service.")
 
+
+@app.callback()
+def _root() -> None:
+    """Complete 3D scene models from single RGB-D images — a dataset service."""
+
 WorkspaceOpt = typer.Option(None, "--workspace", "-w",
                             help="Workspace folder or fsspec URL (default: $SCENE3D_WORKSPACE or ./workspace).")
 

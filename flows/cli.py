@@ -23,27 +23,25 @@ def _load_commands() -> None:
 def main(argv: list[str] | None = None) -> int:
     from .app import UserError
 
-    import click
-
     _load_commands()
     try:
         rv = app(args=argv, standalone_mode=False, prog_name="scene3d")
         return int(rv) if isinstance(rv, int) else 0
-    except click.exceptions.Exit as e:
-        return int(e.exit_code)
-    except click.ClickException as e:
-        e.show()
-        return int(e.exit_code)
-    except click.exceptions.Abort:
-        print("aborted", file=sys.stderr)
-        return 1
     except SystemExit as e:
         return int(e.code or 0) if not isinstance(e.code, str) else 1
     except (UserError, ValueError, FileNotFoundError, KeyError, OSError) as e:
         msg = str(e) if not isinstance(e, KeyError) else str(e.args[0] if e.args else e)
         print(f"error: {msg}", file=sys.stderr)
         return 2
-    return 0
+    except Exception as e:  # Typer's vendored click: usage errors, Exit, Abort
+        if hasattr(e, "exit_code"):
+            if hasattr(e, "show"):
+                e.show()
+            return int(e.exit_code)
+        if type(e).__name__ == "Abort":
+            print("aborted", file=sys.stderr)
+            return 1
+        raise
 
 
 if __name__ == "__main__":
