@@ -1,0 +1,241 @@
+"""Low-level Zarr 3 helpers: opening the store, writing and reading array groups.
+
+Only this module and :mod:`storage.workspace` touch Zarr. Every array is
+written compressed with Zstandard (with a frame checksum, so a damaged chunk
+fails to decode instead of returning garbage) and with empty chunks written
+out, so a missing chunk file is detectable as corruption.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import re
+import warnings
+from typing import Any, Mapping
+
+import fsspec
+import numpy as np
+import zarr
+from zarr.codecs import ZstdCodec
+
+from .errors import CorruptEntry, EntryNotFound
+
+__all__ = ["StoreHandle", "check_name", "now_utc", "jsonable"]
+
+#: Names of datasets, images, runs, stages and models: path-safe, no slashes.
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
+#: Array names may hold one level of "/" (e.g. ``gt/object_vertices``) only internally.
+_ARRAY_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.\-]*$")
+#: Arrays up to this size are stored as one chunk (one file per array: fastest for frames).
+_SINGLE_CHUNK_BYTES = 64 << 20
+_COMPRESSOR = ZstdCodec(level=3, checksum=True)
+
+
+def now_utc() -> _dt.datetime:
+    """The current time, timezone-aware UTC, microsecond resolution."""
+    return _dt.datetime.now(_dt.timezone.utc)
+
+
+def check_name(value: str, what: str) -> str:
+    """Return ``value`` if it is a path-safe name, else raise ``ValueError`` naming ``what``."""
+    if not isinstance(value, str) or not _NAME_RE.match(value):
+        raise ValueError(f"{what} must be a non-empty name of letters, digits, '_', '-', '.' "
+                         f"(not starting with '.', '_' or '-'), got {value!r}")
+    return value
+
+
+def jsonable(x: Any) -> Any:
+    """Convert numpy scalars/arrays and tuples inside ``x`` to plain JSON types."""
+    if isinstance(x, Mapping):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return x.item()
+    if isinstance(x, _dt.datetime):
+        return x.isoformat()
+    return x
+
+
+class StoreHandle:
+    """One Zarr store (``<workspace>/store.zarr``) plus an fsspec view of it.
+
+    Parameters
+    ----------
+    fs : fsspec.AbstractFileSystem
+        Filesystem of the workspace.
+    root : str
+        Path of ``store.zarr`` inside ``fs`` (no protocol).
+    url : str
+        The store's URL (local path or ``proto://...``), for messages.
+    """
+
+    def __init__(self, fs: fsspec.AbstractFileSystem, root: str, url: str) -> None:
+        self.fs = fs
+        self.root = root.rstrip("/")
+        self.url = url
+        if _is_local(fs):
+            self.zstore = zarr.storage.LocalStore(self.root)
+        else:
+            self.zstore = zarr.storage.FsspecStore.from_url(url)
+        # The root group is created lazily by writers; readers never create anything.
+
+    # -- paths and metadata -----------------------------------------------------
+    def _meta_path(self, path: str) -> str:
+        return f"{self.root}/{path}/zarr.json" if path else f"{self.root}/zarr.json"
+
+    def group_exists(self, path: str) -> bool:
+        """Whether a group's metadata document exists at ``path`` (relative to the store)."""
+        return self.fs.exists(self._meta_path(path))
+
+    def group_attrs(self, path: str, *, what: str) -> dict | None:
+        """A group's attributes read straight from its ``zarr.json``; ``None`` if absent.
+
+        Raises
+        ------
+        CorruptEntry
+            If the metadata document exists but is not valid JSON.
+        """
+        try:
+            raw = self.fs.cat_file(self._meta_path(path))
+        except FileNotFoundError:
+            return None
+        try:
+            meta = json.loads(raw)
+            return dict(meta.get("attributes", {}))
+        except (ValueError, AttributeError) as e:
+            raise CorruptEntry(f"{what}: metadata {path}/zarr.json is corrupt ({e})") from None
+
+    def child_names(self, path: str) -> list[str]:
+        """Names of the sub-folders of ``path`` (sorted); empty if ``path`` is absent."""
+        full = f"{self.root}/{path}"
+        try:
+            entries = self.fs.ls(full, detail=True)
+        except FileNotFoundError:
+            return []
+        out = []
+        for e in entries:
+            if e.get("type") == "directory":
+                name = e["name"].rstrip("/").rsplit("/", 1)[-1]
+                if _NAME_RE.match(name):
+                    out.append(name)
+        return sorted(out)
+
+    # -- groups -------------------------------------------------------------------
+    def require_group(self, path: str, attributes: dict | None = None) -> zarr.Group:
+        """Open the group at ``path``, creating it (and its parents) if absent.
+
+        Never wipes anything: an existing group is opened as is.
+        """
+        parts = path.split("/") if path else []
+        for i in range(len(parts) + 1):
+            sub = "/".join(parts[:i])
+            if not self.group_exists(sub):
+                attrs = attributes if (i == len(parts) and attributes) else None
+                try:
+                    zarr.create_group(self.zstore, path=sub, overwrite=False, attributes=attrs)
+                except (zarr.errors.ContainsGroupError, zarr.errors.ContainsArrayError,
+                        FileExistsError):
+                    pass  # another process created it meanwhile
+        return zarr.open_group(self.zstore, path=path, mode="r+")
+
+    def fresh_group(self, path: str, attributes: dict | None = None) -> zarr.Group:
+        """An empty group at ``path``, replacing whatever was there *at that path only*.
+
+        Parents are created if absent. Deleting the old subtree removes its
+        completion marker first, so a reader never sees a mix of old and new.
+        """
+        parent = path.rsplit("/", 1)[0] if "/" in path else ""
+        self.require_group(parent)
+        return zarr.create_group(self.zstore, path=path, overwrite=True,
+                                 attributes=jsonable(attributes or {}))
+
+    def open_group(self, path: str) -> zarr.Group:
+        return zarr.open_group(self.zstore, path=path, mode="r")
+
+    def delete(self, path: str) -> None:
+        """Remove the subtree at ``path`` (relative to the store), if present."""
+        full = f"{self.root}/{path}"
+        if self.fs.exists(full):
+            self.fs.rm(full, recursive=True)
+
+
+def write_arrays(group: zarr.Group, arrays: Mapping[str, np.ndarray], *, what: str) -> list[str]:
+    """Write each array of ``arrays`` into ``group`` (compressed); return the names written.
+
+    Parameters
+    ----------
+    group : zarr.Group
+        Destination group (opened writable).
+    arrays : mapping of str to array-like
+        Plain numeric, boolean or fixed-width string arrays; object arrays are refused.
+    what : str
+        Owner of the arrays, for error messages (e.g. ``"image 0001"``).
+    """
+    names = []
+    for name, value in arrays.items():
+        if not isinstance(name, str) or not _ARRAY_RE.match(name):
+            raise ValueError(f"{what}: array name must be letters, digits, '_', '-', '.', got {name!r}")
+        a = np.asarray(value)
+        if a.dtype == object:
+            raise ValueError(f"{what}: array {name!r} has dtype object; store numbers or fixed-width strings")
+        a = np.ascontiguousarray(a)
+        if a.ndim == 0:
+            chunks = "auto"
+        elif a.nbytes <= _SINGLE_CHUNK_BYTES:
+            chunks = tuple(max(1, s) for s in a.shape)
+        else:
+            chunks = "auto"
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*does not have a Zarr V3 specification.*")
+            group.create_array(name, data=a, chunks=chunks, compressors=_COMPRESSOR,
+                               overwrite=True, config={"write_empty_chunks": True})
+        names.append(name)
+    return names
+
+
+def read_array(group: zarr.Group, name: str, *, what: str, image_id: str = "") -> np.ndarray:
+    """Read one array of ``group`` in full.
+
+    Raises
+    ------
+    EntryNotFound
+        If the array does not exist.
+    CorruptEntry
+        If its metadata or a chunk cannot be decoded, or a chunk is missing.
+    """
+    try:
+        arr = group[name]
+    except KeyError:
+        raise EntryNotFound(f"{what}: no array {name!r}") from None
+    except Exception as e:  # bad metadata JSON etc.
+        raise CorruptEntry(f"{what}: array {name!r} metadata is corrupt ({type(e).__name__}: {e})",
+                           image_id=image_id, array=name) from None
+    if not isinstance(arr, zarr.Array):
+        raise EntryNotFound(f"{what}: {name!r} is a group, not an array")
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*does not have a Zarr V3 specification.*")
+            data = arr[...]
+    except Exception as e:
+        raise CorruptEntry(f"{what}: array {name!r} has a corrupt chunk ({type(e).__name__}: {e})",
+                           image_id=image_id, array=name) from None
+    # Every chunk is written (write_empty_chunks), so a missing one is damage,
+    # not a fill value.
+    if arr.size and arr.nchunks_initialized < arr.nchunks:
+        raise CorruptEntry(f"{what}: array {name!r} is missing "
+                           f"{arr.nchunks - arr.nchunks_initialized} of {arr.nchunks} chunks",
+                           image_id=image_id, array=name)
+    return np.asarray(data)
+
+
+def array_names(group: zarr.Group) -> list[str]:
+    return sorted(group.array_keys())
+
+
+def _is_local(fs: fsspec.AbstractFileSystem) -> bool:
+    proto = fs.protocol if isinstance(fs.protocol, str) else fs.protocol[0]
+    return proto in ("file", "local")
