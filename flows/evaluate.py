@@ -1,0 +1,242 @@
+"""The ``evaluate`` flow: every stage of every image of a dataset, then records.
+
+    evaluate_dataset  (reads the dataset, resolves stages and configs)
+      └─ evaluate_images  (Dask task runner: one task per image and stage)
+           preprocess/img ─► layout/img ─► … ─► scoring/img
+      └─ metric rows, errors, the runs row, a Prefect artifact
+
+Re-running with the same ``run_id`` loads every (image, stage) whose stored
+marker carries the same key and computes the rest: after a config change, that
+stage and everything downstream; after new images, only those; after a crash,
+what had no marker. ``force`` recomputes from a stage on.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from prefect import flow, get_run_logger
+from prefect.artifacts import create_markdown_artifact, create_table_artifact
+from prefect.futures import as_completed
+
+from scenelib.config import config_to_dict, stable_hash
+from tasks.keys import run_code_version
+from tasks.registry import downstream, get_stage, missing_stages, order_stages, registered
+from tasks.run import RunSpec, StageOutcome, run_stage
+
+from .progress import RunProgress
+from .records import headline_metrics, image_status, metric_rows, run_record, runs_row, utc_now
+
+__all__ = ["build_spec", "default_run_id", "evaluate_dataset", "evaluate_images"]
+
+
+def default_run_id(dataset: str, split: str | None) -> str:
+    return f"{dataset}-{split or 'all'}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+
+
+def build_spec(*, workspace: str, dataset: str, run_id: str, stages: list[str] | None = None,
+               configs: dict[str, dict] | None = None, model_id: str | None = None, seed: int = 0,
+               force: str | list[str] | None = None, proposals: str = "auto") -> RunSpec:
+    """Resolve stage names, config overrides and ``force`` into a :class:`RunSpec`.
+
+    Parameters
+    ----------
+    stages : list of str, optional
+        Stages to run (their inputs are added); default every registered stage.
+    configs : dict, optional
+        ``{stage: {field: value}}`` overrides of the stages' default configs.
+    force : str or list of str, optional
+        Recompute these stages and everything downstream of them.
+    proposals : {"auto", "annotated"}
+        Sets the ``proposals`` field of every stage config that has one.
+    """
+    if proposals not in ("auto", "annotated"):
+        raise ValueError(f"--proposals must be 'auto' or 'annotated', got {proposals!r}")
+    reg = registered()
+    names = list(stages) if stages else list(reg)
+    chosen: dict[str, Any] = {}
+    todo = list(names)
+    while todo:
+        n = todo.pop()
+        if n not in chosen:
+            chosen[n] = get_stage(n)
+            todo.extend(chosen[n].inputs)
+    ordered = order_stages(chosen.values())
+    configs = dict(configs or {})
+    unknown = sorted(set(configs) - set(chosen))
+    if unknown:
+        raise ValueError(f"config given for stage(s) {unknown} not in this run ({', '.join(chosen)})")
+    cfgs = {}
+    for s in ordered:
+        over = dict(configs.get(s.name) or {})
+        import dataclasses
+
+        if "proposals" in {f.name for f in dataclasses.fields(s.config_cls)}:
+            over.setdefault("proposals", proposals)
+        cfgs[s.name] = s.make_config(over)
+    forced: set[str] = set()
+    for f in ([force] if isinstance(force, str) else list(force or [])):
+        if f not in chosen:
+            raise ValueError(f"--force {f!r}: not a stage of this run ({', '.join(chosen)})")
+        forced |= downstream(ordered, f)
+    return RunSpec(workspace=workspace, dataset=dataset, run_id=run_id, stages=tuple(ordered),
+                   configs=cfgs, model_id=model_id, seed=seed, force=frozenset(forced))
+
+
+def _failed(image_id: str, stage: str, e: BaseException) -> StageOutcome:
+    text = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+    return StageOutcome(image_id=image_id, stage=stage, status="failed",
+                        message=f"{stage}: {type(e).__name__}: {text}")
+
+
+@flow(name="evaluate-images", validate_parameters=False, log_prints=False)
+def evaluate_images(spec: RunSpec, image_ids: list[str]) -> list[StageOutcome]:
+    """Submit one task per (image, stage), chained through their inputs; collect outcomes.
+
+    A task that still fails after its retries (a transient fault that did not go
+    away) fails only its image: it is recorded as ``failed`` and the image's
+    downstream stages as ``skipped``; the run goes on.
+    """
+    logger = get_run_logger()
+    progress = RunProgress(spec.run_id, [s.name for s in spec.stages], len(image_ids))
+    futures: dict[Any, tuple[str, str]] = {}
+    by_key: dict[tuple[str, str], Any] = {}
+    for image_id in image_ids:
+        for s in spec.stages:
+            up = {n: by_key[(image_id, n)] for n in s.inputs}
+            fut = run_stage.submit(spec, image_id, s.name, up)
+            by_key[(image_id, s.name)] = fut
+            futures[fut] = (image_id, s.name)
+    outcomes: dict[tuple[str, str], StageOutcome] = {}
+    for fut in as_completed(list(futures)):
+        image_id, stage = futures[fut]
+        try:
+            out = fut.result()
+            if not isinstance(out, StageOutcome):
+                raise RuntimeError(f"task returned {type(out).__name__}")
+        except Exception as e:  # noqa: BLE001 - retries exhausted or an upstream task crashed
+            failed_up = [n for n in spec.stage(stage).inputs
+                         if (image_id, n) in outcomes and outcomes[(image_id, n)].status != "ok"]
+            out = (StageOutcome(image_id=image_id, stage=stage, status="skipped",
+                                message=f"{stage}: skipped, input stage {failed_up[0]!r} failed")
+                   if failed_up else _failed(image_id, stage, e))
+        outcomes[(image_id, stage)] = out
+        progress.update(stage, out.status, out.computed)
+        if out.status == "failed":
+            logger.warning("image %s failed: %s", image_id, out.message)
+    progress.finish()
+    logger.info("run %s: %s", spec.run_id, progress.line())
+    order = {s.name: i for i, s in enumerate(spec.stages)}
+    return sorted(outcomes.values(), key=lambda o: (o.image_id, order[o.stage]))
+
+
+def _artifact(run_id: str, record: dict, headline: list[dict]) -> None:
+    key = "run-" + "".join(c if c.isalnum() else "-" for c in run_id.lower())
+    create_table_artifact(key=key[:100], table=headline or [{"note": "no metric rows"}],
+                          description=f"Headline metrics of run `{run_id}`")
+    lines = [f"# Run `{run_id}`", "",
+             f"dataset `{record['dataset']}` split `{record['split']}`, code `{record['code_version']}`", "",
+             f"images: {record['images_ok']} ok, {record['images_failed']} failed, "
+             f"{record['images_skipped']} up to date, of {record['images_total']}; "
+             f"stages computed {record['stages_computed']}, reused {record['stages_reused']}", "",
+             "| method | family | metric | value |", "|---|---|---|---|"]
+    lines += [f"| {h['method']} | {h['family']} | {h['metric']} | {h['value']} |" for h in headline]
+    create_markdown_artifact(key=(key + "-summary")[:100], markdown="\n".join(lines),
+                             description=f"Summary of run `{run_id}`")
+
+
+@flow(name="evaluate", log_prints=False)
+def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, run_id: str | None = None,
+                     limit: int | None = None, proposals: str = "auto", split: str | None = "test",
+                     workers: int | None = None, scheduler: str | None = None,
+                     force: list[str] | None = None, configs: dict[str, dict] | None = None,
+                     stages: list[str] | None = None, seed: int = 0,
+                     workspace: str | None = None, image_ids: list[str] | None = None) -> dict:
+    """Run the pipeline over a dataset split and record metrics, errors and the run.
+
+    Parameters
+    ----------
+    dataset : str
+        Dataset in the workspace.
+    model_id : str, optional
+        Trained models (``scene3d train``) for the stages that need them.
+    run_id : str, optional
+        Resume / re-process this run; default a new id ``{dataset}-{split}-{time}``.
+    limit : int, optional
+        First ``limit`` images (sorted ids) only.
+    proposals : {"auto", "annotated"}
+    split : str or None
+        ``"test"`` by default; ``None`` for every image.
+    workers, scheduler
+        A local Dask cluster of ``workers`` processes (default one per core), or
+        an existing scheduler ``tcp://HOST:PORT``.
+    force : list of str, optional
+        Recompute these stages and what is downstream, ignoring markers.
+    configs : dict, optional
+        ``{stage: {field: value}}`` config overrides.
+    stages : list of str, optional
+        Subset of registered stages (plus their inputs).
+    image_ids : list of str, optional
+        Explicit images instead of the split.
+
+    Returns
+    -------
+    dict
+        The run record plus ``headline`` metrics and per-image ``statuses``.
+    """
+    from storage import Workspace
+
+    from .app import workspace_url
+    from .runtime import task_runner
+
+    logger = get_run_logger()
+    url = workspace_url(workspace)
+    ws = Workspace(url)
+    ds = ws.dataset(dataset)
+    split = split or None
+    ids = list(image_ids) if image_ids else ds.image_ids(split=split)
+    if limit is not None:
+        if limit < 1:
+            raise ValueError(f"--limit must be >= 1, got {limit}")
+        ids = ids[:limit]
+    if not ids:
+        raise ValueError(f"dataset {dataset!r} has no complete images"
+                         + (f" in split {split!r}" if split else ""))
+    run_id = run_id or default_run_id(dataset, split)
+    spec = build_spec(workspace=url, dataset=dataset, run_id=run_id, stages=stages, configs=configs,
+                      model_id=model_id, seed=seed, force=force, proposals=proposals)
+    if missing_stages():
+        logger.info("stages not implemented (left out): %s", ", ".join(missing_stages()))
+    config = {"stages": {s.name: config_to_dict(spec.configs[s.name]) for s in spec.stages},
+              "model_id": model_id, "seed": seed, "proposals": proposals, "limit": limit,
+              "force": sorted(spec.force)}
+    chash = stable_hash(config["stages"])
+    code = run_code_version(spec.stages)
+    started = utc_now()
+
+    runner = task_runner(workers=workers, scheduler=scheduler)
+    outcomes = evaluate_images.with_options(task_runner=runner)(spec, ids)
+
+    method = "ours_annotated" if proposals == "annotated" else "ours_auto"
+    rows = metric_rows(outcomes, run_id=run_id, dataset=dataset, split=split or "all",
+                       config_hash=chash, code_version=code, method=method)
+    ws.write_metric_rows(rows, run_id=run_id)
+    errors = [{"run_id": run_id, "image_id": o.image_id, "stage": o.stage, "message": o.message,
+               "created_at": utc_now().isoformat()} for o in outcomes if o.status == "failed"]
+    if errors:
+        ws.write_errors(errors, run_id=run_id)
+    statuses = image_status(outcomes)
+    record = run_record(run_id=run_id, dataset=dataset, split=split or "all", config=config,
+                        code_version=code, started_at=started, finished_at=utc_now(),
+                        statuses=statuses, outcomes=outcomes,
+                        status="completed" if not errors else "completed_with_failures")
+    ws.write_run_record(runs_row(record))
+    headline = headline_metrics(rows)
+    _artifact(run_id, record, headline)
+    logger.info("run %s: %d ok, %d failed, %d up to date; %d stages computed, %d reused",
+                run_id, record["images_ok"], record["images_failed"], record["images_skipped"],
+                record["stages_computed"], record["stages_reused"])
+    return dict(record, headline=headline, statuses=statuses,
+                outcomes=[o.to_dict() for o in outcomes], stages=[s.name for s in spec.stages],
+                missing_stages=missing_stages())

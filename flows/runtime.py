@@ -1,0 +1,169 @@
+"""Where flows run: the Prefect API and the Dask cluster (DESIGN §1, §9).
+
+Two measured pitfalls shape this module (DESIGN §9):
+
+* with no ``PREFECT_API_URL`` every Dask worker process would start its own
+  temporary Prefect server, so :func:`ensure_prefect_api` starts ONE ephemeral
+  server per process (or keeps the configured one — a real server, or the test
+  harness's) and exports its URL in the environment *before* any worker is
+  spawned;
+* ``DaskTaskRunner(cluster_kwargs=...)`` builds and tears down a cluster per
+  flow run, so :func:`local_cluster` creates the ``LocalCluster`` once per process
+  and :func:`task_runner` hands out ``DaskTaskRunner(address=...)``.
+
+``--scheduler tcp://HOST:PORT`` uses an existing Dask cluster instead; nothing
+else changes. Scripts that create a local cluster need the
+``if __name__ == "__main__":`` guard (workers are spawned processes).
+"""
+
+from __future__ import annotations
+
+import atexit
+import os
+import threading
+from dataclasses import dataclass
+
+import psutil
+
+__all__ = ["RuntimeSettings", "close_local_cluster", "ensure_prefect_api", "local_cluster",
+           "quiet_prefect_env", "task_runner"]
+
+_LOCK = threading.Lock()
+_CLUSTER = None
+_CLUSTER_ARGS: tuple | None = None
+_SERVER = None
+
+
+@dataclass(frozen=True)
+class RuntimeSettings:
+    """Settings read from the environment once, at the edge.
+
+    ``SCENE3D_WORKERS`` (default: one per core), ``SCENE3D_WORKER_MEMORY``
+    (default: the machine's memory split over the workers, e.g. ``"2GiB"``),
+    ``SCENE3D_DASK_SCHEDULER`` (an existing cluster's address).
+    """
+
+    workers: int | None = None
+    memory_limit: str | None = None
+    scheduler: str | None = None
+
+    @classmethod
+    def from_env(cls) -> "RuntimeSettings":
+        w = os.environ.get("SCENE3D_WORKERS")
+        return cls(workers=int(w) if w else None,
+                   memory_limit=os.environ.get("SCENE3D_WORKER_MEMORY") or None,
+                   scheduler=os.environ.get("SCENE3D_DASK_SCHEDULER") or None)
+
+
+def quiet_prefect_env() -> None:
+    """Offline and quiet defaults (unless already set): no telemetry, a long
+    ephemeral-server start timeout (DESIGN §9)."""
+    os.environ.setdefault("DO_NOT_TRACK", "1")
+    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+    os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")
+
+
+def ensure_prefect_api() -> str:
+    """The Prefect API URL every process of this run talks to.
+
+    A configured ``PREFECT_API_URL`` (environment, profile, or the test
+    harness's temporary settings) is kept; otherwise one ephemeral API server
+    is started for this process (once). Either way the URL is exported to
+    ``os.environ`` so Dask worker processes spawned later inherit it.
+
+    Returns
+    -------
+    str
+        The API URL, e.g. ``http://127.0.0.1:8431/api``.
+    """
+    global _SERVER
+    quiet_prefect_env()
+    from prefect.settings import get_current_settings
+
+    with _LOCK:
+        url = get_current_settings().api.url
+        if not url:
+            from prefect.server.api.server import SubprocessASGIServer
+
+            if _SERVER is None:
+                _SERVER = SubprocessASGIServer()
+                _SERVER.start(timeout=int(os.environ["PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS"]))
+            url = _SERVER.api_url
+        os.environ["PREFECT_API_URL"] = str(url)
+        return str(url)
+
+
+def _default_memory_limit(n_workers: int) -> str:
+    total = psutil.virtual_memory().total
+    per = int(total * 0.8 / max(1, n_workers))
+    return f"{per // 2**20}MiB"
+
+
+def local_cluster(workers: int | None = None, memory_limit: str | None = None):
+    """The process's Dask ``LocalCluster``, created on first use.
+
+    One worker process per core (or ``workers``), one thread each, a memory limit
+    per worker, listening on 127.0.0.1 only. Asking again with the same arguments
+    returns the same cluster; different arguments replace it.
+    """
+    global _CLUSTER, _CLUSTER_ARGS
+    from distributed import LocalCluster
+
+    settings = RuntimeSettings.from_env()
+    n = int(workers or settings.workers or os.cpu_count() or 1)
+    if n < 1:
+        raise ValueError(f"--workers must be >= 1, got {n}")
+    mem = memory_limit or settings.memory_limit or _default_memory_limit(n)
+    ensure_prefect_api()  # before spawning workers: they inherit PREFECT_API_URL
+    with _LOCK:
+        if _CLUSTER is not None and _CLUSTER_ARGS == (n, mem) and _CLUSTER.status.name == "running":
+            return _CLUSTER
+        if _CLUSTER is not None:
+            _close_locked()
+        _CLUSTER = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, memory_limit=mem,
+                                host="127.0.0.1", dashboard_address=None, silence_logs=40)
+        _CLUSTER_ARGS = (n, mem)
+        return _CLUSTER
+
+
+def _close_locked() -> None:
+    global _CLUSTER, _CLUSTER_ARGS
+    if _CLUSTER is not None:
+        try:
+            _CLUSTER.close()
+        except Exception:  # noqa: BLE001 - best effort at shutdown
+            pass
+    _CLUSTER, _CLUSTER_ARGS = None, None
+
+
+def close_local_cluster() -> None:
+    """Shut the process's ``LocalCluster`` down (also done at exit)."""
+    with _LOCK:
+        _close_locked()
+
+
+atexit.register(close_local_cluster)
+
+
+def task_runner(workers: int | None = None, scheduler: str | None = None,
+                memory_limit: str | None = None):
+    """A ``DaskTaskRunner`` on an existing scheduler or the process's local cluster.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Local worker processes (default one per core). Ignored with ``scheduler``.
+    scheduler : str, optional
+        Address of a running Dask scheduler, ``tcp://HOST:PORT``.
+    """
+    from prefect_dask import DaskTaskRunner
+
+    if workers is not None and scheduler:
+        raise ValueError("give either --workers or --scheduler, not both")
+    scheduler = scheduler or RuntimeSettings.from_env().scheduler
+    ensure_prefect_api()
+    if scheduler:
+        if "://" not in scheduler:
+            scheduler = f"tcp://{scheduler}"
+        return DaskTaskRunner(address=scheduler)
+    return DaskTaskRunner(address=local_cluster(workers, memory_limit).scheduler_address)

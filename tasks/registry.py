@@ -1,0 +1,198 @@
+"""The stage registry: what each pipeline stage needs, computes and stores.
+
+A :class:`Stage` names a scenelib entry point, its frozen config dataclass, the
+upstream stages whose results it consumes and the result type (which knows how
+to turn itself into arrays + JSON attrs and back, brief "Stage results <->
+storage"). The orchestration (``tasks.run``, ``flows.evaluate``) is generic over
+stages: it only reads this registry.
+
+Only stages that exist in scenelib are registered (``tasks/preprocess.py``,
+``tasks/layout.py``, ``tasks/scoring.py`` register themselves when their
+scenelib module imports); :func:`missing_stages` lists the pipeline stages of
+DESIGN §4 that are not available.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Mapping
+
+__all__ = [
+    "PIPELINE",
+    "Stage",
+    "downstream",
+    "get_stage",
+    "load_builtin_stages",
+    "missing_stages",
+    "order_stages",
+    "register",
+    "registered",
+]
+
+#: The per-image pipeline of DESIGN §4, in order.
+PIPELINE = ("preprocess", "layout", "regions", "retrieval", "fitting", "composition", "scoring")
+
+#: Module that registers each built-in stage (imported lazily).
+_BUILTIN_MODULES = {name: f"tasks.{name}" for name in PIPELINE}
+
+_REGISTRY: dict[str, "Stage"] = {}
+_IMPORT_ERRORS: dict[str, str] = {}
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One per-image pipeline stage.
+
+    Parameters
+    ----------
+    name : str
+        Stage name; also the folder of its outputs, ``runs/{run}/{image}/{name}``.
+    config_cls : type
+        Frozen dataclass of the stage's tunables (defaults are the paper's).
+    inputs : tuple of str
+        Names of the upstream stages whose results ``compute`` receives.
+    compute : callable
+        ``compute(frame, upstream, models, cfg, rng) -> result``. ``upstream``
+        maps each input stage name to its loaded result object (plus ``"gt"``,
+        the ground-truth ``SceneModel`` or ``None``, if ``needs_gt``).
+    result_cls : type
+        Has ``to_store() -> (arrays, attrs)`` and ``from_store(arrays, attrs)``.
+    load_models : callable, optional
+        ``load_models(workspace, model_id) -> models`` for stages that use trained
+        models; ``None`` gives ``models=None``. Called once per worker process
+        and model id (cached).
+    model_fingerprint : callable, optional
+        ``model_fingerprint(workspace, model_id) -> str``: part of the key, so
+        that retraining a model under the same id invalidates the outputs.
+    needs_gt : bool
+        Whether ``compute`` needs the ground-truth scene (``upstream["gt"]``).
+    code : tuple of str
+        Modules whose source text is part of the stage's code version (a change
+        to them invalidates the stage's stored outputs).
+    version : str
+        Manual code-version bump.
+    summarize : callable, optional
+        ``summarize(result) -> dict`` of a few JSON scalars, stored with the
+        output and returned to the flow (never large arrays).
+    """
+
+    name: str
+    config_cls: type
+    inputs: tuple[str, ...]
+    compute: Callable[..., Any]
+    result_cls: type
+    load_models: Callable[[Any, str | None], Any] | None = None
+    model_fingerprint: Callable[[Any, str | None], str] | None = None
+    needs_gt: bool = False
+    code: tuple[str, ...] = ()
+    version: str = "1"
+    summarize: Callable[[Any], dict] | None = None
+
+    def __post_init__(self) -> None:
+        if not self.name or "/" in self.name:
+            raise ValueError(f"stage name must be a non-empty name without '/', got {self.name!r}")
+        if not (dataclasses.is_dataclass(self.config_cls) and isinstance(self.config_cls, type)):
+            raise ValueError(f"stage {self.name!r}: config_cls must be a dataclass type, got {self.config_cls!r}")
+        for attr in ("to_store", "from_store"):
+            if not hasattr(self.result_cls, attr):
+                raise ValueError(f"stage {self.name!r}: result type {self.result_cls.__name__} has no {attr}()")
+        object.__setattr__(self, "inputs", tuple(self.inputs))
+        object.__setattr__(self, "code", tuple(self.code))
+
+    def make_config(self, overrides: Mapping[str, Any] | None = None) -> Any:
+        """The stage config with ``overrides`` (field -> value) applied.
+
+        Raises ``ValueError`` naming the stage and field for an unknown field.
+        """
+        overrides = dict(overrides or {})
+        names = {f.name for f in dataclasses.fields(self.config_cls)}
+        unknown = sorted(set(overrides) - names)
+        if unknown:
+            raise ValueError(f"stage {self.name!r}: unknown config field(s) {unknown} "
+                             f"(fields of {self.config_cls.__name__}: {sorted(names)})")
+        return self.config_cls(**overrides)
+
+
+def register(stage: Stage, *, replace: bool = False) -> Stage:
+    """Add ``stage`` to the registry (``replace=True`` to redefine it)."""
+    if stage.name in _REGISTRY and not replace and _REGISTRY[stage.name] is not stage:
+        raise ValueError(f"stage {stage.name!r} is already registered")
+    _REGISTRY[stage.name] = stage
+    return stage
+
+
+def load_builtin_stages() -> None:
+    """Import the ``tasks.<stage>`` modules of the pipeline that exist.
+
+    A stage whose scenelib code is not there (ImportError) is left out and
+    reported by :func:`missing_stages`.
+    """
+    for name, mod in _BUILTIN_MODULES.items():
+        if name in _REGISTRY or name in _IMPORT_ERRORS:
+            continue
+        try:
+            importlib.import_module(mod)
+        except ImportError as e:
+            _IMPORT_ERRORS[name] = f"{type(e).__name__}: {e}"
+
+
+def registered() -> dict[str, Stage]:
+    """All registered stages (built-in ones loaded first), by name."""
+    load_builtin_stages()
+    return dict(_REGISTRY)
+
+
+def get_stage(name: str) -> Stage:
+    """The registered stage ``name``; ``ValueError`` listing the known ones."""
+    stages = registered()
+    if name not in stages:
+        raise ValueError(f"unknown stage {name!r} (registered: {', '.join(stages) or 'none'}; "
+                         f"not implemented: {', '.join(missing_stages()) or 'none'})")
+    return stages[name]
+
+
+def missing_stages() -> list[str]:
+    """Pipeline stages of DESIGN §4 that no module registers (yet)."""
+    stages = registered()
+    return [n for n in PIPELINE if n not in stages]
+
+
+def order_stages(stages: Iterable[Stage]) -> list[Stage]:
+    """``stages`` in dependency order (inputs first).
+
+    Raises ``ValueError`` for a stage whose input is not among ``stages`` or a cycle.
+    """
+    todo = {s.name: s for s in stages}
+    done: list[Stage] = []
+    seen: set[str] = set()
+    for s in todo.values():
+        for i in s.inputs:
+            if i not in todo:
+                raise ValueError(f"stage {s.name!r} needs stage {i!r}, which is not in the pipeline "
+                                 f"({', '.join(todo)})")
+    while len(done) < len(todo):
+        ready = [s for n, s in todo.items() if n not in seen and all(i in seen for i in s.inputs)]
+        if not ready:
+            raise ValueError(f"stage inputs form a cycle among {sorted(set(todo) - seen)}")
+        # keep PIPELINE order among the ready ones, then registration order
+        ready.sort(key=lambda s: PIPELINE.index(s.name) if s.name in PIPELINE else len(PIPELINE))
+        for s in ready:
+            done.append(s)
+            seen.add(s.name)
+    return done
+
+
+def downstream(stages: Iterable[Stage], name: str) -> set[str]:
+    """``name`` and every stage of ``stages`` that depends on it, transitively."""
+    stages = list(stages)
+    out = {name}
+    changed = True
+    while changed:
+        changed = False
+        for s in stages:
+            if s.name not in out and any(i in out for i in s.inputs):
+                out.add(s.name)
+                changed = True
+    return out

@@ -1,0 +1,243 @@
+"""The generic per-(image, stage) task: key, marker, load-or-compute, failure record.
+
+:func:`execute_stage` is the whole logic as a plain function (also what the
+benchmarks' sequential loop and unit tests call); :data:`run_stage` is the
+Prefect task wrapping it, with retries for transient faults. A deterministic
+failure (a ``ValueError`` for bad input, degenerate data, a corrupt store entry…)
+is *not* retried: it writes a ``failed`` marker and returns an outcome with the
+message, and every downstream stage of that image returns ``skipped``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+import resource
+import time
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+from prefect import task
+from prefect.cache_policies import NO_CACHE
+
+from .keys import code_version, data_key, stage_key, stage_rng
+from .registry import Stage, order_stages
+
+__all__ = ["DETERMINISTIC_ERRORS", "RunSpec", "StageOutcome", "execute_stage", "run_stage"]
+
+#: Exceptions that mean "this input cannot be processed" — recorded, never retried.
+#: Anything else escaping a stage (OSError, a lost worker, a timeout) is transient.
+DETERMINISTIC_ERRORS: tuple[type[BaseException], ...] = (
+    ValueError, ArithmeticError, LookupError, TypeError, AssertionError, NotImplementedError)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything a worker needs to run any stage of one run (small, picklable).
+
+    Parameters
+    ----------
+    workspace : str
+        Workspace folder or fsspec URL.
+    dataset : str
+    run_id : str
+    stages : tuple of Stage
+        The run's stages, in dependency order.
+    configs : dict
+        Stage name -> config dataclass instance.
+    model_id : str or None
+        Trained models for the stages that use them.
+    seed : int
+        Run seed; each (image, stage) gets ``stage_rng(seed, image, stage)``.
+    force : frozenset of str
+        Stages recomputed even when a valid marker exists.
+    """
+
+    workspace: str
+    dataset: str
+    run_id: str
+    stages: tuple[Stage, ...]
+    configs: Mapping[str, Any]
+    model_id: str | None = None
+    seed: int = 0
+    force: frozenset[str] = frozenset()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "stages", tuple(order_stages(self.stages)))
+        missing = [s.name for s in self.stages if s.name not in self.configs]
+        if missing:
+            raise ValueError(f"run {self.run_id!r}: no config for stage(s) {missing}")
+        object.__setattr__(self, "force", frozenset(self.force))
+
+    def stage(self, name: str) -> Stage:
+        for s in self.stages:
+            if s.name == name:
+                return s
+        raise ValueError(f"run {self.run_id!r} has no stage {name!r} ({[s.name for s in self.stages]})")
+
+
+@dataclass
+class StageOutcome:
+    """What a stage task returns to the flow (keys and small summaries only).
+
+    ``status`` is ``"ok"``, ``"failed"`` (this stage failed: ``message`` says
+    why) or ``"skipped"`` (an upstream stage of the image failed). ``computed``
+    is False when a valid stored output was loaded instead.
+    """
+
+    image_id: str
+    stage: str
+    status: str
+    key: str = ""
+    computed: bool = False
+    seconds: float = 0.0
+    message: str = ""
+    summary: dict = field(default_factory=dict)
+    pid: int = 0
+    peak_rss_mb: float = 0.0
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+# --------------------------------------------------------------------- per-process caches
+@functools.lru_cache(maxsize=8)
+def _workspace(url: str):
+    from storage import Workspace
+
+    return Workspace(url)
+
+
+@functools.lru_cache(maxsize=32)
+def _dataset(url: str, name: str):
+    return _workspace(url).dataset(name)
+
+
+_MODELS: dict[tuple, Any] = {}
+
+
+def _models(spec: RunSpec, stage: Stage) -> Any:
+    if stage.load_models is None:
+        return None
+    k = (spec.workspace, spec.model_id, stage.name, _model_fingerprint(spec, stage))
+    if k not in _MODELS:
+        _MODELS[k] = stage.load_models(_workspace(spec.workspace), spec.model_id)
+    return _MODELS[k]
+
+
+def _model_fingerprint(spec: RunSpec, stage: Stage) -> str | None:
+    if stage.model_fingerprint is None:
+        return None if stage.load_models is None else str(spec.model_id)
+    return f"{spec.model_id}:{stage.model_fingerprint(_workspace(spec.workspace), spec.model_id)}"
+
+
+def _stored_summary(st) -> dict:
+    """The ``_summary`` attr of a stored output, without reading its arrays."""
+    attrs = st.attrs() if hasattr(st, "attrs") else (
+        st.ws.store.group_attrs(st.path, what=st.what) or {}).get("data", {})
+    return dict((attrs or {}).get("_summary") or {})
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
+
+
+def _message(stage: str, e: BaseException) -> str:
+    text = str(e).strip().splitlines()[0] if str(e).strip() else ""
+    return f"{stage}: {type(e).__name__}: {text}" if text else f"{stage}: {type(e).__name__}"
+
+
+# --------------------------------------------------------------------- the logic
+def execute_stage(spec: RunSpec, image_id: str, stage_name: str,
+                  upstream: Mapping[str, StageOutcome] | None = None) -> StageOutcome:
+    """Load or compute one (image, stage) output.
+
+    Parameters
+    ----------
+    spec : RunSpec
+    image_id : str
+    stage_name : str
+    upstream : dict stage name -> StageOutcome
+        Outcomes of the stage's inputs for this image.
+
+    Returns
+    -------
+    StageOutcome
+        ``status="ok"`` with ``computed`` telling whether it was computed now;
+        ``"failed"`` for a deterministic failure (a failed marker is written);
+        ``"skipped"`` when an input did not succeed. Transient errors raise.
+    """
+    stage = spec.stage(stage_name)
+    upstream = dict(upstream or {})
+    out = StageOutcome(image_id=image_id, stage=stage_name, status="ok", pid=os.getpid())
+    for name in stage.inputs:
+        up = upstream.get(name)
+        if up is None or up.status != "ok":
+            out.status = "skipped"
+            out.message = f"{stage_name}: skipped, input stage {name!r} " + (
+                "missing" if up is None else f"{up.status}")
+            out.peak_rss_mb = _peak_rss_mb()
+            return out
+
+    ws = _workspace(spec.workspace)
+    cfg = spec.configs[stage_name]
+    try:
+        ds = _dataset(spec.workspace, spec.dataset)
+        dkey = data_key(spec.dataset, image_id, ds.image_attrs(image_id))
+        key = stage_key(stage, cfg, {n: upstream[n].key for n in stage.inputs}, dkey,
+                        _model_fingerprint(spec, stage))
+    except DETERMINISTIC_ERRORS as e:
+        out.status, out.message = "failed", _message(stage_name, e)
+        out.peak_rss_mb = _peak_rss_mb()
+        return out
+    out.key = key
+    st = ws.stage(spec.run_id, image_id, stage_name)
+
+    if stage_name not in spec.force:
+        marker = st.marker()
+        if marker and marker.get("status") == "ok" and marker.get("key") == key:
+            out.seconds = float(marker.get("seconds") or 0.0)
+            out.summary = _stored_summary(st)
+            out.peak_rss_mb = _peak_rss_mb()
+            return out
+
+    t0 = time.perf_counter()
+    try:
+        frame = ds.read_frame(image_id)
+        inputs: dict[str, Any] = {}
+        for name in stage.inputs:
+            arrays, attrs = ws.stage(spec.run_id, image_id, name).read()
+            inputs[name] = spec.stage(name).result_cls.from_store(arrays, attrs)
+        if stage.needs_gt:
+            inputs["gt"] = ds.read_gt(image_id)
+        models = _models(spec, stage)
+        result = stage.compute(frame, inputs, models, cfg, stage_rng(spec.seed, image_id, stage_name))
+        arrays, attrs = result.to_store()
+        summary = dict(stage.summarize(result)) if stage.summarize else {}
+    except DETERMINISTIC_ERRORS as e:
+        out.status, out.message = "failed", _message(stage_name, e)
+        out.seconds = time.perf_counter() - t0
+        st.write_failure(key, out.message)
+        out.peak_rss_mb = _peak_rss_mb()
+        return out
+    seconds = time.perf_counter() - t0
+    attrs = dict(attrs)
+    attrs["_summary"] = summary
+    attrs["_code_version"] = code_version(stage)
+    st.write(arrays, attrs, key=key, seconds=seconds)
+    out.computed, out.seconds, out.summary = True, seconds, summary
+    out.peak_rss_mb = _peak_rss_mb()
+    return out
+
+
+@task(name="stage", task_run_name="{stage_name}/{image_id}", retries=2, retry_delay_seconds=1,
+      cache_policy=NO_CACHE, log_prints=False)
+def run_stage(spec: RunSpec, image_id: str, stage_name: str,
+              upstream: Mapping[str, StageOutcome] | None = None) -> StageOutcome:
+    """Prefect task: :func:`execute_stage` for one (image, stage).
+
+    Transient faults (anything but :data:`DETERMINISTIC_ERRORS`) are retried
+    twice; deterministic failures come back as a ``failed`` outcome.
+    """
+    return execute_stage(spec, image_id, stage_name, upstream)

@@ -1,0 +1,63 @@
+"""Shared helpers of the flow tests: tiny datasets, store inspection, process control."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+
+from scenelib.camera import NYU_CAMERA
+from scenelib.scene import Frame
+
+CAM = NYU_CAMERA.scaled(0.125)  # 80x60
+
+
+def toy_frame(i: int, *, zero_depth: bool = False) -> Frame:
+    rng = np.random.default_rng(100 + i)
+    h, w = CAM.shape
+    depth = (1.0 + i + rng.uniform(0, 0.5, (h, w))).astype(np.float32)
+    if zero_depth:
+        depth[:] = 0
+    rgb = rng.integers(0, 255, (h, w, 3), dtype=np.uint8)
+    return Frame(rgb=rgb, depth=depth, camera=CAM, image_id=f"img{i:03d}")
+
+
+def toy_dataset(ws, name: str, n: int, *, zero_depth=(), split="test"):
+    ds = ws.dataset(name, create=True)
+    for i in range(n):
+        ds.write_image(f"img{i:03d}", toy_frame(i, zero_depth=i in zero_depth), split=split)
+    return ds
+
+
+def markers(ws, run_id: str, image_ids, stages) -> dict:
+    """``{(image, stage): marker or None}`` read from the store."""
+    return {(i, s): ws.stage(run_id, i, s).marker() for i in image_ids for s in stages}
+
+
+def kill_tree(pid: int) -> None:
+    """SIGKILL a process and its descendants, each by its own PID."""
+    import psutil
+
+    try:
+        p = psutil.Process(pid)
+        procs = p.children(recursive=True) + [p]
+    except psutil.NoSuchProcess:
+        return
+    for q in procs:
+        try:
+            os.kill(q.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    psutil.wait_procs(procs, timeout=10)
+
+
+def wait_for(cond, timeout: float, what: str, poll: float = 0.05):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        v = cond()
+        if v:
+            return v
+        time.sleep(poll)
+    raise AssertionError(f"timed out after {timeout}s waiting for {what}")
