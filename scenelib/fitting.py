@@ -1,0 +1,515 @@
+"""Fitting retrieved 3D exemplar models to a region's depth (paper §3.3).
+
+For each region, each of the k = 10 retrieved exemplars is placed from its
+source 3D box and the region's 3D points (objects stay upright: rotations are
+about the room's y axis), scored by ``FittingCost``; the best 3 are aligned by
+enumerating 6 scales × 5 rotations in [-90°, 90°], solving for translation with
+ICP for each, and keeping the pose of least ``FittingCost``.
+
+Rendering. Each exemplar's mesh is put into one Open3D ``RaycastingScene``
+*in its own frame*, once; a pose ``p_cam = A p_obj + t`` is rendered by
+transforming the camera rays into the object frame (origin ``-A⁻¹t``, direction
+``A⁻¹d``) instead of rebuilding the scene (building one costs ~14 ms, a window
+cast ~1 ms here). With camera directions of z = 1 the hit parameter is z-depth
+(as in :class:`scenelib.render.MeshSet`, whose depth maps this reproduces).
+Only the window covering the region and the model's projection is cast.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .camera import Camera
+from .scene import SceneObject
+
+__all__ = ["FitConfig", "FitCandidate", "FitResults", "ObjectCaster", "fitting_cost",
+           "fit_models", "rotation_y", "pose_to_camera", "downsample_depth", "downsample_mask"]
+
+_MISS = np.uint32(0xFFFFFFFF)
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Parameters of model fitting (paper defaults).
+
+    Attributes
+    ----------
+    c_missing : float
+        Cost of a region pixel the model does not cover (paper: 0.3).
+    keep : int
+        Exemplars aligned after the pre-alignment screening (paper: 3 of 10).
+    scales : tuple of float
+        Six scale factors, relative to the initial scale.
+    rotations_deg : tuple of float
+        Five rotations about the room's y axis, degrees, relative to the
+        exemplar's source orientation (paper: -90..90).
+    icp_iterations : int
+    icp_max_dist : float, metres; correspondences farther apart are ignored
+    icp_tol : float, metres; stop when the translation update is smaller
+    max_points : int, subsample of region / model points used by ICP
+    work_stride : int
+        Cost maps are evaluated on every ``work_stride``-th pixel block
+        (2 → 320×240 for NYU); 1 = full resolution.
+    init_scale_range : (float, float)
+        Clip of the initial scale (region box / source box).
+    min_points : int
+        Regions with fewer valid depth points are not fitted (empty result).
+    """
+
+    c_missing: float = 0.3
+    keep: int = 3
+    scales: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.2, 1.35)
+    rotations_deg: tuple[float, ...] = (-90.0, -45.0, 0.0, 45.0, 90.0)
+    icp_iterations: int = 15
+    icp_max_dist: float = 0.3
+    icp_tol: float = 1e-3
+    max_points: int = 1500
+    work_stride: int = 2
+    init_scale_range: tuple[float, float] = (0.6, 1.6)
+    min_points: int = 10
+
+
+# --------------------------------------------------------------------------- geometry helpers
+def rotation_y(theta_deg: float) -> np.ndarray:
+    """(3, 3) rotation by ``theta_deg`` about the y axis (room frame: up)."""
+    t = np.deg2rad(theta_deg)
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def pose_to_camera(room_from_camera: np.ndarray, scale: float, theta_deg: float,
+                   centre_room: np.ndarray) -> np.ndarray:
+    """object_to_camera (4, 4) of ``p_room = R_y(θ) · scale · p_obj + centre_room``."""
+    R = np.asarray(room_from_camera, np.float64)
+    T = np.eye(4)
+    T[:3, :3] = R.T @ rotation_y(theta_deg) * float(scale)
+    T[:3, 3] = R.T @ np.asarray(centre_room, np.float64)
+    return T
+
+
+def downsample_depth(depth: np.ndarray, stride: int) -> np.ndarray:
+    """Block mean of the valid depths of each ``stride``×``stride`` block (0 if none).
+
+    The result matches ``camera.scaled(1 / stride)`` when H and W divide by
+    ``stride`` (required).
+    """
+    d = np.asarray(depth, np.float64)
+    if stride == 1:
+        return d.astype(np.float32)
+    H, W = d.shape
+    if H % stride or W % stride:
+        raise ValueError(f"image {d.shape} must divide by work_stride {stride}")
+    b = d.reshape(H // stride, stride, W // stride, stride)
+    n = (b > 0).sum((1, 3))
+    return np.where(n > 0, b.sum((1, 3)) / np.maximum(n, 1), 0).astype(np.float32)
+
+
+def downsample_mask(mask: np.ndarray, stride: int, rule: str = "majority") -> np.ndarray:
+    """Majority vote (or ``rule="any"``) of each ``stride``×``stride`` block of a bool mask."""
+    m = np.asarray(mask, bool)
+    if stride == 1:
+        return m
+    H, W = m.shape
+    if H % stride or W % stride:
+        raise ValueError(f"mask {m.shape} must divide by work_stride {stride}")
+    frac = m.reshape(H // stride, stride, W // stride, stride).mean((1, 3))
+    return frac > 0 if rule == "any" else frac >= 0.5
+
+
+class ObjectCaster:
+    """Ray-cast one mesh under arbitrary affine poses without rebuilding it.
+
+    Parameters
+    ----------
+    vertices : (N, 3) float, object frame
+    faces : (M, 3) int
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        import open3d as o3d
+
+        self.vertices = np.asarray(vertices, np.float64).reshape(-1, 3)
+        self.faces = np.asarray(faces, np.int64).reshape(-1, 3)
+        self._scene = o3d.t.geometry.RaycastingScene()
+        self.empty = len(self.faces) == 0
+        if not self.empty:
+            self._scene.add_triangles(o3d.core.Tensor(self.vertices.astype(np.float32)),
+                                      o3d.core.Tensor(self.faces.astype(np.uint32)))
+
+    def window_of(self, pose: np.ndarray, camera: Camera) -> tuple[int, int, int, int] | None:
+        """Pixel window (r0, r1, c0, c1) bounding the posed mesh's projection, or None."""
+        p = self.vertices @ pose[:3, :3].T + pose[:3, 3]
+        if len(p) == 0 or (p[:, 2] <= 1e-3).all():
+            return None
+        if (p[:, 2] <= 1e-3).any():  # straddles the camera plane: whole image
+            return (0, camera.height, 0, camera.width)
+        uv = camera.project(p)
+        c0, r0 = np.floor(uv.min(0)).astype(int)
+        c1, r1 = np.ceil(uv.max(0)).astype(int) + 1
+        r0, r1 = max(r0, 0), min(r1, camera.height)
+        c0, c1 = max(c0, 0), min(c1, camera.width)
+        if r0 >= r1 or c0 >= c1:
+            return None
+        return (int(r0), int(r1), int(c0), int(c1))
+
+    def cast(self, pose: np.ndarray, camera: Camera, window=None, *, back: bool = False) -> np.ndarray:
+        """Depth of the posed mesh.
+
+        Parameters
+        ----------
+        pose : (4, 4) object_to_camera (any invertible affine)
+        camera : Camera
+        window : (r0, r1, c0, c1), optional
+        back : bool
+            If True, the depth of the *farthest* surface along each ray (cast
+            from beyond the object towards the camera) instead of the nearest.
+
+        Returns
+        -------
+        depth : (h, w) float32 z-depth, metres; 0 on a miss
+        """
+        import open3d as o3d
+
+        dirs = camera.rays(window).astype(np.float64)
+        h, w = dirs.shape[:2]
+        if self.empty:
+            return np.zeros((h, w), np.float32)
+        Ainv = np.linalg.inv(pose[:3, :3])
+        t = pose[:3, 3]
+        d = dirs.reshape(-1, 3)
+        d_obj = d @ Ainv.T
+        if back:
+            zfar = float((self.vertices @ pose[:3, :3].T + t)[:, 2].max()) + 1.0
+            o_obj = (zfar * d - t) @ Ainv.T
+            rays = np.concatenate([o_obj, -d_obj], 1)
+        else:
+            o_obj = np.broadcast_to(-(Ainv @ t), d.shape)
+            rays = np.concatenate([o_obj, d_obj], 1)
+        ans = self._scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))
+        th = ans["t_hit"].numpy().reshape(h, w)
+        hit = np.isfinite(th) & (ans["geometry_ids"].numpy().reshape(h, w) != _MISS)
+        if back:
+            th = zfar - th
+            hit &= th > 0
+        return np.where(hit, th, 0).astype(np.float32)
+
+
+# --------------------------------------------------------------------------- cost
+def fitting_cost(observed: np.ndarray, rendered: np.ndarray, region: np.ndarray,
+                 c_missing: float = 0.3, *, terms: bool = False):
+    """The paper's FittingCost of a rendered model against a region.
+
+    Parameters
+    ----------
+    observed : (h, w) float, observed depth I_d, metres, 0 = missing
+    rendered : (h, w) float, rendered model depth d̂, metres, 0 = not rendered
+    region : (h, w) bool, the region r
+    c_missing : float
+    terms : bool, also return the three terms
+
+    Returns
+    -------
+    cost : float (sum over pixels; metres for terms 1 and 3)
+    (t1, t2, t3) : floats, if ``terms``
+
+    Notes
+    -----
+    ``Σ_{r∩s} |I_d - d̂| + Σ_{r∩¬s} C_missing + Σ_{¬r∩s} max(I_d - d̂, 0)``.
+    The paper's equation writes the third term as ``max(d̂ - I_d, 0)`` but its
+    text says it "penalizes pixels in the rendered model that are closer than
+    the observed depth (so the object does not stick out into space known to
+    be empty)"; a rendered pixel is closer when ``d̂ < I_d``, so we implement
+    ``max(I_d - d̂, 0)``: a model rendered *behind* observed surfaces outside
+    its region (occluded) costs nothing, one sticking out in front of them
+    does. Pixels with missing observed depth add nothing to terms 1 and 3
+    (they still count as region pixels for term 2).
+    """
+    I = np.asarray(observed, np.float64)
+    d = np.asarray(rendered, np.float64)
+    r = np.asarray(region, bool)
+    s = d > 0
+    obs = I > 0
+    t1 = float(np.abs(I - d)[r & s & obs].sum())
+    t2 = float(c_missing * np.count_nonzero(r & ~s))
+    t3 = float(np.maximum(I - d, 0)[~r & s & obs].sum())
+    cost = t1 + t2 + t3
+    return (cost, (t1, t2, t3)) if terms else cost
+
+
+# --------------------------------------------------------------------------- results
+@dataclass
+class FitCandidate:
+    """One aligned exemplar for a region.
+
+    Attributes
+    ----------
+    exemplar_id : str
+    object_to_camera : (4, 4) float64
+    cost : float, FittingCost at the working resolution
+    scale : float, absolute scale applied to the exemplar
+    rotation : float, degrees about the room y axis, relative to the source
+    region : int, index of the region proposal (-1 if unknown)
+    rank : int, position of the exemplar in the retrieval list
+    init_cost : float, FittingCost before alignment
+    """
+
+    exemplar_id: str
+    object_to_camera: np.ndarray
+    cost: float
+    scale: float
+    rotation: float
+    region: int = -1
+    rank: int = -1
+    init_cost: float = float("nan")
+
+    def to_scene_object(self, vertices: np.ndarray, faces: np.ndarray, *, category: str = "object",
+                        id: int = 0) -> SceneObject:
+        return SceneObject(vertices, faces, self.object_to_camera, category=category,
+                           exemplar=self.exemplar_id, id=id, score=-float(self.cost),
+                           source_region=int(self.region))
+
+
+@dataclass
+class FitResults:
+    """Fits of all regions of an image (arrays + JSON via to_store)."""
+
+    fits: list[FitCandidate] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.fits)
+
+    def for_region(self, region: int) -> list[FitCandidate]:
+        return [f for f in self.fits if f.region == region]
+
+    def to_store(self) -> tuple[dict[str, np.ndarray], dict]:
+        n = len(self.fits)
+        arrays = {
+            "object_to_camera": np.array([f.object_to_camera for f in self.fits]).reshape(n, 4, 4),
+            "cost": np.array([f.cost for f in self.fits], np.float64),
+            "scale": np.array([f.scale for f in self.fits], np.float64),
+            "rotation": np.array([f.rotation for f in self.fits], np.float64),
+            "region": np.array([f.region for f in self.fits], np.int64),
+            "rank": np.array([f.rank for f in self.fits], np.int64),
+            "init_cost": np.array([f.init_cost for f in self.fits], np.float64),
+        }
+        return arrays, {"exemplar_ids": [f.exemplar_id for f in self.fits], "format": "scene3d.fits/1"}
+
+    @classmethod
+    def from_store(cls, arrays: dict, attrs: dict) -> "FitResults":
+        ids = list(attrs.get("exemplar_ids", []))
+        T = np.asarray(arrays["object_to_camera"]).reshape(-1, 4, 4)
+        if len(ids) != len(T):
+            raise ValueError(f"fits: {len(T)} transforms but {len(ids)} exemplar ids")
+        return cls([FitCandidate(ids[i], T[i], float(arrays["cost"][i]), float(arrays["scale"][i]),
+                                 float(arrays["rotation"][i]), int(arrays["region"][i]),
+                                 int(arrays["rank"][i]), float(arrays["init_cost"][i]))
+                    for i in range(len(ids))])
+
+
+# --------------------------------------------------------------------------- fitting
+@dataclass
+class _RegionData:
+    cam: Camera                 # working-resolution camera
+    depth: np.ndarray           # working-resolution observed depth
+    mask: np.ndarray            # working-resolution region mask
+    bbox: tuple[int, int, int, int]
+    pts_cam: np.ndarray         # (N, 3) region points, camera frame (full resolution, subsampled)
+    tree: cKDTree
+    lo: np.ndarray              # robust room-frame box of the region
+    hi: np.ndarray
+    view_xz: np.ndarray         # horizontal unit viewing direction (room frame, x/z)
+
+
+def _union(a, b):
+    if b is None:
+        return a
+    return (min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3]))
+
+
+def _prepare_region(depth, camera, region_mask, R, cfg) -> _RegionData | None:
+    from .camera import backproject
+
+    valid = region_mask & (depth > 0)
+    if valid.sum() < cfg.min_points:
+        return None
+    pts = backproject(depth, camera)[valid].astype(np.float64)
+    if len(pts) > cfg.max_points:
+        pts = pts[np.linspace(0, len(pts) - 1, cfg.max_points).astype(int)]
+    room = pts @ R.T
+    lo, hi = np.percentile(room, 2, axis=0), np.percentile(room, 98, axis=0)
+    centre_cam = np.median(pts, axis=0)
+    v = R @ (centre_cam / max(np.linalg.norm(centre_cam), 1e-9))
+    vxz = np.array([v[0], v[2]])
+    vxz = vxz / np.linalg.norm(vxz) if np.linalg.norm(vxz) > 1e-6 else np.array([0.0, 1.0])
+    k = cfg.work_stride
+    cam = camera.scaled(1.0 / k) if k != 1 else camera
+    d_w = downsample_depth(depth, k)
+    m_w = downsample_mask(region_mask, k)
+    if not m_w.any():  # a region thinner than a block: keep every block it touches
+        m_w = downsample_mask(region_mask, k, rule="any")
+    rows, cols = np.nonzero(m_w)
+    bbox = (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1) if len(rows) else (0, 1, 0, 1)
+    return _RegionData(cam, d_w, m_w, bbox, pts, cKDTree(pts), lo, hi, vxz)
+
+
+def _initial_pose(ex_extents, rd: _RegionData, scale_rel: float, theta: float, cfg, base_scale: float):
+    """Scale and room-frame centre of the exemplar box for a rotation θ."""
+    s = base_scale * scale_rel
+    Ry = np.abs(rotation_y(theta))
+    ext = Ry @ (np.asarray(ex_extents, float) * s)      # room-axis extents of the rotated box
+    vis = rd.hi - rd.lo
+    c = (rd.lo + rd.hi) / 2
+    # push the box centre back along the horizontal view direction so that its
+    # front lies at the visible surface
+    along = abs(rd.view_xz[0]) * ext[0] + abs(rd.view_xz[1]) * ext[2]
+    along_vis = abs(rd.view_xz[0]) * vis[0] + abs(rd.view_xz[1]) * vis[2]
+    push = max(0.0, (along - along_vis) / 2)
+    c[0] += rd.view_xz[0] * push
+    c[2] += rd.view_xz[1] * push
+    c[1] = rd.lo[1] + ext[1] / 2                        # bottom on the lowest visible point
+    return s, c
+
+
+def _base_scale(ex_extents, rd: _RegionData, cfg) -> float:
+    e = np.asarray(ex_extents, float)
+    vis = rd.hi - rd.lo
+    ratios = [vis[1] / max(e[1], 1e-6), max(vis[0], vis[2]) / max(e[0], e[2], 1e-6)]
+    return float(np.clip(max(ratios), *cfg.init_scale_range))
+
+
+def _render(caster, pose, rd: _RegionData, *, extra=True):
+    """Depth of the posed model in the window of region ∪ model projection."""
+    win = rd.bbox
+    if extra:
+        win = _union(win, caster.window_of(pose, rd.cam))
+    return caster.cast(pose, rd.cam, win), win
+
+
+def _cost(caster, pose, rd: _RegionData, cfg) -> tuple[float, np.ndarray, tuple]:
+    d, win = _render(caster, pose, rd)
+    r0, r1, c0, c1 = win
+    # region pixels outside the window are all missing (the model is not there)
+    outside = rd.mask.sum() - rd.mask[r0:r1, c0:c1].sum()
+    cost = fitting_cost(rd.depth[r0:r1, c0:c1], d, rd.mask[r0:r1, c0:c1], cfg.c_missing)
+    return cost + cfg.c_missing * outside, d, win
+
+
+def _model_points(d: np.ndarray, win, cam: Camera, max_points: int) -> np.ndarray:
+    rays = cam.rays(win)
+    hit = d > 0
+    p = (rays * d[..., None])[hit].astype(np.float64)
+    if len(p) > max_points:
+        p = p[np.linspace(0, len(p) - 1, max_points).astype(int)]
+    return p
+
+
+def _icp_translation(model_pts: np.ndarray, rd: _RegionData, cfg) -> np.ndarray:
+    """Translation (3,) aligning model points to region points (both directions, trimmed)."""
+    t = np.zeros(3)
+    if len(model_pts) < 3:
+        return t
+    mtree = cKDTree(model_pts)
+    for _ in range(cfg.icp_iterations):
+        d1, i1 = rd.tree.query(model_pts + t, distance_upper_bound=cfg.icp_max_dist)
+        ok1 = np.isfinite(d1)
+        d2, i2 = mtree.query(rd.pts_cam - t, distance_upper_bound=cfg.icp_max_dist)
+        ok2 = np.isfinite(d2)
+        if ok1.sum() + ok2.sum() < 3:
+            break
+        # adaptive trimming: drop the worst matches of each direction
+        res = []
+        for dd, ok, r in ((d1, ok1, lambda: rd.pts_cam[i1[ok1]] - (model_pts[ok1] + t)),
+                          (d2, ok2, lambda: rd.pts_cam[ok2] - (model_pts[i2[ok2]] + t))):
+            if ok.sum() == 0:
+                continue
+            rr = r()
+            thr = max(2.5 * np.median(dd[ok]), 0.02)
+            res.append(rr[dd[ok] <= thr])
+        step = np.concatenate(res).mean(0)
+        t = t + step
+        if np.linalg.norm(step) < cfg.icp_tol:
+            break
+    return t
+
+
+def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
+               candidates: Sequence, cfg: FitConfig = FitConfig(), *,
+               room_from_camera: np.ndarray, region: int = -1) -> list[FitCandidate]:
+    """Fit retrieved exemplars to one region (paper §3.3 "Fitting 3D object models").
+
+    Parameters
+    ----------
+    depth : (H, W) float32, observed depth, metres, 0 = missing
+    camera : Camera
+    region_mask : (H, W) bool
+    candidates : sequence of :class:`scenelib.retrieval.Exemplar` (anything with
+        ``id``, ``vertices`` (object frame), ``faces``, ``extents``), the
+        retrieved exemplars in retrieval order (paper: 10)
+    cfg : FitConfig
+    room_from_camera : (3, 3) R_room (room y up)
+    region : int, index of the region (recorded in the results)
+
+    Returns
+    -------
+    fits : list of FitCandidate, the ``cfg.keep`` best aligned exemplars,
+        best (lowest cost) first; empty if the region has fewer than
+        ``cfg.min_points`` valid depth pixels or no candidates.
+
+    Notes
+    -----
+    Initial pose per exemplar: rotation 0 (the source orientation in the room
+    frame), scale = max(region height / source height, region horizontal
+    extent / source horizontal extent) clipped to ``init_scale_range``, box
+    bottom on the region's lowest point and its front on the visible surface.
+    The ten are scored at that pose; the ``keep`` best are aligned: for each
+    of ``scales`` × ``rotations_deg`` the box is re-initialised, its visible
+    points rendered, translation solved by ICP (KD-tree on the region points
+    built once; trimmed point-to-point residuals in both directions), and the
+    result scored with FittingCost in the window of region ∪ model. Costs are
+    evaluated on the ``work_stride`` grid.
+    """
+    depth = np.asarray(depth)
+    if depth.ndim != 2 or depth.shape != camera.shape or not np.issubdtype(depth.dtype, np.floating):
+        raise ValueError(f"depth must be {camera.shape} float metres, got {depth.shape} {depth.dtype}")
+    mask = np.asarray(region_mask)
+    if mask.shape != depth.shape:
+        raise ValueError(f"region_mask must be {depth.shape} bool, got {mask.shape}")
+    R = np.asarray(room_from_camera, np.float64)
+    if R.shape != (3, 3):
+        raise ValueError(f"room_from_camera must be (3, 3), got {R.shape}")
+    if len(cfg.scales) == 0 or len(cfg.rotations_deg) == 0:
+        raise ValueError("FitConfig needs at least one scale and one rotation")
+    rd = _prepare_region(depth.astype(np.float64), camera, mask.astype(bool), R, cfg)
+    if rd is None or len(candidates) == 0:
+        return []
+    casters = [ObjectCaster(c.vertices, c.faces) for c in candidates]
+    init = []
+    for k, (ex, cs) in enumerate(zip(candidates, casters)):
+        s0 = _base_scale(ex.extents, rd, cfg)
+        s, c = _initial_pose(ex.extents, rd, 1.0, 0.0, cfg, s0)
+        cost, _, _ = _cost(cs, pose_to_camera(R, s, 0.0, c), rd, cfg)
+        init.append((cost, k, s0))
+    init.sort(key=lambda x: (x[0], x[1]))
+    out: list[FitCandidate] = []
+    for init_cost, k, s0 in init[: cfg.keep]:
+        ex, cs = candidates[k], casters[k]
+        best = None
+        for rel in cfg.scales:
+            for theta in cfg.rotations_deg:
+                s, c = _initial_pose(ex.extents, rd, rel, theta, cfg, s0)
+                pose = pose_to_camera(R, s, theta, c)
+                d, win = _render(cs, pose, rd)
+                t = _icp_translation(_model_points(d, win, rd.cam, cfg.max_points), rd, cfg)
+                pose = pose.copy()
+                pose[:3, 3] += t
+                cost, _, _ = _cost(cs, pose, rd, cfg)
+                if best is None or cost < best[0] - 1e-12:
+                    best = (cost, pose, s, theta)
+        out.append(FitCandidate(str(ex.id), best[1], float(best[0]), float(best[2]), float(best[3]),
+                                region=int(region), rank=int(k), init_cost=float(init_cost)))
+    out.sort(key=lambda f: (f.cost, f.rank))
+    return out
