@@ -82,10 +82,7 @@ def import_nyu(ws: Workspace, mat: str, *, splits: str | None = None, annotation
             n_un = int(np.sum(split_of[:n] == "unassigned"))
             if n_un:
                 summary.notes.append(f"{n_un} images are in neither trainNdxs nor testNdxs (split 'unassigned')")
-        ds = ws.dataset(dataset, create=True)
-        ds.update_attrs({"source": "nyu_depth_v2_labeled", "mat": os.path.abspath(mat),
-                         "splits_file": os.path.abspath(splits) if splits else None,
-                         "label_names": names, "camera": nyu.camera.to_dict()})
+        ds = None  # created with the first image that reads cleanly
         for i in range(n):
             img = nyu.read(i)
             iid = image_id_of(i)
@@ -100,6 +97,11 @@ def import_nyu(ws: Workspace, mat: str, *, splits: str | None = None, annotation
                      "instance_classes": {str(k): v for k, v in img.instance_classes.items()},
                      "instance_numbers": {str(k): v for k, v in img.instance_numbers.items()},
                      **ann_attrs}
+            if ds is None:
+                ds = ws.dataset(dataset, create=True)
+                ds.update_attrs({"source": "nyu_depth_v2_labeled", "mat": os.path.abspath(mat),
+                                 "splits_file": os.path.abspath(splits) if splits else None,
+                                 "label_names": names, "camera": nyu.camera.to_dict()})
             ds.write_image(iid, img.frame, split=str(split_of[i]), gt=gt, attrs=attrs)
             summary.n_images += 1
             summary.splits[str(split_of[i])] = summary.splits.get(str(split_of[i]), 0) + 1
