@@ -83,11 +83,17 @@ def _strided(depth: np.ndarray, camera: Camera, max_pixels: int) -> tuple[np.nda
 
 
 def estimate_room_frame(depth: np.ndarray, camera: Camera, *, gravity: np.ndarray | None = None,
-                        normals: np.ndarray | None = None,
+                        normals: np.ndarray | None = None, use_preprocess: bool = True,
                         cfg: BaselineConfig = BaselineConfig()) -> RoomFrameEstimate:
-    """A Manhattan room frame from depth normals (small and robust, for the baselines).
+    """A Manhattan room frame from depth normals, for the baselines.
 
-    "Up" is the dominant normal direction near the prior (``gravity`` or the
+    Uses the pre-processing stage's :func:`scenelib.preprocess.manhattan_frame`
+    (seeded, deterministic) when it is available and finds a frame, else the
+    small estimator below (``use_preprocess=False`` forces the latter).
+    Either way the room axes are then renamed so that y is up and z is the
+    wall direction nearest the camera's forward view (x = y × z).
+
+    The small estimator: "up" is the dominant normal direction near the prior (``gravity`` or the
     camera's −y), refined by the principal axis of the normals within
     ``up_angle_deg`` of it; the wall directions are the 4-fold circular mean
     of the horizontal normals' azimuths. Room z is the wall direction nearest
@@ -115,6 +121,10 @@ def estimate_room_frame(depth: np.ndarray, camera: Camera, *, gravity: np.ndarra
     N = N[np.linalg.norm(N, axis=1) > 0.5]
     up0 = np.array([0.0, -1.0, 0.0]) if gravity is None else np.asarray(gravity, float).reshape(3)
     up0 = up0 / np.linalg.norm(up0)
+    if use_preprocess:
+        est = _preprocess_frame(N, gravity, up0)
+        if est is not None:
+            return est
     up = up0.copy()
     n_up = 0
     for cos_t in np.cos(np.radians(cfg.up_angle_deg * np.array([1.0, 0.5, 0.25, 0.125]))):  # mean shift to the mode
@@ -143,13 +153,41 @@ def estimate_room_frame(depth: np.ndarray, camera: Camera, *, gravity: np.ndarra
             theta0 += float(np.mean(dev[near]))
             n_wall = int(np.count_nonzero(near))
     a = np.cos(theta0) * e1 + np.sin(theta0) * e2
+    return RoomFrameEstimate(_name_room_axes(up, a), n_up, n_wall)
+
+
+def _name_room_axes(up: np.ndarray, wall: np.ndarray) -> np.ndarray:
+    """Room rotation with rows (x, y = up, z): z the wall axis nearest the view, x = y × z."""
+    up = up / np.linalg.norm(up)
+    fwd = np.array([0.0, 0.0, 1.0]) - up[2] * up
+    if np.linalg.norm(fwd) < 1e-6:
+        fwd = np.array([1.0, 0.0, 0.0]) - up[0] * up
+    a = wall - (wall @ up) * up
+    a /= np.linalg.norm(a)
     b = np.cross(up, a)
-    cands = [a, -a, b, -b]
-    z = max(cands, key=lambda c: c @ e1)
-    x = np.cross(up, z)
-    R = np.stack([x, up, z])
+    z = max([a, -a, b, -b], key=lambda c: c @ fwd)
+    R = np.stack([np.cross(up, z), up, z])
     u, _, vt = np.linalg.svd(R)
-    return RoomFrameEstimate(u @ vt, n_up, n_wall)
+    return u @ vt
+
+
+def _preprocess_frame(N: np.ndarray, gravity, up0: np.ndarray) -> RoomFrameEstimate | None:
+    """The pre-processing stage's Manhattan frame, renamed for the baselines; None if unavailable."""
+    try:
+        from .preprocess import manhattan_frame
+    except ImportError:
+        return None
+    mf = manhattan_frame(N, gravity=gravity, rng=0)
+    if not mf.found:
+        return None
+    axes = np.asarray(mf.R_room, float)  # rows: the three room axes in camera coordinates
+    k = int(np.argmax(np.abs(axes @ up0)))
+    up = axes[k] * np.sign(axes[k] @ up0)
+    wall = axes[(k + 1) % 3]
+    cos_t = np.cos(np.radians(20))
+    n_up = int(np.count_nonzero(np.abs(N @ up) > cos_t))
+    n_wall = int(np.count_nonzero(np.abs(N @ wall) > cos_t) + np.count_nonzero(np.abs(N @ np.cross(up, wall)) > cos_t))
+    return RoomFrameEstimate(_name_room_axes(up, wall), n_up, n_wall)
 
 
 def _face_offset(coord: np.ndarray, aligned: np.ndarray, cfg: BaselineConfig) -> float | None:

@@ -40,7 +40,7 @@ def proposal_best_iou(gt_instances: np.ndarray, proposals, *, gt_none: int = 0) 
     keep = ids != gt_none
     area = np.bincount(inv, minlength=len(ids))
     best = np.zeros(len(ids))
-    for m in masks.reshape(len(masks), -1):
+    for m in masks.reshape(len(masks), gt.size):
         inter = np.bincount(inv[m], minlength=len(ids))
         union = area + np.count_nonzero(m) - inter
         best = np.maximum(best, np.where(union > 0, inter / np.maximum(union, 1), 0.0))

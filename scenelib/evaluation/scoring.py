@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-import traceback
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -202,8 +201,9 @@ def evaluate_image(frame: Frame, gt_scene: SceneModel, methods: list[str], *,
     -------
     rows : list of dict, metric rows plus ``timing`` (``predict``, ``score``
         seconds) and ``status`` (``ok`` 1/0) rows per method
-    errors : list of dict ``{image_id, stage, message}``, one per failed method;
-        a failing method does not stop the others
+    errors : list of dict ``{image_id, stage, message}`` (the workspace's error
+        rows; ``stage`` = ``evaluate:predict:<method>`` or ``evaluate:score:<method>``),
+        one per failed method; a failing method does not stop the others
     """
     image_id = frame.image_id
     rows: list[dict] = []
@@ -223,9 +223,8 @@ def evaluate_image(frame: Frame, gt_scene: SceneModel, methods: list[str], *,
             mrows = score_prediction(dataclasses.replace(pred, method=name), gt)
             t2 = time.perf_counter()
         except Exception as e:  # one method's failure is recorded, the others go on
-            errors.append({"image_id": image_id, "method": name, "stage": f"{stage}:{name}",
-                           "message": f"{type(e).__name__}: {e}",
-                           "traceback": traceback.format_exc(limit=4)})
+            errors.append({"image_id": image_id, "stage": f"evaluate:{stage}:{name}",
+                           "message": f"{type(e).__name__}: {e}"})
             rows.append(_row(image_id, name, "status", "ok", 0, 0, 1))
             continue
         rows += mrows
