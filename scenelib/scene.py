@@ -237,8 +237,8 @@ def triangulate_surface(surface: LayoutSurface) -> tuple[np.ndarray, np.ndarray]
     holes2 = [to2d(h) for h in surface.holes if len(h) >= 3]
     xs = np.unique(np.round(np.concatenate([poly2[:, 0]] + [h[:, 0] for h in holes2]), 6))
     ys = np.unique(np.round(np.concatenate([poly2[:, 1]] + [h[:, 1] for h in holes2]), 6))
-    xs = xs[(xs >= poly2[:, 0].min() - 1e-9) & (xs <= poly2[:, 0].max() + 1e-9)]
-    ys = ys[(ys >= poly2[:, 1].min() - 1e-9) & (ys <= poly2[:, 1].max() + 1e-9)]
+    xs = xs[(xs >= poly2[:, 0].min() - 1e-6) & (xs <= poly2[:, 0].max() + 1e-6)]
+    ys = ys[(ys >= poly2[:, 1].min() - 1e-6) & (ys <= poly2[:, 1].max() + 1e-6)]
     if len(xs) < 2 or len(ys) < 2:
         return np.empty((0, 3)), np.empty((0, 3), np.int64)
     cx = 0.5 * (xs[:-1] + xs[1:])
