@@ -501,6 +501,21 @@ class StageOutput:
         arrays = {n: read_array(g, n, what=self.what, image_id=self.image_id) for n in array_names(g)}
         return arrays, dict(g.attrs.get("data", {}))
 
+    def attrs(self) -> dict:
+        """The attrs of an ``ok`` output, without reading its arrays (``{}`` if none)."""
+        a = self.ws.store.group_attrs(self.path, what=self.what) or {}
+        m = a.get(_MARKER)
+        if not isinstance(m, dict) or m.get("status") != "ok":
+            return {}
+        return dict(a.get("data", {}))
+
+    def read_array(self, name: str) -> np.ndarray:
+        """One array of an ``ok`` output (see :meth:`read` for the errors)."""
+        m = self.marker()
+        if m is None or m.get("status") != "ok":
+            raise EntryNotFound(f"{self.what}: no completed output")
+        return read_array(self.ws.store.open_group(self.path), name, what=self.what, image_id=self.image_id)
+
     def delete(self) -> None:
         self.ws.store.delete(self.path)
 

@@ -228,14 +228,15 @@ def test_stage_outputs_markers_and_keys(ws):
     assert st.is_done("k1") and not st.is_done("k2")
     arrays, attrs = st.read()
     np.testing.assert_array_equal(arrays["planes"], np.arange(8.0).reshape(2, 4))
-    assert attrs == {"n": 2}
+    assert attrs == {"n": 2} and st.attrs() == {"n": 2}
+    np.testing.assert_array_equal(st.read_array("labels"), [1, 5])
     other = ws.stage("r1", "0001", "regions")
     other.write({"x": np.zeros(2)}, {}, key="kr", seconds=0)
     ws.stage("r1", "0002", "layout").write({}, {"empty": True}, key="k9", seconds=0)
     st.write_failure("k2", "no floor found")
     m = st.marker()
     assert m["status"] == "failed" and m["message"] == "no floor found" and m["key"] == "k2"
-    assert not st.is_done("k2")
+    assert not st.is_done("k2") and st.attrs() == {}
     with pytest.raises(EntryNotFound, match="no floor found"):
         st.read()
     assert other.is_done("kr")  # siblings untouched
