@@ -1,0 +1,598 @@
+"""Layout proposals: axis-aligned layout planes, their extents and cut-outs (paper §3.2).
+
+Planes are scanned along the three room axes of the Manhattan frame. Each
+family of planes (axis, side of the camera) is one layout class:
+
+======  =====  ======  =========================================
+label   axis   offset  inward normal (room frame)
+======  =====  ======  =========================================
+floor   y      < 0     +y (up)
+ceiling y      > 0     −y
+left    x      < 0     +x (the wall is on the left, faces right)
+right   x      > 0     −x
+front   z      < 0     +z (faces the camera; room z points back)
+======  =====  ======  =========================================
+
+which is the naming rule of the ground truth: a wall's label comes from
+its inward normal in the camera's yaw-aligned room frame (+x → left,
+−x → right, towards the camera → front).
+
+For a plane P each valid point i gets ``p(p_i; P) = N(dist(p_i, P)/r_i; σp)
+N(angle(n_i, n_P); σn)`` and the twelve features f1…f12 of the paper are
+aggregated from it; one linear SVM per class scores the candidate planes
+(local maxima of f1 along the scan), non-maximum suppression removes weaker
+planes within 0.15 m of a stronger one, and the planes above the score
+threshold are kept. Their extents come from their intersections with the
+other kept planes; cut-outs are bounding rectangles of connected components
+of pixels observed ≥ 5 % behind the plane.
+
+References
+----------
+Guo, Zou, Hoiem, "Predicting Complete 3D Models of Indoor Scenes", §3.2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from .camera import Camera
+from .preprocess import Preprocessed
+from .scene import LAYOUT_LABELS, Frame, LayoutSurface, SceneModel
+
+__all__ = [
+    "FAMILIES",
+    "FEATURE_NAMES",
+    "LayoutConfig",
+    "PlaneCandidates",
+    "LayoutProposals",
+    "PlaneModels",
+    "scan_planes",
+    "plane_features",
+    "nms_planes",
+    "plane_extents",
+    "cut_outs",
+    "propose_layout",
+    "room_plane_to_camera",
+    "camera_plane_to_room",
+]
+
+#: label -> (room axis, sign of the offset)
+FAMILIES = {1: (1, -1), 2: (1, +1), 3: (0, -1), 4: (0, +1), 5: (2, -1)}
+FEATURE_NAMES = ("f1_support", "f2_floor", "f3_wall", "f4_ceiling", "f5_object", "f6_behind",
+                 "f7_support_per_behind", "f8_floor_per_behind", "f9_wall_per_behind",
+                 "f10_ceiling_per_behind", "f11_object_per_behind", "f12_position_prior")
+
+
+@dataclass(frozen=True)
+class LayoutConfig:
+    """Layout-proposal settings; defaults are the paper's values where it gives one.
+
+    Parameters
+    ----------
+    sigma_p : float
+        σp of the point-to-plane term; the distance is divided by the
+        distance to the point (relative, unitless). Paper: 0.025.
+    sigma_n : float
+        σn of the normal-angle term, radians. Paper: 0.0799.
+    behind_frac : float
+        f6 counts points behind the plane by at least this fraction of the
+        plane depth. Paper: 3 %.
+    nms_dist : float
+        Non-maximum suppression radius, metres. Paper: 0.15 m.
+    score_threshold : float
+        Planes with an SVM score above it are kept.
+    cutout_frac : float
+        Pixels at least this fraction of the plane depth behind the plane
+        are evidence of an opening. Paper: 5 %.
+    scan_step : float
+        Offset step of the plane scan, metres.
+    min_offset, max_offset : float
+        Scanned |offset| range from the camera, metres.
+    min_support : float
+        Candidate planes need at least this f1 (fraction of valid points).
+    extent_tol : float
+        A crossing plane within this distance inside a plane's observed
+        support still bounds it (metres).
+    extent_margin : float
+        Unbounded sides end this far beyond all observed points (metres).
+    min_cutout_pixels : int
+        Minimum connected component size (working pixels) of a cut-out.
+    min_cutout_area : float
+        Minimum cut-out rectangle area, m².
+    match_dist : float
+        Training: a candidate within this distance of a ground-truth plane of
+        its class is a positive (metres).
+    """
+
+    sigma_p: float = 0.025
+    sigma_n: float = 0.0799
+    behind_frac: float = 0.03
+    nms_dist: float = 0.15
+    score_threshold: float = 0.0
+    cutout_frac: float = 0.05
+    scan_step: float = 0.01
+    min_offset: float = 0.2
+    max_offset: float = 12.0
+    min_support: float = 0.002
+    extent_tol: float = 0.25
+    extent_margin: float = 0.3
+    min_cutout_pixels: int = 6
+    min_cutout_area: float = 0.03
+    match_dist: float = 0.10
+
+
+@dataclass
+class PlaneModels:
+    """The five linear plane SVMs and the plane-position prior (f12).
+
+    Attributes
+    ----------
+    coef : (5, 12) float64, per class (labels 1..5 in order), on standardised features
+    intercept : (5,) float64
+    mean, scale : (5, 12) float64, feature standardisation per class
+    prior_grid : (G,) float64, offsets (m) at which the prior is tabulated
+    prior_logpdf : (5, G) float64, log density of each class's GT plane offset
+    """
+
+    coef: np.ndarray
+    intercept: np.ndarray
+    mean: np.ndarray
+    scale: np.ndarray
+    prior_grid: np.ndarray
+    prior_logpdf: np.ndarray
+
+    def prior(self, label: int, offsets: np.ndarray) -> np.ndarray:
+        """f12: log prior density of plane offsets for a class."""
+        return np.interp(offsets, self.prior_grid, self.prior_logpdf[label - 1])
+
+    def score(self, label: int, features: np.ndarray) -> np.ndarray:
+        """SVM decision values of (P, 12) features for class ``label``."""
+        k = label - 1
+        X = (np.asarray(features, float) - self.mean[k]) / self.scale[k]
+        return X @ self.coef[k] + self.intercept[k]
+
+    def to_store(self) -> tuple[dict[str, np.ndarray], dict]:
+        return ({"coef": self.coef, "intercept": self.intercept, "mean": self.mean, "scale": self.scale,
+                 "prior_grid": self.prior_grid, "prior_logpdf": self.prior_logpdf},
+                {"format": "scene3d.plane_svms/1", "labels": [1, 2, 3, 4, 5],
+                 "features": list(FEATURE_NAMES)})
+
+    @classmethod
+    def from_store(cls, arrays: dict, attrs: dict) -> "PlaneModels":
+        if attrs.get("format") != "scene3d.plane_svms/1":
+            raise ValueError(f"plane model must have format 'scene3d.plane_svms/1', got {attrs.get('format')!r}")
+        return cls(**{k: np.asarray(arrays[k], np.float64) for k in
+                      ("coef", "intercept", "mean", "scale", "prior_grid", "prior_logpdf")})
+
+
+# --------------------------------------------------------------------------- frames
+def room_plane_to_camera(R_room: np.ndarray, axis: int, sign: int, offset: float) -> np.ndarray:
+    """Camera-frame plane ``(n, d)`` (n into the room) of the room plane
+    ``p_axis = offset`` whose camera lies on the other side of ``sign``."""
+    n_room = np.zeros(3)
+    n_room[axis] = -sign
+    n_cam = R_room.T @ n_room
+    return np.concatenate([n_cam, [sign * offset]])
+
+
+def camera_plane_to_room(R_room: np.ndarray, plane: np.ndarray) -> tuple[int, float, float]:
+    """Nearest room axis of a camera-frame plane.
+
+    Returns
+    -------
+    axis : int, offset : float (room coordinate of the plane on that axis),
+    angle_deg : float (angle between the plane normal and the axis)
+    """
+    n = R_room @ np.asarray(plane[:3], float)
+    nn = np.linalg.norm(n)
+    n = n / nn
+    d = float(plane[3]) / nn
+    axis = int(np.argmax(np.abs(n)))
+    s = np.sign(n[axis])
+    # n·p + d = 0 with p = offset·e_axis  ->  offset = -d / n_axis
+    offset = -d / n[axis]
+    angle = float(np.degrees(np.arccos(min(1.0, abs(n[axis])))))
+    del s
+    return axis, float(offset), angle
+
+
+# --------------------------------------------------------------------------- features
+@dataclass
+class _PointSet:
+    P: np.ndarray       # (N, 3) room frame
+    Nrm: np.ndarray     # (N, 3) room frame unit normals (0 = undefined)
+    r: np.ndarray       # (N,) distance to the camera
+    probs: np.ndarray   # (N, 4) structure-class probabilities
+    pix: np.ndarray     # (N,) flat working-pixel index
+
+
+def _point_set(pre: Preprocessed) -> _PointSet:
+    P = pre.points_room().reshape(-1, 3)
+    Nr = pre.normals_room().reshape(-1, 3)
+    valid = pre.depth.ravel() > 0
+    probs = pre.class_probs().reshape(-1, 4).astype(np.float64)
+    probs = np.where(np.isfinite(probs), probs, 0.25)
+    idx = np.flatnonzero(valid)
+    return _PointSet(P[idx], Nr[idx], np.linalg.norm(P[idx], axis=1), probs[idx], idx)
+
+
+def _angle_weight(ps: _PointSet, axis: int, sign: int, sigma_n: float) -> np.ndarray:
+    """N(angle(n_i, n_P); σn) (unnormalised) for the family's inward normal −sign·e_axis."""
+    c = np.clip(-sign * ps.Nrm[:, axis], -1.0, 1.0)
+    ang = np.arccos(c)
+    w = np.exp(-0.5 * (ang / sigma_n) ** 2)
+    w[np.linalg.norm(ps.Nrm, axis=1) < 0.5] = 0.0
+    return w
+
+
+def plane_features(ps: _PointSet, label: int, offsets: np.ndarray, cfg: LayoutConfig,
+                   models: PlaneModels | None = None, *, gn: np.ndarray | None = None) -> np.ndarray:
+    """The paper's features f1…f12 of planes of one class at given offsets.
+
+    Parameters
+    ----------
+    ps : point set (room frame) of the image
+    label : int, layout class 1..5 (fixes the axis and side)
+    offsets : (P,) float, room coordinate of each plane along the class axis
+    models : PlaneModels, optional — gives f12 (0 without it)
+
+    Returns
+    -------
+    (P, 12) float64 features, columns :data:`FEATURE_NAMES`.
+
+    Notes
+    -----
+    ``N`` is the unnormalised Gaussian (peak 1), and f1…f6 are divided by the
+    number of valid points, so the features do not depend on the image
+    resolution; the ratios f7…f11 use ``f6 + 1/N_valid`` so that a plane with
+    nothing behind it has a finite value. Both are constant rescalings of the
+    paper's features.
+    """
+    axis, sign = FAMILIES[label]
+    offsets = np.asarray(offsets, float).reshape(-1)
+    Nv = max(len(ps.P), 1)
+    if gn is None:
+        gn = _angle_weight(ps, axis, sign, cfg.sigma_n)
+    sel = gn > 1e-4
+    c = ps.P[sel, axis]
+    r = np.maximum(ps.r[sel], 1e-3)
+    W = ps.probs[sel] * gn[sel, None]                      # (M, 4)
+    W = np.concatenate([gn[sel, None], W], axis=1)         # (M, 5): f1, then f2..f5
+    F = np.zeros((len(offsets), 12))
+    for start in range(0, len(offsets), 256):
+        o = offsets[start:start + 256]
+        z = (c[None, :] - o[:, None]) / (r[None, :] * cfg.sigma_p)
+        K = np.exp(-0.5 * z * z)
+        F[start:start + 256, 0:5] = K @ W
+    # f6: points behind the plane by ≥ behind_frac of the plane depth: p_axis / offset > 1 + frac
+    allc = np.sort(ps.P[:, axis] * sign)                    # sign·p > (1+frac)·|o|
+    thr = (1 + cfg.behind_frac) * np.abs(offsets)
+    F[:, 5] = len(allc) - np.searchsorted(allc, thr, side="right")
+    F[:, 0:6] /= Nv
+    F[:, 6:11] = F[:, 0:5] / (F[:, 5:6] + 1.0 / Nv)
+    F[:, 11] = models.prior(label, offsets) if models is not None else 0.0
+    return F
+
+
+@dataclass
+class PlaneCandidates:
+    """Scanned candidate planes of one image.
+
+    Attributes
+    ----------
+    labels : (P,) int, class of each candidate
+    offsets : (P,) float64, room coordinate along the class axis (m)
+    features : (P, 12) float64
+    scores : (P,) float64, SVM scores (NaN without models)
+    """
+
+    labels: np.ndarray
+    offsets: np.ndarray
+    features: np.ndarray
+    scores: np.ndarray
+
+
+def _refine_offset(ps: _PointSet, axis: int, o: float, gn: np.ndarray, cfg: LayoutConfig) -> float:
+    """Weighted least-squares offset of the plane's inliers (a few re-weightings)."""
+    c = ps.P[:, axis]
+    r = np.maximum(ps.r, 1e-3)
+    for _ in range(3):
+        w = gn * np.exp(-0.5 * ((c - o) / (r * cfg.sigma_p)) ** 2)
+        w = w * (np.abs(c - o) < 2 * cfg.sigma_p * r)
+        if w.sum() < 1e-6:
+            break
+        # weights 1/r² turn relative residuals into the least-squares objective
+        ww = w / r ** 2
+        o = float((ww * c).sum() / ww.sum())
+    return o
+
+
+def scan_planes(pre: Preprocessed, cfg: LayoutConfig = LayoutConfig(),
+                models: PlaneModels | None = None) -> PlaneCandidates:
+    """Scan planes along the room axes and keep the local maxima of f1.
+
+    For each class the offset is scanned from ``min_offset`` to the furthest
+    point in ``scan_step`` steps; every local maximum of f1 above
+    ``min_support`` is refined by weighted least squares on its inliers and
+    described by f1…f12 (scored when ``models`` is given).
+
+    Returns
+    -------
+    PlaneCandidates (possibly empty, typed arrays)
+    """
+    ps = _point_set(pre)
+    labels, offsets, feats = [], [], []
+    for label, (axis, sign) in FAMILIES.items():
+        if len(ps.P) == 0:
+            break
+        gn = _angle_weight(ps, axis, sign, cfg.sigma_n)
+        far = float(np.max(sign * ps.P[:, axis])) if len(ps.P) else 0.0
+        far = min(far + 0.1, cfg.max_offset)
+        if far <= cfg.min_offset:
+            continue
+        grid = sign * np.arange(cfg.min_offset, far + cfg.scan_step, cfg.scan_step)
+        f1 = plane_features(ps, label, grid, cfg, None, gn=gn)[:, 0]
+        pk = np.flatnonzero((f1 >= cfg.min_support) & (f1 >= np.r_[-1, f1[:-1]]) & (f1 > np.r_[f1[1:], -1]))
+        seen: list[float] = []
+        for k in pk:
+            o = _refine_offset(ps, axis, float(grid[k]), gn, cfg)
+            if sign * o <= 0 or any(abs(o - q) < 0.5 * cfg.scan_step for q in seen):
+                continue
+            seen.append(o)
+        if not seen:
+            continue
+        o = np.array(seen)
+        labels.append(np.full(len(o), label))
+        offsets.append(o)
+        feats.append(plane_features(ps, label, o, cfg, models, gn=gn))
+    if not labels:
+        return PlaneCandidates(np.empty(0, int), np.empty(0), np.empty((0, 12)), np.empty(0))
+    L = np.concatenate(labels)
+    O = np.concatenate(offsets)
+    F = np.concatenate(feats)
+    S = np.full(len(L), np.nan)
+    if models is not None:
+        for label in FAMILIES:
+            m = L == label
+            if m.any():
+                S[m] = models.score(label, F[m])
+    return PlaneCandidates(L, O, F, S)
+
+
+def nms_planes(labels: np.ndarray, offsets: np.ndarray, scores: np.ndarray, radius: float = 0.15) -> np.ndarray:
+    """Non-maximum suppression of parallel planes of the same class.
+
+    A plane is dropped when a higher-scoring plane of its class lies within
+    ``radius`` metres of it.
+
+    Returns
+    -------
+    keep : (P,) int64 indices of the kept planes, by decreasing score
+    """
+    labels = np.asarray(labels)
+    offsets = np.asarray(offsets, float)
+    scores = np.asarray(scores, float)
+    order = np.argsort(-scores, kind="stable")
+    keep: list[int] = []
+    for i in order:
+        if any(labels[j] == labels[i] and abs(offsets[j] - offsets[i]) < radius for j in keep):
+            continue
+        keep.append(int(i))
+    return np.array(keep, dtype=np.int64)
+
+
+# --------------------------------------------------------------------------- extents and holes
+def _inlier_mask(ps: _PointSet, label: int, offset: float, cfg: LayoutConfig) -> np.ndarray:
+    axis, sign = FAMILIES[label]
+    gn = _angle_weight(ps, axis, sign, cfg.sigma_n)
+    z = (ps.P[:, axis] - offset) / (np.maximum(ps.r, 1e-3) * cfg.sigma_p)
+    return (np.abs(z) < 2.0) & (gn > np.exp(-0.5 * 3.0 ** 2))
+
+
+def plane_extents(ps_or_pre, labels: np.ndarray, offsets: np.ndarray,
+                  cfg: LayoutConfig = LayoutConfig()) -> np.ndarray:
+    """Rectangular extent of each kept plane from its intersections with the others.
+
+    Along each in-plane room axis b the plane's observed support (2nd–98th
+    percentile of its inliers) is extended outwards to the nearest kept
+    plane perpendicular to b (a crossing plane up to ``extent_tol`` inside
+    the support still counts: the floor cuts walls off at their base even
+    where the base is hidden); with no such plane the side ends
+    ``extent_margin`` beyond all observed points (or the camera).
+
+    Returns
+    -------
+    bounds : (P, 3, 2) float64, room-frame [lo, hi] per axis (the plane's own
+        axis has lo = hi = offset)
+    """
+    ps = ps_or_pre if isinstance(ps_or_pre, _PointSet) else _point_set(ps_or_pre)
+    labels = np.asarray(labels, int)
+    offsets = np.asarray(offsets, float)
+    allP = ps.P if len(ps.P) else np.zeros((1, 3))
+    glo = np.minimum(allP.min(0), 0.0) - cfg.extent_margin
+    ghi = np.maximum(allP.max(0), 0.0) + cfg.extent_margin
+    bounds = np.zeros((len(labels), 3, 2))
+    axes_of = np.array([FAMILIES[int(l)][0] for l in labels], int)
+    for k, (label, o) in enumerate(zip(labels, offsets)):
+        a = axes_of[k]
+        bounds[k, a] = (o, o)
+        inl = _inlier_mask(ps, int(label), float(o), cfg)
+        for b in range(3):
+            if b == a:
+                continue
+            if inl.sum() >= 5:
+                s_lo, s_hi = np.percentile(ps.P[inl, b], [2, 98])
+            else:
+                s_lo, s_hi = glo[b] + cfg.extent_margin, ghi[b] - cfg.extent_margin
+            cuts = np.sort(offsets[axes_of == b])
+            lo_c = cuts[cuts <= s_lo + cfg.extent_tol]
+            lo = float(lo_c.max()) if len(lo_c) else float(min(glo[b], s_lo))
+            hi_c = cuts[(cuts >= s_hi - cfg.extent_tol) & (cuts > lo + 1e-3)]
+            hi = float(hi_c.min()) if len(hi_c) else float(max(ghi[b], s_hi))
+            bounds[k, b] = (lo, hi)
+    return bounds
+
+
+def _rect_room(bounds: np.ndarray, axis: int) -> np.ndarray:
+    """(4, 3) room-frame corners of the rectangle ``bounds`` on its plane."""
+    b, c = [i for i in range(3) if i != axis]
+    out = np.zeros((4, 3))
+    out[:, axis] = bounds[axis, 0]
+    for i, (ib, ic) in enumerate(((0, 0), (1, 0), (1, 1), (0, 1))):
+        out[i, b] = bounds[b, ib]
+        out[i, c] = bounds[c, ic]
+    return out
+
+
+def cut_outs(pre: Preprocessed, surfaces: list[LayoutSurface], bounds: np.ndarray,
+             labels: np.ndarray, cfg: LayoutConfig = LayoutConfig()) -> list[list[np.ndarray]]:
+    """Rectangular holes of each surface from points observed behind it.
+
+    Renders the surfaces (without holes) at working resolution; on the pixels
+    where surface k is the first layout surface hit, those observed at least
+    ``cutout_frac`` of the plane depth behind it form connected components;
+    each large enough component's points, projected onto the plane, give a
+    bounding rectangle (clipped to the surface) that is cut out.
+
+    Returns
+    -------
+    holes : list (per surface) of lists of (4, 3) camera-frame rectangles
+    """
+    from .render import MeshSet
+    from .scene import triangulate_surface
+
+    cam = pre.work_camera
+    R = pre.R_room
+    holes: list[list[np.ndarray]] = [[] for _ in surfaces]
+    if not surfaces:
+        return holes
+    ld, idx = MeshSet([triangulate_surface(s) for s in surfaces]).cast(cam)
+    obs = pre.depth
+    P = pre.points_room()
+    for k, s in enumerate(surfaces):
+        axis, _ = FAMILIES[int(labels[k])]
+        m = (idx == k) & (obs > 0) & (ld > 0) & (obs > (1 + cfg.cutout_frac) * ld)
+        if m.sum() < cfg.min_cutout_pixels:
+            continue
+        comp, nc = ndimage.label(m, structure=np.ones((3, 3)))
+        sizes = np.bincount(comp.ravel(), minlength=nc + 1)
+        b, c = [i for i in range(3) if i != axis]
+        for j in range(1, nc + 1):
+            if sizes[j] < cfg.min_cutout_pixels:
+                continue
+            Q = P[comp == j]                       # room frame; projection onto the plane drops `axis`
+            hb = np.clip([Q[:, b].min(), Q[:, b].max()], *bounds[k, b])
+            hc = np.clip([Q[:, c].min(), Q[:, c].max()], *bounds[k, c])
+            if (hb[1] - hb[0]) * (hc[1] - hc[0]) < cfg.min_cutout_area:
+                continue
+            hbnd = bounds[k].copy()
+            hbnd[b] = hb
+            hbnd[c] = hc
+            holes[k].append(_rect_room(hbnd, axis) @ R)
+    return holes
+
+
+# --------------------------------------------------------------------------- the stage
+@dataclass
+class LayoutProposals:
+    """Layout proposals of one image.
+
+    Attributes
+    ----------
+    surfaces : list of LayoutSurface, camera frame, with extents and holes
+    R_room : (3, 3) float64, camera → room used
+    candidates : PlaneCandidates, every scanned plane with its score
+    kept : (K,) int64, indices of ``candidates`` that became ``surfaces``
+    camera : Camera (full resolution)
+    """
+
+    surfaces: list[LayoutSurface]
+    R_room: np.ndarray
+    candidates: PlaneCandidates
+    kept: np.ndarray
+    camera: Camera
+    message: str = "ok"
+
+    def to_scene(self) -> SceneModel:
+        """A layout-only :class:`SceneModel` (renders to layout labels and depth)."""
+        return SceneModel(self.camera, self.R_room, list(self.surfaces), [])
+
+    def to_store(self) -> tuple[dict[str, np.ndarray], dict]:
+        c = self.candidates
+        arrays = {"cand_labels": np.asarray(c.labels, np.int32), "cand_offsets": np.asarray(c.offsets, np.float64),
+                  "cand_features": np.asarray(c.features, np.float64),
+                  "cand_scores": np.asarray(c.scores, np.float64), "kept": np.asarray(self.kept, np.int64),
+                  "R_room": np.asarray(self.R_room, np.float64)}
+        attrs = {"format": "scene3d.layout/1", "camera": self.camera.to_dict(), "message": self.message,
+                 "surfaces": [s.to_dict() for s in self.surfaces]}
+        return arrays, attrs
+
+    @classmethod
+    def from_store(cls, arrays: dict, attrs: dict) -> "LayoutProposals":
+        if attrs.get("format") != "scene3d.layout/1":
+            raise ValueError(f"layout proposals must have format 'scene3d.layout/1', got {attrs.get('format')!r}")
+        cand = PlaneCandidates(np.asarray(arrays["cand_labels"]).astype(int), np.asarray(arrays["cand_offsets"]),
+                               np.asarray(arrays["cand_features"]).reshape(-1, 12),
+                               np.asarray(arrays["cand_scores"]))
+        return cls([LayoutSurface.from_dict(s) for s in attrs.get("surfaces", [])],
+                   np.asarray(arrays["R_room"]), cand, np.asarray(arrays["kept"]).astype(np.int64),
+                   Camera.from_dict(attrs["camera"]), attrs.get("message", "ok"))
+
+
+def surfaces_from_planes(pre: Preprocessed, labels: np.ndarray, offsets: np.ndarray, scores: np.ndarray,
+                         cfg: LayoutConfig = LayoutConfig()) -> list[LayoutSurface]:
+    """Layout surfaces (extents + cut-outs) of chosen room-axis planes."""
+    R = pre.R_room
+    ps = _point_set(pre)
+    bounds = plane_extents(ps, labels, offsets, cfg)
+    surfaces = []
+    for k, (label, o) in enumerate(zip(labels, offsets)):
+        axis, sign = FAMILIES[int(label)]
+        poly = _rect_room(bounds[k], axis) @ R       # room → camera: p_cam = Rᵀ p_room
+        surfaces.append(LayoutSurface(int(label), room_plane_to_camera(R, axis, sign, float(o)), poly,
+                                      id=k, score=float(scores[k])))
+    holes = cut_outs(pre, surfaces, bounds, labels, cfg)
+    for s, h in zip(surfaces, holes):
+        s.holes = h
+    return surfaces
+
+
+def propose_layout(frame: Frame, pre: Preprocessed, models: PlaneModels,
+                   cfg: LayoutConfig = LayoutConfig()) -> LayoutProposals:
+    """Propose the layout surfaces of one image (paper §3.2).
+
+    Parameters
+    ----------
+    frame : Frame (only its camera is used; the depth comes through ``pre``)
+    pre : Preprocessed, with structure-class probabilities
+    models : PlaneModels, the five trained plane SVMs and the position prior
+    cfg : LayoutConfig
+
+    Returns
+    -------
+    LayoutProposals
+        Without a Manhattan frame, or with no plane above the threshold, the
+        surfaces list is empty and ``message`` says why (no exception).
+    """
+    if not isinstance(models, PlaneModels):
+        raise ValueError("propose_layout needs trained PlaneModels (run `scene3d train` first), "
+                         f"got {type(models).__name__}")
+    if not isinstance(pre, Preprocessed):
+        raise ValueError(f"propose_layout needs a Preprocessed result, got {type(pre).__name__}")
+    if frame.camera != pre.camera:
+        raise ValueError(f"frame camera {frame.camera} differs from the pre-processed camera {pre.camera}")
+    R = pre.R_room
+    if not pre.frame.found:
+        empty = PlaneCandidates(np.empty(0, int), np.empty(0), np.empty((0, 12)), np.empty(0))
+        return LayoutProposals([], R, empty, np.empty(0, np.int64), pre.camera,
+                               f"no layout: {pre.frame.message}")
+    cand = scan_planes(pre, cfg, models)
+    keep = nms_planes(cand.labels, cand.offsets, cand.scores, cfg.nms_dist)
+    keep = keep[cand.scores[keep] > cfg.score_threshold]
+    if len(keep) == 0:
+        return LayoutProposals([], R, cand, keep, pre.camera, "no layout plane scored above the threshold")
+    surfaces = surfaces_from_planes(pre, cand.labels[keep], cand.offsets[keep], cand.scores[keep], cfg)
+    return LayoutProposals(surfaces, R, cand, keep, pre.camera)
