@@ -27,7 +27,7 @@ from .camera import Camera
 from .scene import SceneObject
 
 __all__ = ["FitConfig", "FitCandidate", "FitResults", "ObjectCaster", "fitting_cost",
-           "fit_models", "rotation_y", "pose_to_camera", "downsample_depth", "downsample_mask"]
+           "fit_models", "rotation_y", "pose_to_camera", "subsample", "subsample_camera"]
 
 _MISS = np.uint32(0xFFFFFFFF)
 
@@ -52,8 +52,8 @@ class FitConfig:
     icp_tol : float, metres; stop when the translation update is smaller
     max_points : int, subsample of region / model points used by ICP
     work_stride : int
-        Cost maps are evaluated on every ``work_stride``-th pixel block
-        (2 → 320×240 for NYU); 1 = full resolution.
+        Cost maps are evaluated on every ``work_stride``-th pixel (exact
+        nearest subsampling, 2 → 320×240 for NYU); 1 = full resolution.
     init_scale_range : (float, float)
         Clip of the initial scale (region box / source box).
     min_points : int
@@ -91,33 +91,24 @@ def pose_to_camera(room_from_camera: np.ndarray, scale: float, theta_deg: float,
     return T
 
 
-def downsample_depth(depth: np.ndarray, stride: int) -> np.ndarray:
-    """Block mean of the valid depths of each ``stride``×``stride`` block (0 if none).
+def subsample_camera(camera: Camera, stride: int) -> Camera:
+    """Camera whose pixel (i, j) is the full camera's pixel (stride·i + stride//2, stride·j + stride//2).
 
-    The result matches ``camera.scaled(1 / stride)`` when H and W divide by
-    ``stride`` (required).
+    Rendering with it gives maps that equal ``a[s//2::s, s//2::s]`` of the
+    full-resolution render (exact nearest subsampling, see :func:`subsample`).
     """
-    d = np.asarray(depth, np.float64)
-    if stride == 1:
-        return d.astype(np.float32)
-    H, W = d.shape
-    if H % stride or W % stride:
-        raise ValueError(f"image {d.shape} must divide by work_stride {stride}")
-    b = d.reshape(H // stride, stride, W // stride, stride)
-    n = (b > 0).sum((1, 3))
-    return np.where(n > 0, b.sum((1, 3)) / np.maximum(n, 1), 0).astype(np.float32)
+    k = int(stride)
+    if k == 1:
+        return camera
+    o = k // 2
+    return Camera(len(range(o, camera.width, k)), len(range(o, camera.height, k)), camera.fx / k,
+                  camera.fy / k, (camera.cx - o) / k, (camera.cy - o) / k)
 
 
-def downsample_mask(mask: np.ndarray, stride: int, rule: str = "majority") -> np.ndarray:
-    """Majority vote (or ``rule="any"``) of each ``stride``×``stride`` block of a bool mask."""
-    m = np.asarray(mask, bool)
-    if stride == 1:
-        return m
-    H, W = m.shape
-    if H % stride or W % stride:
-        raise ValueError(f"mask {m.shape} must divide by work_stride {stride}")
-    frac = m.reshape(H // stride, stride, W // stride, stride).mean((1, 3))
-    return frac > 0 if rule == "any" else frac >= 0.5
+def subsample(a: np.ndarray, stride: int) -> np.ndarray:
+    """Every ``stride``-th pixel, starting at ``stride // 2`` (matches :func:`subsample_camera`)."""
+    k = int(stride)
+    return np.asarray(a)[k // 2::k, k // 2::k] if k > 1 else np.asarray(a)
 
 
 class ObjectCaster:
@@ -346,11 +337,12 @@ def _prepare_region(depth, camera, region_mask, R, cfg) -> _RegionData | None:
     vxz = np.array([v[0], v[2]])
     vxz = vxz / np.linalg.norm(vxz) if np.linalg.norm(vxz) > 1e-6 else np.array([0.0, 1.0])
     k = cfg.work_stride
-    cam = camera.scaled(1.0 / k) if k != 1 else camera
-    d_w = downsample_depth(depth, k)
-    m_w = downsample_mask(region_mask, k)
-    if not m_w.any():  # a region thinner than a block: keep every block it touches
-        m_w = downsample_mask(region_mask, k, rule="any")
+    cam = subsample_camera(camera, k)
+    d_w = subsample(depth, k).astype(np.float64)
+    m_w = subsample(region_mask, k).astype(bool)
+    if not m_w.any():  # a region thinner than the grid: the grid pixels nearest to it
+        rr, cc = np.nonzero(region_mask)
+        m_w[np.minimum(rr // k, m_w.shape[0] - 1), np.minimum(cc // k, m_w.shape[1] - 1)] = True
     rows, cols = np.nonzero(m_w)
     bbox = (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1) if len(rows) else (0, 1, 0, 1)
     return _RegionData(cam, d_w, m_w, bbox, pts, cKDTree(pts), lo, hi, vxz)

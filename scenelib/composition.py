@@ -1,0 +1,581 @@
+"""Scene composition: choose the layout surfaces and objects that explain the image.
+
+Implements the paper's ``selectionCost`` (§3.4) and its 3-phase greedy search:
+
+1. from y = 0, greedily add the model that most reduces the cost with the
+   depth term weighted ×10;
+2. greedily add or remove models on the unweighted cost until nothing helps;
+3. for every unselected layout proposal and every unselected object proposal
+   from an already-selected region or that was the second-best addition at a
+   step of the search: add it, remove the selected models whose renderings
+   overlap it, run the greedy search of phase 2, and keep the result if the
+   cost went down.
+
+In "annotated" mode (ground-truth regions) there is exactly one object per
+region: a greedy search under that constraint.
+
+Every candidate is rendered once (front depth and, for objects, back depth
+from reversed rays) at a working resolution; a selection is evaluated by
+z-buffer compositing of those maps in numpy, incrementally: a move only
+re-evaluates the pixels of the changed model's window, and cached move deltas
+are invalidated only for candidates whose windows intersect it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from .camera import Camera
+from .fitting import ObjectCaster, subsample, subsample_camera
+from .scene import LayoutSurface, SceneModel, SceneObject, triangulate_surface
+
+__all__ = ["CompositionConfig", "Composition", "compose", "depth_term", "selection_cost",
+           "prepare_candidates", "TERM_NAMES"]
+
+TERM_NAMES = ("depth", "object", "region", "overlap3d")
+_LOG_NOISE = float(np.log2(1.03))
+
+
+@dataclass(frozen=True)
+class CompositionConfig:
+    """Parameters of scene composition.
+
+    Attributes
+    ----------
+    work_width : int
+        Cost maps are evaluated at about this width: every k-th pixel with
+        k = round(W / work_width) (160 → 160×120 for NYU), rendered with a
+        camera whose rays go through exactly those pixels. 0 = full resolution.
+    depth_weight_init : float
+        Weight of the depth term in phase 1 (paper: 10).
+    noise_ratio : float
+        Depth errors below this ratio cost 0 (paper: 1.03).
+    min_thickness : float, metres
+        Floor of the per-pixel thickness dividing the 3D overlap.
+    phase3_overlap : float
+        In phase 3, a selected model of the same kind (object / layout) is
+        removed if at least this fraction of the smaller of the two renderings
+        overlaps the added model's.
+    tol : float
+        Minimum cost decrease that counts as an improvement.
+    """
+
+    work_width: int = 160
+    depth_weight_init: float = 10.0
+    noise_ratio: float = 1.03
+    min_thickness: float = 0.02
+    phase3_overlap: float = 0.1
+    tol: float = 1e-6
+
+
+def depth_term(rendered: np.ndarray, observed: np.ndarray, noise_ratio: float = 1.03) -> np.ndarray:
+    """Per-pixel depth cost of the selection cost, in [0, 1].
+
+    Parameters
+    ----------
+    rendered : (...) float, rendered depth d̂, metres; 0 or inf = nothing rendered
+    observed : (...) float, observed depth I_d, metres; 0 = missing
+
+    Returns
+    -------
+    cost : (...) float64: ``clip((|log2(d̂/I_d)| - log2 r) / (1 - log2 r), 0, 1)``
+        with r = ``noise_ratio``; 1 where nothing is rendered, 0 where the
+        observation is missing.
+
+    Notes
+    -----
+    The paper writes ``clip(log2|d̂ - I_d| - log2(1.03), [0, 1])`` but explains
+    that "errors less than 3 % of depth are within noise range" and that only
+    depths "within a factor of 2" should be improved, which is a term on the
+    log of the *ratio* d̂/I_d. We normalise it so that a ratio ≤ 1.03 costs 0
+    and a factor-of-2 error (either way) costs exactly 1 (the literal formula
+    would reach 1 only at a factor of 2.06).
+    """
+    d = np.asarray(rendered, np.float64)
+    I = np.asarray(observed, np.float64)
+    ln = np.log2(noise_ratio)
+    drawn = np.isfinite(d) & (d > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e = np.abs(np.log2(np.where(drawn, d, 1.0) / np.where(I > 0, I, 1.0)))
+    c = np.clip((e - ln) / (1.0 - ln), 0.0, 1.0)
+    c = np.where(drawn, c, 1.0)
+    return np.where(I > 0, c, 0.0)
+
+
+# --------------------------------------------------------------------------- candidates
+@dataclass
+class _Model:
+    kind: int                                   # 0 layout, 1 object
+    index: int                                  # index into layouts / objects
+    win: tuple[int, int, int, int] | None       # bbox of the front rendering
+    front: np.ndarray | None                    # crop, 0 = miss
+    back: np.ndarray | None
+    rwin: tuple[int, int, int, int] | None      # bbox of the region mask
+    region: np.ndarray | None                   # crop (bool)
+    region_id: int = -1
+
+    @property
+    def box(self):
+        """Union of the rendering and region windows."""
+        a, b = self.win, self.rwin
+        if a is None:
+            return b
+        if b is None:
+            return a
+        return (min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3]))
+
+
+def _bbox(m: np.ndarray):
+    rows = np.flatnonzero(m.any(1))
+    cols = np.flatnonzero(m.any(0))
+    if len(rows) == 0:
+        return None
+    return (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
+
+
+def _crop(a, w):
+    return a[w[0]:w[1], w[2]:w[3]]
+
+
+def _inter(a, b):
+    if a is None or b is None:
+        return None
+    r0, r1, c0, c1 = max(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), min(a[3], b[3])
+    return (r0, r1, c0, c1) if r0 < r1 and c0 < c1 else None
+
+
+def _stride(camera: Camera, work_width: int) -> int:
+    if work_width <= 0 or work_width >= camera.width:
+        return 1
+    return max(1, int(round(camera.width / work_width)))
+
+
+@dataclass
+class Prepared:
+    """Pre-rendered candidates and observations at the working resolution."""
+
+    stride: int
+    camera: Camera
+    depth: np.ndarray
+    p_object: np.ndarray
+    models: list[_Model]
+    n_layouts: int
+
+
+def prepare_candidates(depth: np.ndarray, camera: Camera, p_object: np.ndarray,
+                       layouts: Sequence[LayoutSurface], objects: Sequence[SceneObject],
+                       masks: Sequence[np.ndarray], cfg: CompositionConfig = CompositionConfig()) -> Prepared:
+    """Render every layout and object candidate once (front and back depth)."""
+    k = _stride(camera, cfg.work_width)
+    cam = subsample_camera(camera, k)
+    d = subsample(depth, k).astype(np.float64)
+    P = subsample(np.asarray(p_object, np.float64), k)
+    models: list[_Model] = []
+    for i, s in enumerate(layouts):
+        v, f = triangulate_surface(s)
+        F = ObjectCaster(v, f).cast(np.eye(4), cam).astype(np.float64)
+        w = _bbox(F > 0)
+        models.append(_Model(0, i, w, _crop(F, w) if w else None, None, None, None))
+    casters: dict = {}
+    for i, (o, m) in enumerate(zip(objects, masks)):
+        key = (o.exemplar, len(o.vertices), len(o.faces), float(np.round(o.vertices.sum(), 6)))
+        if not o.exemplar or key not in casters:
+            casters[key] = ObjectCaster(o.vertices, o.faces)
+        cs = casters[key]
+        T = o.object_to_camera
+        w = cs.window_of(T, cam)
+        F = B = None
+        if w is not None:
+            F = cs.cast(T, cam, w).astype(np.float64)
+            B = cs.cast(T, cam, w, back=True).astype(np.float64)
+            B = np.where(F > 0, np.maximum(B, F), 0)
+            w2 = _bbox(F > 0)
+            if w2 is None:
+                w, F, B = None, None, None
+            else:
+                F, B = _crop(F, w2), _crop(B, w2)
+                w = (w[0] + w2[0], w[0] + w2[1], w[2] + w2[2], w[2] + w2[3])
+        rm = subsample(m, k).astype(bool)
+        rw = _bbox(rm)
+        models.append(_Model(1, i, w, F, B, rw, _crop(rm, rw) if rw else None, int(o.source_region)))
+    return Prepared(k, cam, d, P, models, len(layouts))
+
+
+# --------------------------------------------------------------------------- cost from scratch
+def _pair_overlap(a: _Model, b: _Model, min_thickness: float) -> float:
+    """Σ_j overlap of the depth intervals [front, back] of two objects / min thickness."""
+    if a.kind != 1 or b.kind != 1:
+        return 0.0
+    w = _inter(a.win, b.win)
+    if w is None:
+        return 0.0
+
+    def sub(m: _Model, arr):
+        return arr[w[0] - m.win[0]:w[1] - m.win[0], w[2] - m.win[2]:w[3] - m.win[2]]
+
+    Fa, Ba, Fb, Bb = sub(a, a.front), sub(a, a.back), sub(b, b.front), sub(b, b.back)
+    both = (Fa > 0) & (Fb > 0)
+    if not both.any():
+        return 0.0
+    ov = np.minimum(Ba, Bb) - np.maximum(Fa, Fb)
+    thick = np.maximum(np.minimum(Ba - Fa, Bb - Fb), min_thickness)
+    return float(np.clip(ov / thick, 0, 1)[both].sum())
+
+
+def selection_cost(prep: Prepared, selected: Sequence[int], cfg: CompositionConfig = CompositionConfig(),
+                   ) -> np.ndarray:
+    """The four selection-cost terms of a selection, composited from scratch.
+
+    Parameters
+    ----------
+    prep : Prepared
+    selected : model indices (layouts first, then objects, as in ``prep.models``)
+
+    Returns
+    -------
+    terms : (4,) float64, (depth, object, region, overlap3d), sums over
+        working-resolution pixels
+    """
+    h, w = prep.depth.shape
+    D = np.full((h, w), np.inf)
+    obj = np.zeros((h, w), bool)
+    C = np.zeros((h, w), np.int64)
+    sel = list(selected)
+    for i in sel:
+        m = prep.models[i]
+        if m.win is not None:
+            Dw = _crop(D, m.win)
+            closer = (m.front > 0) & (m.front < Dw)
+            Dw[closer] = m.front[closer]
+            _crop(obj, m.win)[closer] = m.kind == 1
+        if m.kind == 1 and m.rwin is not None:
+            _crop(C, m.rwin)[m.region] += 1
+    t_depth = depth_term(D, prep.depth, cfg.noise_ratio).sum()
+    t_obj = np.abs(obj - prep.p_object).sum()
+    t_reg = np.maximum(C - 1, 0).sum()
+    t_ov = sum(_pair_overlap(prep.models[a], prep.models[b], cfg.min_thickness)
+               for x, a in enumerate(sel) for b in sel[x + 1:])
+    return np.array([t_depth, t_obj, float(t_reg), t_ov])
+
+
+# --------------------------------------------------------------------------- incremental state
+class _State:
+    """A selection with its composited maps, terms and cached move deltas."""
+
+    def __init__(self, prep: Prepared, cfg: CompositionConfig):
+        self.prep, self.cfg = prep, cfg
+        n = len(prep.models)
+        h, w = prep.depth.shape
+        self.D = np.full((h, w), np.inf)
+        self.O = np.full((h, w), -1, np.int64)
+        self.C = np.zeros((h, w), np.int64)
+        self.sel = np.zeros(n, bool)
+        self.kind = np.array([m.kind for m in prep.models] + [0], np.int64)  # [-1] -> 0 (not object)
+        self.terms = np.array([float((prep.depth > 0).sum()), float(prep.p_object.sum()), 0.0, 0.0])
+        self.ov = np.zeros(n)                    # Σ over selected objects of pair overlap
+        self.cache = np.full((n, 4), np.nan)     # delta of toggling each model (w/o overlap)
+        boxes = [m.box for m in prep.models]
+        self.touch = np.array([[_inter(a, b) is not None for b in boxes] for a in boxes], bool).reshape(n, n)
+        self._pairs: dict = {}
+
+    def copy(self) -> "_State":
+        s = object.__new__(_State)
+        s.__dict__.update(self.__dict__)
+        for k in ("D", "O", "C", "sel", "terms", "ov", "cache"):
+            setattr(s, k, getattr(self, k).copy())
+        return s
+
+    def pair(self, a: int, b: int) -> float:
+        key = (min(a, b), max(a, b))
+        if key not in self._pairs:
+            self._pairs[key] = _pair_overlap(self.prep.models[a], self.prep.models[b], self.cfg.min_thickness)
+        return self._pairs[key]
+
+    def cost(self, weights) -> float:
+        return float(self.terms @ weights)
+
+    # --- deltas
+    def _front_without(self, c: int, win) -> tuple[np.ndarray, np.ndarray]:
+        """Composite front depth / owner in ``win`` of the selection minus c."""
+        r0, r1, c0, c1 = win
+        D = np.full((r1 - r0, c1 - c0), np.inf)
+        O = np.full(D.shape, -1, np.int64)
+        for j in np.flatnonzero(self.sel & self.touch[c]):
+            if j == c:
+                continue
+            m = self.prep.models[j]
+            w = _inter(m.win, win)
+            if w is None:
+                continue
+            F = m.front[w[0] - m.win[0]:w[1] - m.win[0], w[2] - m.win[2]:w[3] - m.win[2]]
+            Dw = D[w[0] - r0:w[1] - r0, w[2] - c0:w[3] - c0]
+            Ow = O[w[0] - r0:w[1] - r0, w[2] - c0:w[3] - c0]
+            closer = (F > 0) & (F < Dw)
+            Dw[closer] = F[closer]
+            Ow[closer] = j
+        return D, O
+
+    def _toggle(self, c: int, apply: bool) -> np.ndarray:
+        m = self.prep.models[c]
+        delta = np.zeros(4)
+        adding = not self.sel[c]
+        if m.win is not None:
+            Dw, Ow = _crop(self.D, m.win), _crop(self.O, m.win)
+            if adding:
+                change = (m.front > 0) & (m.front < Dw)
+                newD, newO = m.front[change], c
+            else:
+                change = Ow == c
+                D2, O2 = self._front_without(c, m.win)
+                newD, newO = D2[change], O2[change]
+            if change.any():
+                I = _crop(self.prep.depth, m.win)[change]
+                P = _crop(self.prep.p_object, m.win)[change]
+                oldO = Ow[change]
+                delta[0] = (depth_term(newD, I, self.cfg.noise_ratio) - depth_term(Dw[change], I, self.cfg.noise_ratio)).sum()
+                new_obj = self.kind[newO] if np.ndim(newO) else np.full(len(P), self.kind[newO])
+                delta[1] = (np.abs(new_obj - P) - np.abs(self.kind[oldO] - P)).sum()
+                if apply:
+                    Dw[change] = newD
+                    Ow[change] = newO
+        if m.kind == 1 and m.rwin is not None:
+            Cw = _crop(self.C, m.rwin)
+            if adding:
+                delta[2] = float((Cw[m.region] >= 1).sum())
+                if apply:
+                    Cw[m.region] += 1
+            else:
+                delta[2] = -float((Cw[m.region] >= 2).sum())
+                if apply:
+                    Cw[m.region] -= 1
+        return delta
+
+    def delta(self, c: int) -> np.ndarray:
+        """Terms change of toggling model c (adding if unselected, else removing)."""
+        if np.isnan(self.cache[c, 0]):
+            self.cache[c] = self._toggle(c, apply=False)
+        d = self.cache[c].copy()
+        d[3] = self.ov[c] if not self.sel[c] else -self.ov[c]
+        return d
+
+    def toggle(self, c: int) -> None:
+        d = self.delta(c)
+        self._toggle(c, apply=True)
+        self.terms += d
+        adding = not self.sel[c]
+        self.sel[c] = adding
+        touched = self.touch[c]
+        self.cache[touched] = np.nan
+        if self.prep.models[c].kind == 1:
+            sign = 1.0 if adding else -1.0
+            for j in np.flatnonzero(touched):
+                if j != c and self.prep.models[j].kind == 1:
+                    self.ov[j] += sign * self.pair(c, j)
+
+
+# --------------------------------------------------------------------------- search
+def _greedy(st: _State, weights, allowed: np.ndarray, *, remove: bool, second: set | None = None) -> _State:
+    """Apply the best improving toggle until none improves the weighted cost."""
+    while True:
+        cand = np.flatnonzero(allowed & ~st.sel)
+        if remove:
+            cand = np.concatenate([cand, np.flatnonzero(st.sel)])
+        if len(cand) == 0:
+            return st
+        gains = np.array([st.delta(c) @ weights for c in cand])
+        order = np.argsort(gains, kind="stable")
+        best = int(cand[order[0]])
+        if second is not None:
+            adds = [int(cand[o]) for o in order if not st.sel[cand[o]]]
+            if len(adds) >= 2 and adds[0] == best:
+                second.add(adds[1])
+        if gains[order[0]] >= -st.cfg.tol:
+            return st
+        st.toggle(best)
+
+
+def _render_overlap(a: _Model, b: _Model) -> float:
+    """Fraction of the smaller rendering covered by both."""
+    w = _inter(a.win, b.win)
+    if w is None:
+        return 0.0
+    Fa = a.front[w[0] - a.win[0]:w[1] - a.win[0], w[2] - a.win[2]:w[3] - a.win[2]] > 0
+    Fb = b.front[w[0] - b.win[0]:w[1] - b.win[0], w[2] - b.win[2]:w[3] - b.win[2]] > 0
+    small = min((a.front > 0).sum(), (b.front > 0).sum())
+    return float((Fa & Fb).sum()) / max(small, 1)
+
+
+def _search_auto(st: _State, cfg: CompositionConfig) -> _State:
+    n = len(st.prep.models)
+    unweighted = np.ones(4)
+    w1 = np.array([cfg.depth_weight_init, 1.0, 1.0, 1.0])
+    everything = np.ones(n, bool)
+    second: set = set()
+    st = _greedy(st, w1, everything, remove=False, second=second)                 # phase 1
+    st = _greedy(st, unweighted, everything, remove=True, second=second)          # phase 2
+    models = st.prep.models
+    sel_regions = {models[i].region_id for i in np.flatnonzero(st.sel) if models[i].kind == 1}
+    subset = [i for i, m in enumerate(models) if not st.sel[i] and
+              (m.kind == 0 or m.region_id in sel_regions or i in second)]
+    for c in subset:                                                               # phase 3
+        if st.sel[c] or models[c].win is None:
+            continue
+        trial = st.copy()
+        trial.toggle(c)
+        for j in np.flatnonzero(trial.sel & trial.touch[c]):
+            if j != c and models[j].kind == models[c].kind and models[j].win is not None \
+                    and _render_overlap(models[c], models[j]) >= cfg.phase3_overlap:
+                trial.toggle(j)
+        trial = _greedy(trial, unweighted, everything, remove=True)
+        if trial.cost(unweighted) < st.cost(unweighted) - cfg.tol:
+            st = trial
+    return st
+
+
+def _search_annotated(st: _State, cfg: CompositionConfig) -> _State:
+    """Greedy search with exactly one object per region; layouts free."""
+    models = st.prep.models
+    ones = np.ones(4)
+    regions: dict[int, list[int]] = {}
+    for i, m in enumerate(models):
+        if m.kind == 1:
+            regions.setdefault(m.region_id, []).append(i)
+    chosen: dict[int, int] = {}
+    layouts = [i for i, m in enumerate(models) if m.kind == 0]
+    while True:
+        moves = []  # (gain, kind, args)
+        for i in layouts:
+            moves.append((st.delta(i) @ ones, "layout", i))
+        for r, ms in regions.items():
+            if r not in chosen:
+                for i in ms:
+                    moves.append((st.delta(i) @ ones, "assign", (r, i)))
+            else:
+                cur = chosen[r]
+                for i in ms:
+                    if i == cur:
+                        continue
+                    trial = st.copy()
+                    trial.toggle(cur)
+                    moves.append((trial.delta(i) @ ones + st.delta(cur) @ ones, "swap", (r, cur, i)))
+        if not moves:
+            return st
+        improving = [m for m in moves if m[0] < -cfg.tol]
+        forced = [m for m in moves if m[1] == "assign"]
+        pick = min(improving, key=lambda m: m[0]) if improving else (min(forced, key=lambda m: m[0]) if forced else None)
+        if pick is None:
+            return st
+        _, what, args = pick
+        if what == "layout":
+            st.toggle(args)
+        elif what == "assign":
+            st.toggle(args[1])
+            chosen[args[0]] = args[1]
+        else:
+            st.toggle(args[1])
+            st.toggle(args[2])
+            chosen[args[0]] = args[2]
+
+
+# --------------------------------------------------------------------------- result
+@dataclass
+class Composition:
+    """The selected scene and its cost.
+
+    Attributes
+    ----------
+    scene : SceneModel (selected layouts and objects; object ids 0..n-1)
+    selected_layouts : (L,) int64, indices into the input layouts
+    selected_objects : (K,) int64, indices into the input candidates
+    terms : dict name -> float, the four unweighted selection-cost terms
+        (sums over working-resolution pixels) and ``total``
+    stride : int, working-resolution subsampling used
+    """
+
+    scene: SceneModel
+    selected_layouts: np.ndarray
+    selected_objects: np.ndarray
+    terms: dict = field(default_factory=dict)
+    stride: int = 1
+
+    def to_store(self) -> tuple[dict[str, np.ndarray], dict]:
+        return ({"selected_layouts": np.asarray(self.selected_layouts, np.int64),
+                 "selected_objects": np.asarray(self.selected_objects, np.int64)},
+                {"scene": self.scene.to_dict(), "terms": {k: float(v) for k, v in self.terms.items()},
+                 "stride": int(self.stride), "format": "scene3d.composition/1"})
+
+    @classmethod
+    def from_store(cls, arrays: dict, attrs: dict) -> "Composition":
+        return cls(SceneModel.from_dict(attrs["scene"]), np.asarray(arrays["selected_layouts"], np.int64),
+                   np.asarray(arrays["selected_objects"], np.int64), dict(attrs.get("terms", {})),
+                   int(attrs.get("stride", 1)))
+
+
+def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Sequence[LayoutSurface],
+            candidates: Sequence[tuple[SceneObject, np.ndarray]], cfg: CompositionConfig = CompositionConfig(),
+            *, room_from_camera: np.ndarray | None = None, mode: str = "auto") -> Composition:
+    """Select layout surfaces and object models minimising the selection cost.
+
+    Parameters
+    ----------
+    depth : (H, W) float32, observed depth, metres, 0 = missing
+    camera : Camera
+    p_object : (H, W) float in [0, 1], per-pixel P_object
+    layouts : list of LayoutSurface, the layout proposals (camera frame)
+    candidates : list of (SceneObject, (H, W) bool region mask); objects
+        fitted to the same region should share ``source_region``
+    cfg : CompositionConfig
+    room_from_camera : (3, 3), optional, stored in the returned scene
+    mode : {"auto", "annotated"}; "annotated" selects exactly one object per
+        ``source_region``
+
+    Returns
+    -------
+    Composition
+
+    Notes
+    -----
+    ``selectionCost = Σ_j depth_term(d̂_j, I_j) + Σ_j |isObject_j - P_object_j|
+    + Σ_j max(Σ_i y_i r_i(j) - 1, 0) + Σ_{i<k} y_i y_k overlap3d(i, k)``
+    (paper eq. 3; see :func:`depth_term`). ``overlap3d`` sums, over pixels
+    rendered by both objects, the length of the intersection of their
+    [front, back] depth intervals divided by the thinner interval (floored at
+    ``min_thickness``), so it is a per-pixel cost in [0, 1] like the others.
+    Layout surfaces are selectable like objects (``y_i`` for layouts too), have
+    no region and no volume. In phase 3, "models whose renderings overlap"
+    are taken among models of the same kind as the added one (an object does
+    not evict the wall behind it). Pixels where nothing is rendered cost 1 in
+    the depth term and count as "not object".
+    """
+    depth = np.asarray(depth)
+    if depth.ndim != 2 or depth.shape != camera.shape or not np.issubdtype(depth.dtype, np.floating):
+        raise ValueError(f"depth must be {camera.shape} float metres, got {depth.shape} {depth.dtype}")
+    P = np.asarray(p_object, np.float64)
+    if P.shape != depth.shape or not np.isfinite(P).all() or P.min() < 0 or P.max() > 1:
+        raise ValueError(f"p_object must be {depth.shape} floats in [0, 1], got {P.shape}")
+    if mode not in ("auto", "annotated"):
+        raise ValueError(f"mode must be 'auto' or 'annotated', got {mode!r}")
+    objects = [c[0] for c in candidates]
+    masks = [np.asarray(c[1], bool) for c in candidates]
+    for i, m in enumerate(masks):
+        if m.shape != depth.shape:
+            raise ValueError(f"candidate {i}: region mask must be {depth.shape}, got {m.shape}")
+    prep = prepare_candidates(depth, camera, P, layouts, objects, masks, cfg)
+    st = _State(prep, cfg)
+    st = _search_annotated(st, cfg) if mode == "annotated" else _search_auto(st, cfg)
+    sel = np.flatnonzero(st.sel)
+    lay_idx = np.array([prep.models[i].index for i in sel if prep.models[i].kind == 0], np.int64)
+    obj_idx = np.array([prep.models[i].index for i in sel if prep.models[i].kind == 1], np.int64)
+    out_objects = []
+    for k, i in enumerate(obj_idx):
+        o = objects[i]
+        out_objects.append(SceneObject(o.vertices, o.faces, o.object_to_camera, o.category, o.exemplar,
+                                       id=k, score=o.score, source_region=o.source_region))
+    R = np.eye(3) if room_from_camera is None else np.asarray(room_from_camera, np.float64)
+    scene = SceneModel(camera, R, [layouts[i] for i in lay_idx], out_objects)
+    terms = dict(zip(TERM_NAMES, (float(x) for x in st.terms)))
+    terms["total"] = float(st.terms.sum())
+    return Composition(scene, lay_idx, obj_idx, terms, prep.stride)

@@ -1,0 +1,106 @@
+"""Composition: depth term clipping by hand, incremental cost = from scratch, true object chosen."""
+
+import numpy as np
+import pytest
+
+from scenelib.composition import (Composition, CompositionConfig, _State, compose, depth_term,
+                                  prepare_candidates, selection_cost)
+from scenelib.fitting import pose_to_camera
+from scenelib.render import render
+from scenelib.scene import SceneModel, SceneObject
+
+from ._objects_scene import CAM, chair_mesh, layouts, planted_scene
+
+
+def test_depth_term_noise_floor_and_factor_two_clip():
+    I = np.full(7, 2.0)
+    d = np.array([2.0 * 1.02, 2.0 / 1.03, 4.0, 1.0, 3.0, 10.0, 0.0])
+    c = depth_term(d, I)
+    # within 3 %: 0; a factor of 2 either way: exactly 1; beyond: clipped to 1; not rendered: 1
+    np.testing.assert_allclose(c[[0, 1]], 0, atol=1e-12)
+    np.testing.assert_allclose(c[[2, 3, 5, 6]], 1, atol=1e-12)
+    # 1.5x: (log2 1.5 - log2 1.03) / (1 - log2 1.03) = (0.5849625 - 0.0426443) / 0.9573557
+    assert c[4] == pytest.approx(0.5664752, abs=1e-6)
+    assert depth_term(np.array([3.0]), np.array([0.0]))[0] == 0     # no observation: no cost
+
+
+def _candidates(scene, r):
+    """True chair, a decoy 0.6 m to the side, and a duplicate 8 cm too far back."""
+    true = scene.objects[0]
+    mask = r.instance == true.id
+    v, f = true.vertices, true.faces
+    R = scene.room_from_camera
+
+    def moved(dxyz_room, region, rid):
+        T = true.object_to_camera.copy()
+        T[:3, 3] += R.T @ np.asarray(dxyz_room, float)
+        return SceneObject(v, f, T, "chair", exemplar="lib/chair", source_region=rid), region
+
+    decoy_mask = np.roll(mask, 30, axis=1)
+    return [moved([0.6, 0, 0], decoy_mask, 1),
+            (SceneObject(v, f, true.object_to_camera, "chair", exemplar="lib/chair", source_region=0), mask),
+            moved([0, 0, -0.08], mask, 0)]
+
+
+def test_incremental_state_matches_from_scratch_cost():
+    scene, r, _, _ = planted_scene()
+    cands = _candidates(scene, r)
+    P = (r.instance >= 0).astype(float) * 0.8 + 0.1
+    cfg = CompositionConfig(work_width=80)
+    prep = prepare_candidates(r.depth, CAM, P, scene.layouts, [c[0] for c in cands], [c[1] for c in cands], cfg)
+    assert prep.stride == 2 and prep.depth.shape == (60, 80)
+    st = _State(prep, cfg)
+    rng = np.random.default_rng(0)
+    np.testing.assert_allclose(st.terms, selection_cost(prep, [], cfg))
+    for _ in range(25):
+        c = int(rng.integers(len(prep.models)))
+        st.toggle(c)
+        np.testing.assert_allclose(st.terms, selection_cost(prep, np.flatnonzero(st.sel), cfg), atol=1e-6)
+    # both chairs of region 0 selected: region term = pixels counted twice, overlap3d > 0
+    sel = [0, 1, 3, 4]
+    terms = selection_cost(prep, sel, cfg)
+    assert terms[2] > 0 and terms[3] > 0
+
+
+def test_compose_picks_true_object_over_decoy_and_duplicate():
+    scene, r, _, _ = planted_scene()
+    cands = _candidates(scene, r)
+    P = np.where(r.instance >= 0, 0.9, 0.05)
+    comp = compose(r.depth, CAM, P, scene.layouts, cands, CompositionConfig(work_width=80),
+                   room_from_camera=scene.room_from_camera)
+    assert list(comp.selected_objects) == [1]
+    assert sorted(comp.selected_layouts) == [0, 1]
+    assert comp.terms["depth"] < 1.0 and comp.terms["overlap3d"] == 0
+    got = render(comp.scene)
+    assert np.abs(got.depth - r.depth).max() < 1e-4
+    arrays, attrs = comp.to_store()
+    back = Composition.from_store(arrays, attrs)
+    assert back.scene.equals(comp.scene) and back.terms == comp.terms
+
+
+def test_compose_without_candidates_selects_layout_only():
+    scene, r, _, _ = planted_scene()
+    comp = compose(r.depth, CAM, np.zeros(CAM.shape), scene.layouts, [], CompositionConfig(work_width=80))
+    assert len(comp.selected_objects) == 0 and sorted(comp.selected_layouts) == [0, 1]
+
+
+def test_annotated_mode_one_model_per_region():
+    scene, r, _, _ = planted_scene()
+    cands = _candidates(scene, r)
+    # a second region with a single poor candidate must still get its model
+    P = np.where(r.instance >= 0, 0.9, 0.05)
+    comp = compose(r.depth, CAM, P, scene.layouts, cands, CompositionConfig(work_width=80), mode="annotated")
+    regions = sorted(cands[i][0].source_region for i in comp.selected_objects)
+    assert regions == [0, 1]
+    assert 1 in comp.selected_objects and 2 not in comp.selected_objects
+
+
+def test_invalid_inputs():
+    scene, r, _, _ = planted_scene()
+    with pytest.raises(ValueError, match="p_object"):
+        compose(r.depth, CAM, np.full(CAM.shape, 2.0), scene.layouts, [])
+    with pytest.raises(ValueError, match="mode"):
+        compose(r.depth, CAM, np.zeros(CAM.shape), scene.layouts, [], mode="gt")
+    with pytest.raises(ValueError, match="region mask"):
+        compose(r.depth, CAM, np.zeros(CAM.shape), scene.layouts,
+                [(scene.objects[0], np.zeros((5, 5), bool))])
