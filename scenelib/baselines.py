@@ -46,6 +46,10 @@ class BaselineConfig:
         fullest bin's points (objects lie in front of the walls)
     min_points : int, fewest supporting points for a face (else a percentile
         of all points is used)
+    max_beyond : float, a candidate face with more than this fraction of all
+        points behind it is an object's face, not the room's
+    bound_percentile : float, an unsupported face bounds this percentile of
+        the points along its axis
     max_normal_pixels : int, normals are estimated on a strided depth map with
         at most this many pixels (speed)
     """
@@ -57,6 +61,8 @@ class BaselineConfig:
     bin_m: float = 0.05
     support: float = 0.2
     min_points: int = 30
+    max_beyond: float = 0.10
+    bound_percentile: float = 99.5
     max_normal_pixels: int = 80_000
 
 
@@ -197,16 +203,19 @@ def _face_offset(coord: np.ndarray, aligned: np.ndarray, cfg: BaselineConfig) ->
     ``aligned`` : which points have a normal facing the camera along it.
     """
     c = coord[aligned & (coord > 0)]
+    pos = coord[coord > 0]
     if len(c) >= cfg.min_points:
         edges = np.arange(0.0, c.max() + 2 * cfg.bin_m, cfg.bin_m)
         hist, edges = np.histogram(c, edges)
         thr = max(cfg.min_points, cfg.support * hist.max())
         k = int(np.flatnonzero(hist >= thr).max()) if (hist >= thr).any() else int(np.argmax(hist))
         near = np.abs(c - 0.5 * (edges[k] + edges[k + 1])) <= cfg.bin_m
-        return float(np.median(c[near]))
-    pos = coord[coord > 0]
+        off = float(np.median(c[near]))
+        # a room face bounds the observed points (windows aside): else it is an object's face
+        if np.count_nonzero(pos > off + 2 * cfg.bin_m) <= cfg.max_beyond * len(coord):
+            return off
     if len(pos) >= cfg.min_points:
-        return float(np.percentile(pos, 99))
+        return float(np.percentile(pos, cfg.bound_percentile))
     return None
 
 
