@@ -50,7 +50,7 @@ class FitConfig:
     icp_iterations : int
     icp_max_dist : float, metres; correspondences farther apart are ignored
     icp_tol : float, metres; stop when the translation update is smaller
-    max_points : int, subsample of region / model points used by ICP
+    max_points : int, evenly spaced subsample of region / model points used by ICP
     work_stride : int
         Cost maps are evaluated on every ``work_stride``-th pixel (exact
         nearest subsampling, 2 → 320×240 for NYU); 1 = full resolution.
@@ -64,10 +64,10 @@ class FitConfig:
     keep: int = 3
     scales: tuple[float, ...] = (0.8, 0.9, 1.0, 1.1, 1.2, 1.35)
     rotations_deg: tuple[float, ...] = (-90.0, -45.0, 0.0, 45.0, 90.0)
-    icp_iterations: int = 15
+    icp_iterations: int = 10
     icp_max_dist: float = 0.3
     icp_tol: float = 1e-3
-    max_points: int = 1500
+    max_points: int = 400
     work_stride: int = 2
     init_scale_range: tuple[float, float] = (0.6, 1.6)
     min_points: int = 10
