@@ -28,7 +28,7 @@ from tasks.run import RunSpec, StageOutcome, run_stage
 from .progress import RunProgress
 from .records import headline_metrics, image_status, metric_rows, run_record, runs_row, utc_now
 
-__all__ = ["build_spec", "default_run_id", "evaluate_dataset", "evaluate_images"]
+__all__ = ["build_spec", "default_run_id", "evaluate_dataset", "evaluate_images", "resolve_model_id"]
 
 
 def default_run_id(dataset: str, split: str | None) -> str:
@@ -82,6 +82,25 @@ def build_spec(*, workspace: str, dataset: str, run_id: str, stages: list[str] |
         forced |= downstream(ordered, f)
     return RunSpec(workspace=workspace, dataset=dataset, run_id=run_id, stages=tuple(ordered),
                    configs=cfgs, model_id=model_id, seed=seed, force=frozenset(forced))
+
+
+def resolve_model_id(ws, model_id: str | None, stages: list[str] | None = None) -> str | None:
+    """The model id to use: the given one, else — when a stage of the run needs
+    trained models — the workspace's only model (or the one named ``default``)."""
+    if model_id:
+        return model_id
+    reg = registered()
+    names = list(stages) if stages else list(reg)
+    if not any(reg[n].load_models is not None for n in names if n in reg):
+        return None
+    models = ws.list_models()
+    if "default" in models:
+        return "default"
+    if len(models) == 1:
+        return models[0]
+    raise ValueError("no --model-id given and the workspace has "
+                     + (f"several models ({', '.join(models)}): pick one" if models
+                        else "no trained models: run `scene3d train` first"))
 
 
 def _failed(image_id: str, stage: str, e: BaseException) -> StageOutcome:
@@ -204,6 +223,7 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
         raise ValueError(f"dataset {dataset!r} has no complete images"
                          + (f" in split {split!r}" if split else ""))
     run_id = run_id or default_run_id(dataset, split)
+    model_id = resolve_model_id(ws, model_id, stages)
     spec = build_spec(workspace=url, dataset=dataset, run_id=run_id, stages=stages, configs=configs,
                       model_id=model_id, seed=seed, force=force, proposals=proposals)
     if missing_stages():
@@ -222,10 +242,14 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
     rows = metric_rows(outcomes, run_id=run_id, dataset=dataset, split=split or "all",
                        config_hash=chash, code_version=code, method=method)
     ws.write_metric_rows(rows, run_id=run_id)
+    now = utc_now().isoformat()
     errors = [{"run_id": run_id, "image_id": o.image_id, "stage": o.stage, "message": o.message,
-               "created_at": utc_now().isoformat()} for o in outcomes if o.status == "failed"]
-    if errors:
-        ws.write_errors(errors, run_id=run_id)
+               "created_at": now} for o in outcomes if o.status == "failed"]
+    stage_errors = [{"run_id": run_id, "image_id": o.image_id, "stage": str(e.get("stage", o.stage)),
+                     "message": str(e.get("message", "")), "created_at": now}
+                    for o in outcomes if o.status == "ok" for e in (o.summary or {}).get("errors", [])]
+    if errors or stage_errors:
+        ws.write_errors(errors + stage_errors, run_id=run_id)
     statuses = image_status(outcomes)
     record = run_record(run_id=run_id, dataset=dataset, split=split or "all", config=config,
                         code_version=code, started_at=started, finished_at=utc_now(),

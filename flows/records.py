@@ -61,6 +61,8 @@ def metric_rows(outcomes: list, *, run_id: str, dataset: str, split: str, config
                                  value=float(o.seconds), num=float(o.seconds), den=1.0))
             peak = max(peak, float(o.peak_rss_mb or 0.0))
             for r in (o.summary or {}).get("rows", []) if o.status == "ok" else []:
+                if r["family"] == "status" and r["method"] == method:
+                    continue  # the pipeline's own status row (above) covers our method
                 rows.append(dict(base, image_id=image_id, method=str(r["method"]), family=str(r["family"]),
                                  metric=str(r["metric"]), value=_f(r.get("value")), num=_f(r.get("num")),
                                  den=_f(r.get("den"))))
