@@ -124,13 +124,36 @@ class LayoutConfig:
     match_dist: float = 0.10
 
 
+#: floor of the log transform of the count features (fraction of valid points)
+_LOG_EPS = 1e-3
+
+
+def svm_input(features: np.ndarray) -> np.ndarray:
+    """The SVMs' input: ``log(ε + f)`` of the count and ratio features f1…f11
+    (heavy-tailed: a wall with nothing behind it has f7 ≈ f1·N), f12 as is.
+
+    Parameters
+    ----------
+    features : (P, 12) float, f1…f12
+
+    Returns
+    -------
+    (P, 12) float64
+    """
+    F = np.asarray(features, float).reshape(-1, 12)
+    X = F.copy()
+    X[:, :11] = np.log(_LOG_EPS + np.maximum(F[:, :11], 0.0))
+    return X
+
+
 @dataclass
 class PlaneModels:
     """The five linear plane SVMs and the plane-position prior (f12).
 
     Attributes
     ----------
-    coef : (5, 12) float64, per class (labels 1..5 in order), on standardised features
+    coef : (5, 12) float64, per class (labels 1..5 in order), on the
+        standardised :func:`svm_input` of the features
     intercept : (5,) float64
     mean, scale : (5, 12) float64, feature standardisation per class
     prior_grid : (G,) float64, offsets (m) at which the prior is tabulated
@@ -151,7 +174,7 @@ class PlaneModels:
     def score(self, label: int, features: np.ndarray) -> np.ndarray:
         """SVM decision values of (P, 12) features for class ``label``."""
         k = label - 1
-        X = (np.asarray(features, float) - self.mean[k]) / self.scale[k]
+        X = (svm_input(features) - self.mean[k]) / self.scale[k]
         return X @ self.coef[k] + self.intercept[k]
 
     def to_store(self) -> tuple[dict[str, np.ndarray], dict]:
@@ -454,8 +477,10 @@ def cut_outs(pre: Preprocessed, surfaces: list[LayoutSurface], bounds: np.ndarra
     Renders the surfaces (without holes) at working resolution; on the pixels
     where surface k is the first layout surface hit, those observed at least
     ``cutout_frac`` of the plane depth behind it form connected components;
-    each large enough component's points, projected onto the plane, give a
-    bounding rectangle (clipped to the surface) that is cut out.
+    each large enough component's points, projected onto the plane along
+    their viewing rays (a perspective camera sees an opening's far side
+    spread wider than the opening), give a bounding rectangle (clipped to
+    the surface) that is cut out.
 
     Returns
     -------
@@ -471,7 +496,8 @@ def cut_outs(pre: Preprocessed, surfaces: list[LayoutSurface], bounds: np.ndarra
         return holes
     ld, idx = MeshSet([triangulate_surface(s) for s in surfaces]).cast(cam)
     obs = pre.depth
-    P = pre.points_room()
+    # points behind the plane are projected onto it along their viewing rays
+    P = (cam.rays() * ld[..., None]).astype(np.float64) @ R.T
     for k, s in enumerate(surfaces):
         axis, _ = FAMILIES[int(labels[k])]
         m = (idx == k) & (obs > 0) & (ld > 0) & (obs > (1 + cfg.cutout_frac) * ld)
@@ -483,7 +509,7 @@ def cut_outs(pre: Preprocessed, surfaces: list[LayoutSurface], bounds: np.ndarra
         for j in range(1, nc + 1):
             if sizes[j] < cfg.min_cutout_pixels:
                 continue
-            Q = P[comp == j]                       # room frame; projection onto the plane drops `axis`
+            Q = P[comp == j]                       # room frame, on the plane
             hb = np.clip([Q[:, b].min(), Q[:, b].max()], *bounds[k, b])
             hc = np.clip([Q[:, c].min(), Q[:, c].max()], *bounds[k, c])
             if (hb[1] - hb[0]) * (hc[1] - hc[0]) < cfg.min_cutout_area:

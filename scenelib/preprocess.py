@@ -97,7 +97,7 @@ class PreprocessConfig:
     work_scale: int = 4
     normal_radius: int = 2
     mf_inlier_deg: float = 10.0
-    mf_min_support: float = 0.05
+    mf_min_support: float = 0.08
     mf_seeds: int = 300
     mf_max_normals: int = 6000
     mf_refine_iters: int = 6
@@ -317,7 +317,7 @@ def manhattan_frame(normals: np.ndarray, *, gravity: np.ndarray | None = None,
     counts = (np.abs(seeds @ n.T) > cos_t).sum(1)
     order = np.argsort(-counts)
     modes: list[tuple[np.ndarray, int]] = []
-    for i in order[:60]:
+    for i in order:
         if counts[i] < cfg.mf_min_support * 0.5 * N:
             break
         if any(abs(seeds[i] @ m) > cos_t for m, _ in modes):
@@ -356,7 +356,10 @@ def manhattan_frame(normals: np.ndarray, *, gravity: np.ndarray | None = None,
         axes = _refine_axes(n, axes, np.cos(np.radians(deg)), cfg.mf_refine_iters)
     R, _ = _name_axes(axes, up_hint)
     sup = _axis_support(n, R, cos_t)
-    if np.sort(sup)[-2] < cfg.mf_min_support * 0.5:
+    if sup.max() < cfg.mf_min_support:
+        return ManhattanFrame(fallback, False,
+                              "no Manhattan frame found: too few normals support the refined axes")
+    if np.sort(sup)[-2] < cfg.mf_min_support * 0.25:
         return ManhattanFrame(fallback, False,
                               "no Manhattan frame found: the second plane direction has too little support")
     return ManhattanFrame(R, True, "ok", sup)
@@ -385,6 +388,8 @@ def floor_height(points_room: np.ndarray, normals_room: np.ndarray, *, bin_size:
     hist, edges = np.histogram(h, bins=nb, range=(lo, lo + nb * bin_size))
     hist = ndimage.uniform_filter1d(hist.astype(float), 3, mode="constant")
     sig = np.flatnonzero(hist >= max(10.0, 0.2 * hist.max()))
+    if len(sig) == 0:
+        return float("nan")
     k = int(sig[0])
     # climb to the local maximum of that peak
     while k + 1 < len(hist) and hist[k + 1] > hist[k]:

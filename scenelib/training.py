@@ -27,7 +27,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from .config import config_to_dict
-from .layout import FAMILIES, FEATURE_NAMES, LayoutConfig, PlaneModels, camera_plane_to_room, scan_planes
+from .layout import FAMILIES, LayoutConfig, PlaneModels, camera_plane_to_room, scan_planes, svm_input
 from .preprocess import (PAIR_FEATURE_NAMES, SP_FEATURE_NAMES, STRUCTURE_CLASSES, PreprocessConfig,
                          Preprocessed, PreprocessModels, _boundary_pixels, preprocess_features)
 from .render import render
@@ -383,7 +383,7 @@ def train_plane_svms(samples: list[ImageSamples], cfg: TrainConfig = TrainConfig
     report: dict = {}
     for label in range(1, 6):
         m = L == label
-        X, y, g = F[m], Y[m], G[m]
+        X, y, g = svm_input(F[m]), Y[m], G[m]
         if len(X) == 0:
             icpt[label - 1] = -1.0
             report[str(label)] = {"candidates": 0}

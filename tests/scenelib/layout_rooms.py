@@ -10,6 +10,7 @@ knows the true frame, plane offsets and hole.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import trimesh
 
 from scenelib.camera import NYU_CAMERA, Camera
@@ -128,3 +129,14 @@ def random_room(seed: int, camera: Camera | None = None, noise: float = 0.005,
         win = (wx0, wx0 + rng.uniform(0.6, 1.2), floor + 1.0, floor + 1.0 + rng.uniform(0.6, 0.9))
     return box_room(R, x=x, floor=floor, ceiling=ceiling, front=front, window=win, boxes=boxes,
                     camera=camera, noise=noise, rng=seed, image_id=f"room{seed}")
+
+
+@pytest.fixture(scope="session")
+def trained():
+    """Models trained on 14 random furnished rooms at 160×120 (working 80×60)."""
+    from scenelib.preprocess import PreprocessConfig
+    from scenelib.training import TrainConfig, train_models
+
+    cam = NYU_CAMERA.scaled(0.25)
+    data = [random_room(s, camera=cam)[:2] for s in range(14)]
+    return train_models(data, cfg=TrainConfig(n_trees=20), preprocess_cfg=PreprocessConfig(work_scale=2))

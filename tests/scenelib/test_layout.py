@@ -1,0 +1,163 @@
+"""Layout proposals (paper §3.2): plane scan, features, NMS, extents, cut-outs (issue #5)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from scenelib.camera import NYU_CAMERA
+from scenelib.layout import (FAMILIES, LayoutConfig, LayoutProposals, PlaneModels, _point_set, camera_plane_to_room,
+                             nms_planes, plane_features, propose_layout, room_plane_to_camera)
+from scenelib.preprocess import preprocess
+from scenelib.render import render
+from scenelib.scene import LAYOUT_LABELS
+
+from .layout_rooms import box_room, rotation, trained  # noqa: F401 (fixture)
+
+CAM = NYU_CAMERA.scaled(0.25)
+
+
+def run(frame, trained):
+    pre = preprocess(frame, trained.preprocess_models, trained.preprocess_cfg)
+    return pre, propose_layout(frame, pre, trained.planes, trained.layout_cfg)
+
+
+def by_label(lp: LayoutProposals, label: int):
+    return [s for s in lp.surfaces if s.label == label]
+
+
+def room_offset(lp, s):
+    return camera_plane_to_room(lp.R_room, s.plane)[1]
+
+
+def test_floor_with_planted_noisy_plane_found_within_3cm(trained):
+    R = rotation(12, 20, 3)
+    frame, _, _ = box_room(R, camera=CAM, floor=-1.37, noise=0.01, rng=5,
+                           boxes=[([-1.0, -1.37, -3.2], [-0.2, -0.7, -2.5])])
+    pre, lp = run(frame, trained)
+    floors = by_label(lp, LAYOUT_LABELS["floor"])
+    assert len(floors) == 1
+    assert abs(room_offset(lp, floors[0]) - (-1.37)) < 0.03
+    # the camera-frame plane is the floor: n·p + d = 0 for the true floor point below the camera
+    p_floor = R.T @ np.array([0.0, -1.37, -2.0])
+    assert abs(floors[0].plane[:3] @ p_floor + floors[0].plane[3]) < 0.03
+    assert floors[0].plane[:3] @ (R.T @ np.array([0, 1.0, 0])) > 0.99   # normal into the room (up)
+
+
+def test_window_hole_is_cut_out(trained):
+    R = rotation(-6, 10, 0)
+    window = (-0.8, 0.4, -0.3, 0.5)          # x0, x1, y0, y1 on the front wall (room frame)
+    frame, _, _ = box_room(R, camera=CAM, front=-3.5, window=window, noise=0.002)
+    pre, lp = run(frame, trained)
+    fronts = by_label(lp, LAYOUT_LABELS["front_wall"])
+    assert len(fronts) == 1 and len(fronts[0].holes) == 1
+    hole_room = fronts[0].holes[0] @ lp.R_room.T
+    assert np.allclose(hole_room[:, 0].min(), -0.8, atol=0.08) and np.allclose(hole_room[:, 0].max(), 0.4, atol=0.08)
+    assert np.allclose(hole_room[:, 1].min(), -0.3, atol=0.08) and np.allclose(hole_room[:, 1].max(), 0.5, atol=0.08)
+    # rendering the proposal leaves the window open (label 0) and the wall around it front wall
+    rl = render(lp.to_scene(), what="layout")
+    u, v = CAM.project((R.T @ np.array([-0.2, 0.1, -3.5]))[None])[0]
+    assert rl.layout[int(round(v)), int(round(u))] == 0
+    u, v = CAM.project((R.T @ np.array([1.0, 0.1, -3.5]))[None])[0]
+    assert rl.layout[int(round(v)), int(round(u))] == LAYOUT_LABELS["front_wall"]
+
+
+def test_nms_keeps_one_of_two_planes_10cm_apart():
+    keep = nms_planes(np.array([5, 5]), np.array([-3.0, -3.1]), np.array([0.4, 0.9]), radius=0.15)
+    assert keep.tolist() == [1]
+    keep = nms_planes(np.array([5, 5, 1]), np.array([-3.0, -3.2, -3.05]), np.array([0.4, 0.9, 0.1]), radius=0.15)
+    assert sorted(keep.tolist()) == [0, 1, 2]   # 20 cm apart, or another class: both stay
+
+
+def test_wall_labels_follow_the_naming_rule(trained):
+    R = rotation(-10, 15, 0)                 # turned right by 10°
+    frame, gt, _ = box_room(R, camera=CAM, x=(-1.2, 1.4), front=-4.0, noise=0.002)
+    pre, lp = run(frame, trained)
+    g = render(gt, what="layout").layout
+    assert all((g == k).mean() > 0.03 for k in (1, 3, 4, 5))
+    names = sorted({s.name for s in lp.surfaces})
+    assert {"floor", "left_wall", "right_wall", "front_wall"} <= set(names)
+    left = by_label(lp, 3)[0]
+    right = by_label(lp, 4)[0]
+    assert abs(room_offset(lp, left) + 1.2) < 0.05 and abs(room_offset(lp, right) - 1.4) < 0.05
+    # inward normals: the left wall faces the camera's right (+x), the right wall its left
+    assert left.plane[0] > 0.5 and right.plane[0] < -0.5
+    # and they agree with the GT labels pixel by pixel
+    p = render(lp.to_scene(), what="layout").layout
+    m = g > 0
+    assert (p[m] == g[m]).mean() > 0.93
+
+
+def test_layout_of_furnished_room_beats_visible_only(trained):
+    R = rotation(-10, 18, 2)
+    boxes = [([-1.5, -1.3, -3.0], [-0.3, -0.2, -2.4]), ([0.3, -1.3, -3.5], [1.6, 0.3, -3.0])]
+    frame, gt, _ = box_room(R, camera=CAM, x=(-2.0, 2.0), front=-3.6, boxes=boxes, noise=0.004)
+    pre, lp = run(frame, trained)
+    full = render(gt)
+    g = render(gt, what="layout")
+    p = render(lp.to_scene(), what="layout")
+    occ = (g.layout > 0) & (full.instance >= 0)
+    assert occ.mean() > 0.1
+    assert (p.layout[occ] == g.layout[occ]).mean() > 0.9
+    # occluded layout depth is recovered, the sensor's is off by the object's depth gap
+    d_ours = np.abs(p.depth[occ] - g.depth[occ]).mean()
+    d_sensor = np.abs(frame.depth[occ] - g.depth[occ]).mean()
+    assert d_ours < 0.5 * d_sensor
+
+
+def test_plane_features_hand_computed():
+    class P:  # a 4-point set: two on the plane y = -1 (normal up), one 1 m behind, one off-normal
+        pass
+    ps = P()
+    ps.P = np.array([[0, -1.0, -2], [1, -1.0, -2], [0, -2.5, -2], [0, -1.0, -1]])
+    ps.Nrm = np.array([[0, 1.0, 0], [0, 1.0, 0], [0, 1.0, 0], [1.0, 0, 0]])
+    ps.r = np.linalg.norm(ps.P, axis=1)
+    ps.probs = np.array([[1, 0, 0, 0], [0.5, 0, 0, 0.5], [1, 0, 0, 0], [0, 1, 0, 0.0]], float)
+    cfg = LayoutConfig()
+    F = plane_features(ps, 1, np.array([-1.0]), cfg)[0]
+    # f1: points 0 and 1 (distance 0, angle 0) count 1 each; point 2 is 1.5 m off; point 3 is 90° off
+    assert np.isclose(F[0], 2 / 4, atol=1e-6)
+    assert np.isclose(F[1], 1.5 / 4, atol=1e-6) and np.isclose(F[4], 0.5 / 4, atol=1e-6)
+    assert np.isclose(F[5], 1 / 4)                     # f6: only point 2 is ≥ 3 % behind
+    assert np.isclose(F[6], (2 / 4) / (1 / 4 + 1 / 4))  # f7 = f1 / (f6 + 1/N)
+    assert F[11] == 0.0                                # no prior without models
+
+
+def test_plane_conversions_round_trip():
+    R = rotation(25, 14, -3)
+    for label, (axis, sign) in FAMILIES.items():
+        o = sign * 1.7
+        plane = room_plane_to_camera(R, axis, sign, o)
+        ax, off, ang = camera_plane_to_room(R, plane)
+        assert ax == axis and np.isclose(off, o) and ang < 1e-6
+        assert plane[3] > 0                             # camera inside: n·0 + d > 0
+
+
+def test_proposals_round_trip_and_empty_results(trained):
+    frame, _, _ = box_room(rotation(4, 16, 1), camera=CAM, window=(-0.5, 0.5, 0.0, 0.6))
+    pre, lp = run(frame, trained)
+    arrays, attrs = lp.to_store()
+    json.dumps(attrs)
+    back = LayoutProposals.from_store(arrays, attrs)
+    assert back.to_scene().equals(lp.to_scene())
+    assert np.array_equal(back.kept, lp.kept)
+    # a frame without a Manhattan frame gives an empty, typed result
+    pre.frame.found = False
+    pre.frame.message = "no Manhattan frame found: test"
+    empty = propose_layout(frame, pre, trained.planes, trained.layout_cfg)
+    assert empty.surfaces == [] and "no Manhattan frame" in empty.message
+    assert empty.candidates.features.shape == (0, 12)
+    with pytest.raises(ValueError, match="PlaneModels"):
+        propose_layout(frame, pre, None)
+
+
+def test_plane_models_round_trip(trained):
+    arrays, attrs = trained.planes.to_store()
+    json.dumps(attrs)
+    back = PlaneModels.from_store(arrays, attrs)
+    X = np.random.default_rng(0).normal(size=(5, 12))
+    assert np.allclose(back.score(3, X), trained.planes.score(3, X))
+    with pytest.raises(ValueError, match="format"):
+        PlaneModels.from_store(arrays, {"format": "pickle"})
