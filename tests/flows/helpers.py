@@ -61,3 +61,19 @@ def wait_for(cond, timeout: float, what: str, poll: float = 0.05):
             return v
         time.sleep(poll)
     raise AssertionError(f"timed out after {timeout}s waiting for {what}")
+
+
+def synth_workspace(ws, n: int, *, size: int = 160, seed: int = 0, model_id: str = "default"):
+    """A SynthRooms dataset of ``n`` scenes at ``size`` px width and models trained on its train split."""
+    from scenelib.synth import SynthConfig, generate_scene, image_id_of
+    from scenelib.training import train_models
+
+    ds = ws.dataset("synthrooms", create=True)
+    cfg = SynthConfig(width=size, height=size * 3 // 4)
+    for i in range(n):
+        s = generate_scene(seed, i, cfg)
+        ds.write_image(image_id_of(i), s.frame, split=s.split, gt=s.gt, extra=s.extra(), attrs=s.attrs)
+    train = [(ds.read_frame(i), ds.read_gt(i)) for i in ds.image_ids("train")]
+    for name, (arrays, meta) in train_models(train).to_parts().items():
+        ws.save_model(model_id, name, arrays, meta)
+    return ds
