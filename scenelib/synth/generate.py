@@ -1,0 +1,332 @@
+"""SynthRooms scene generation: room -> camera -> furniture -> sensor -> ground truth.
+
+Deterministic from ``(seed, index)``: every random stream is a child of
+``numpy.random.SeedSequence([seed, index])`` (one per step), so a scene
+never depends on other scenes, on the process that made it, or on how many
+scenes are made.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..camera import NYU_CAMERA, Camera
+from ..render import render
+from ..scene import Frame, LayoutSurface, SceneModel, SceneObject, triangulate_surface
+from .library import CATEGORY_ID, TEX
+from .placement import SCENE_TYPES, Placed, furnish
+from .pose import sample_pose, wall_label
+from .room import ROOM_SHAPES, make_room
+from .sensor import KinectModel, cast, fill_depth, kinect_depth, occluded, shade_rgb, texture
+
+__all__ = ["DIFFICULTIES", "SynthConfig", "SynthScene", "generate_scene", "split_of", "image_id_of",
+           "GENERATOR_VERSION"]
+
+GENERATOR_VERSION = "synthrooms/1"
+
+#: Difficulty presets: clutter scales the number of objects, focus the share
+#: placed in view. "nyu" (the default) is calibrated to NYU v2 (DESIGN §5).
+DIFFICULTIES = {"easy": {"clutter": 0.35, "focus": 0.45},
+                "nyu": {"clutter": 1.0, "focus": 0.9},
+                "hard": {"clutter": 1.7, "focus": 0.95}}
+
+_ROOM_SIZE = {"bedroom": ((3.0, 5.0), (3.2, 5.5)), "living_room": ((3.8, 7.0), (4.0, 7.0)),
+              "kitchen": ((2.5, 4.8), (3.0, 5.5)), "office": ((3.0, 6.5), (3.2, 6.5)),
+              "bathroom": ((2.5, 3.2), (2.5, 3.6)), "dining_room": ((3.2, 5.5), (3.5, 6.0)),
+              "classroom": ((5.5, 7.0), (5.5, 7.0))}
+_SHAPE_P = {"rectangle": 0.5, "l_shape": 0.25, "niche": 0.25}
+_STREAMS = ("style", "room", "pose", "furniture", "rgb", "depth")
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """Configuration of SynthRooms.
+
+    Parameters
+    ----------
+    width, height : image size (640×480 like NYU; 160×120 for fast tests)
+    difficulty : "easy" | "nyu" | "hard"
+    clutter : float, optional, overrides the preset's clutter
+    train_fraction : fraction of images in the train split (NYU: 795/1449 ≈ 0.55)
+    prefix : exemplar id prefix (``<prefix>/<split>/<image_id>/<object id>``)
+    kinect : KinectModel
+    """
+
+    width: int = 640
+    height: int = 480
+    difficulty: str = "nyu"
+    clutter: float | None = None
+    train_fraction: float = 0.55
+    prefix: str = "synthrooms"
+    kinect: KinectModel = field(default_factory=KinectModel)
+
+    def __post_init__(self) -> None:
+        if self.difficulty not in DIFFICULTIES:
+            raise ValueError(f"difficulty must be one of {sorted(DIFFICULTIES)}, got {self.difficulty!r}")
+        if self.width < 16 or self.height < 12 or self.width * 3 != self.height * 4:
+            raise ValueError(f"image size must be 4:3 and at least 16x12 (e.g. 640x480, 160x120), "
+                             f"got {self.width}x{self.height}")
+
+    @property
+    def camera(self) -> Camera:
+        return NYU_CAMERA if self.width == 640 else NYU_CAMERA.scaled(self.width / 640.0)
+
+    @property
+    def clutter_level(self) -> float:
+        return DIFFICULTIES[self.difficulty]["clutter"] if self.clutter is None else float(self.clutter)
+
+
+@dataclass
+class SynthScene:
+    """One generated image with its complete ground truth.
+
+    Attributes
+    ----------
+    frame : Frame — rgb, filled depth, raw depth, categories (labels),
+        instances (object id + 1, 0 = layout/none)
+    gt : SceneModel — the complete 3D ground truth, camera frame
+    depth_clean : (H, W) float32, exact render of ``gt`` (0 = opening/none)
+    categories : (H, W) int16, ids into ``library.CATEGORIES``
+    layout : (H, W) int16, GT layout labels with objects removed (0 = opening)
+    split : "train" | "test"
+    attrs : dict, JSON-able description (scene type, room shape, pose, …)
+    """
+
+    frame: Frame
+    gt: SceneModel
+    depth_clean: np.ndarray
+    categories: np.ndarray
+    layout: np.ndarray
+    split: str
+    attrs: dict
+
+    def extra(self) -> dict[str, np.ndarray]:
+        """Arrays stored beside the frame (``write_image(..., extra=)``)."""
+        return {"depth_clean": self.depth_clean, "categories": self.categories, "layout": self.layout}
+
+
+def image_id_of(index: int) -> str:
+    return f"{int(index):06d}"
+
+
+def split_of(index: int, train_fraction: float = 0.55) -> str:
+    """Train/test split of image ``index`` by a hash of the index (seed independent)."""
+    h = hashlib.sha256(f"synthrooms-split:{int(index)}".encode()).digest()
+    u = int.from_bytes(h[:8], "big") / 2.0 ** 64
+    return "train" if u < train_fraction else "test"
+
+
+def _streams(seed: int, index: int) -> dict[str, np.random.Generator]:
+    ss = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(index)])
+    return {k: np.random.default_rng(c) for k, c in zip(_STREAMS, ss.spawn(len(_STREAMS)))}
+
+
+def _surface_material(kind: str, rng: np.random.Generator) -> tuple[np.ndarray, int]:
+    if kind == "wall":
+        pal = np.array([(236, 232, 222), (225, 220, 205), (210, 215, 220), (240, 238, 235),
+                        (220, 205, 180), (190, 205, 190), (200, 190, 200), (245, 240, 225)]) / 255
+        return pal[rng.integers(len(pal))] * rng.uniform(0.9, 1.03, 3), TEX["plain"]
+    if kind == "ceiling":
+        return np.array([0.93, 0.93, 0.92]) * rng.uniform(0.95, 1.02), TEX["plain"]
+    k = rng.choice([10, 11, 12])
+    if k == 10:
+        pal = np.array([(160, 115, 75), (190, 150, 105), (120, 80, 50), (200, 170, 130)]) / 255
+    elif k == 11:
+        pal = np.array([(210, 205, 195), (180, 170, 160), (150, 150, 150), (230, 225, 215)]) / 255
+    else:
+        pal = np.array([(140, 120, 100), (110, 110, 120), (160, 140, 120), (90, 80, 70), (150, 60, 60)]) / 255
+    return pal[rng.integers(len(pal))] * rng.uniform(0.92, 1.05, 3), int(k)
+
+
+def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> SynthScene:
+    """Generate SynthRooms image ``index`` of the benchmark with ``seed``.
+
+    Parameters
+    ----------
+    seed : int, benchmark seed
+    index : int, image index (its split is :func:`split_of`)
+    cfg : SynthConfig
+
+    Returns
+    -------
+    SynthScene
+    """
+    if int(index) < 0:
+        raise ValueError(f"scene index must be >= 0, got {index}")
+    rs = _streams(seed, index)
+    cam = cfg.camera
+    split = split_of(index, cfg.train_fraction)
+    image_id = image_id_of(index)
+    preset = DIFFICULTIES[cfg.difficulty]
+
+    # -- room ----------------------------------------------------------------
+    st_rng = rs["style"]
+    types = list(SCENE_TYPES)
+    scene_type = str(st_rng.choice(types, p=np.array([SCENE_TYPES[t] for t in types])))
+    shapes = list(_SHAPE_P)
+    shape = str(st_rng.choice(shapes, p=list(_SHAPE_P.values())))
+    (w0, w1), (d0, d1) = _ROOM_SIZE[scene_type]
+    size = (st_rng.uniform(w0, w1), st_rng.uniform(d0, d1))
+    room_h = st_rng.uniform(2.4, 3.2)
+    rr = rs["room"]
+    room = make_room(rr, shape=shape, size=size, height=room_h,
+                     windows=int(rr.integers(0, 3)), doors=int(rr.integers(0, 2) + (rr.random() < 0.3)),
+                     shelves=int(rr.random() < 0.2), soffit_prob=0.3)
+
+    # -- camera ----------------------------------------------------------------
+    R_wc, c, pose = sample_pose(room, rs["pose"])
+
+    def world_to_cam(p: np.ndarray) -> np.ndarray:
+        return (np.asarray(p, float) - c) @ R_wc
+
+    def visible(pts: np.ndarray) -> np.ndarray:
+        q = world_to_cam(pts)
+        uv = cam.project(q)
+        return (q[:, 2] > 0.6) & (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
+
+    def floor_sampler(rng: np.random.Generator, n: int) -> np.ndarray:
+        uv = rng.uniform([0, 0], [cam.width, cam.height], (4 * n, 2))
+        d = np.column_stack([(uv[:, 0] - cam.cx) / cam.fx, (uv[:, 1] - cam.cy) / cam.fy, np.ones(len(uv))]) @ R_wc.T
+        ok = d[:, 1] < -1e-3
+        t = -c[1] / d[ok, 1]
+        xz = c[[0, 2]] + t[:, None] * d[ok][:, [0, 2]]
+        xz = xz[room.inside(xz[:, 0], xz[:, 1], margin=0.1)]
+        return xz[:n] if len(xz) else rng.uniform(room.outline.min(0), room.outline.max(0), (n, 2))
+
+    obstacle = np.array([[[c[0] - 0.3, 0.0, c[2] - 0.3], [c[0] + 0.3, room_h, c[2] + 0.3]]])
+    placed = furnish(room, scene_type, rs["furniture"], clutter=cfg.clutter_level, visible=visible,
+                     focus=preset["focus"], obstacles=obstacle, floor_sampler=floor_sampler)
+
+    # -- camera-frame geometry ---------------------------------------------------
+    T_cw = np.eye(4)
+    T_cw[:3, :3] = R_wc.T
+    T_cw[:3, 3] = -R_wc.T @ c
+    yaw = np.deg2rad(pose["yaw_deg"])
+    layouts = []
+    mat_rng = rs["rgb"]
+    lay_mats = []
+    wall_mat = _surface_material("wall", mat_rng)
+    for i, s in enumerate(room.surfaces()):
+        n_cam = R_wc.T @ s["normal"]
+        poly = world_to_cam(s["polygon"])
+        label = {"floor": 1, "ceiling": 2}.get(s["kind"]) or wall_label(s["normal"], yaw)
+        layouts.append(LayoutSurface(label=label, plane=np.r_[n_cam, -n_cam @ poly[0]], polygon=poly,
+                                     holes=[world_to_cam(h) for h in s["holes"]], id=i))
+        if s["kind"] == "wall":
+            m = wall_mat if mat_rng.random() < 0.85 else _surface_material("wall", mat_rng)
+        else:
+            m = _surface_material(s["kind"], mat_rng)
+        lay_mats.append((s["kind"], m))
+    backdrops = [(world_to_cam(v), f) for v, f in room.backdrops(rs["room"])]
+
+    obj_meshes = []
+    for p in placed:
+        T = T_cw @ p.transform()
+        obj_meshes.append((p.shape.vertices @ T[:3, :3].T + T[:3, 3], p.shape.faces))
+    lay_meshes = [triangulate_surface(s) for s in layouts]
+    meshes = lay_meshes + obj_meshes + backdrops
+    hits, rscene = cast(meshes, cam)
+    nL, nO = len(lay_meshes), len(obj_meshes)
+
+    # keep the objects that are seen (as NYU annotates visible objects)
+    seen = np.unique(hits.mesh[(hits.mesh >= nL) & (hits.mesh < nL + nO)]) - nL
+    keep = [int(k) for k in seen]
+    new_id = {k: j for j, k in enumerate(keep)}
+    objects = []
+    for k in keep:
+        p = placed[k]
+        objects.append(SceneObject(vertices=p.shape.vertices, faces=p.shape.faces,
+                                   object_to_camera=T_cw @ p.transform(), category=p.category,
+                                   exemplar=f"{cfg.prefix}/{split}/{image_id}/{new_id[k]}", id=new_id[k]))
+    gt = SceneModel(camera=cam, room_from_camera=R_wc, layouts=layouts, objects=objects)
+
+    # -- RGB -------------------------------------------------------------------------
+    H, W = cam.shape
+    hit = hits.mesh >= 0
+    albedo = np.zeros((H, W, 3))
+    glossy = np.zeros((H, W))
+    lum_ir = np.ones((H, W))
+    pts = hits.points.reshape(-1, 3).astype(np.float64)
+    mesh_flat = hits.mesh.ravel()
+    prim_flat = hits.prim.ravel()
+    alb = albedo.reshape(-1, 3)
+    gl = glossy.ravel()
+    ir = lum_ir.ravel()
+    for k in np.unique(mesh_flat[mesh_flat >= 0]):
+        sel = np.flatnonzero(mesh_flat == k)
+        if k < nL:
+            kind, (rgb, tex) = lay_mats[k]
+            q = (pts[sel] @ R_wc.T) + c  # world coordinates
+            kinds = np.full(len(sel), tex)
+            base = np.broadcast_to(rgb, (len(sel), 3))
+            tseed = np.full(len(sel), int(k) + 17)
+        elif k < nL + nO:
+            p = placed[k - nL]
+            part = p.shape.face_part[prim_flat[sel]]
+            mat = p.shape.part_material[part]
+            base = p.shape.palette[mat]
+            kinds = p.shape.palette_tex[mat]
+            Tinv = np.linalg.inv(T_cw @ p.transform())
+            q = pts[sel] @ Tinv[:3, :3].T + Tinv[:3, 3]
+            tseed = np.full(len(sel), int(k) * 7 + 3)
+            gl[sel] = np.isin(kinds, [TEX["glossy"], TEX["metal"], TEX["screen"]]) * 1.0
+            ir[sel] = np.where(kinds == TEX["screen"], -1.0, base @ [0.3, 0.59, 0.11])
+        else:
+            q = pts[sel] @ R_wc.T + c
+            kinds = np.zeros(len(sel), int)
+            base = np.broadcast_to(np.array([0.55, 0.55, 0.5]) * (0.7 + 0.3 * ((k * 37) % 7) / 7), (len(sel), 3))
+            tseed = np.full(len(sel), 99)
+        m = texture(np.asarray(kinds), q, tseed)
+        alb[sel] = np.clip(base * m, 0, 1)
+        if k < nL:
+            ir[sel] = (base @ [0.3, 0.59, 0.11]).mean() if np.ndim(base) else 0.7
+    lights_w = []
+    cx, cz = room.outline.mean(0)
+    for j in range(1 + int(mat_rng.random() < 0.5)):
+        for _ in range(20):
+            lx, lz = mat_rng.uniform(room.outline.min(0), room.outline.max(0))
+            if room.inside(lx, lz, margin=0.4):
+                break
+        lights_w.append((np.array([lx, room_h - 0.08, lz]), mat_rng.uniform(0.8, 1.6) * (1.0 if j == 0 else 0.5)))
+    lights = [(world_to_cam(p[None])[0], pw) for p, pw in lights_w]
+    shadows = [occluded(rscene, hits.points, L, hit) if j == 0 else np.zeros_like(hit)
+               for j, (L, _) in enumerate(lights)]
+    rgb = shade_rgb(albedo, hits.normal, hits.points, hit, glossy, lights, shadows, mat_rng,
+                    ambient=float(mat_rng.uniform(0.25, 0.45)))
+
+    # -- depth ---------------------------------------------------------------------
+    dr = rs["depth"]
+    projector = np.array([cfg.kinect.baseline, 0.0, 0.0])
+    proj_shadow = occluded(rscene, hits.points, projector, hit)
+    raw = kinect_depth(hits.depth, hits.normal, lum_ir, proj_shadow, cam, dr, cfg.kinect)
+    filled = fill_depth(raw)
+
+    # -- ground-truth maps ------------------------------------------------------------
+    r = render(gt)
+    lay_only = render(gt, what="layout")
+    cat_table = np.array([CATEGORY_ID[o.category] for o in objects] + [0], np.int16)
+    categories = np.zeros((H, W), np.int16)
+    on_obj = r.instance >= 0
+    categories[on_obj] = cat_table[r.instance[on_obj]]
+    struct = np.array([0, CATEGORY_ID["floor"], CATEGORY_ID["ceiling"], CATEGORY_ID["wall"],
+                       CATEGORY_ID["wall"], CATEGORY_ID["wall"]], np.int16)
+    on_lay = r.layout > 0
+    categories[on_lay] = struct[r.layout[on_lay]]
+    instances = (r.instance + 1).astype(np.int32)
+    up = R_wc.T @ np.array([0.0, 1.0, 0.0])
+    g = up + rs["pose"].normal(0, 0.008, 3)
+    frame = Frame(rgb=rgb, depth=filled, camera=cam, depth_raw=raw, labels=categories.astype(np.int32),
+                  instances=instances, image_id=image_id, gravity=g / np.linalg.norm(g))
+    attrs = {"generator": GENERATOR_VERSION, "seed": int(seed), "index": int(index),
+             "scene_type": scene_type, "room_shape": shape, "room_size": [float(size[0]), float(size[1])],
+             "ceiling_height": float(room_h), "difficulty": cfg.difficulty, "clutter": cfg.clutter_level,
+             "pose": pose, "n_objects": len(objects), "n_placed": len(placed),
+             "openings": [{"kind": o.kind, "behind": o.behind} for w in room.walls for o in w.openings],
+             "soffits": len(room.soffits),
+             "support": [int(new_id.get(placed[k].support, -1)) if placed[k].support >= 0
+                         else int(placed[k].support) for k in keep]}
+    return SynthScene(frame=frame, gt=gt, depth_clean=r.depth, categories=categories,
+                      layout=lay_only.layout, split=split, attrs=attrs)

@@ -1,0 +1,556 @@
+"""Furnishing a SynthRooms room: placement with support and context.
+
+Objects stand against walls (beds, cabinets, counters …), in context
+(night stands beside beds, chairs at tables and desks, coffee tables in front
+of sofas, wall cabinets above counters), hang on walls (pictures,
+whiteboards), or rest on the support surfaces of other objects (small things
+on tables, books on shelves, pillows on beds) and on the floor (clutter).
+
+Interpenetration is excluded exactly at part level: every part of every
+object has a world-frame axis-aligned box, and a new object is accepted only
+if none of its part boxes overlaps another object's part boxes, the room's
+obstacles (soffits, door clearances, the space around the camera) or the
+outside of the room. Boxes may touch (a cup *on* a table).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .library import ObjectShape, build_object
+from .room import Room
+
+__all__ = ["Placed", "Furnisher", "SCENE_TYPES", "furnish"]
+
+#: Scene types and their frequencies (NYU v2 is dominated by bedrooms, kitchens, living rooms).
+SCENE_TYPES = {"bedroom": 0.26, "living_room": 0.17, "kitchen": 0.16, "office": 0.13,
+               "bathroom": 0.1, "dining_room": 0.1, "classroom": 0.08}
+
+_TOL = 1e-4
+
+
+def _rot_y(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+def _world_boxes(boxes: np.ndarray, yaw: float, pos: np.ndarray) -> np.ndarray:
+    """(P, 2, 3) object-frame part boxes -> world axis-aligned boxes."""
+    R = _rot_y(yaw)
+    lo, hi = boxes[:, 0], boxes[:, 1]
+    corners = np.stack([np.stack([np.where(b & 1, hi[:, 0], lo[:, 0]), np.where(b & 2, hi[:, 1], lo[:, 1]),
+                                  np.where(b & 4, hi[:, 2], lo[:, 2])], -1) for b in range(8)], 1)
+    w = corners @ R.T + pos
+    return np.stack([w.min(1), w.max(1)], 1)
+
+
+def _overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether any box of (P, 2, 3) ``a`` overlaps (not just touches) any box of ``b``."""
+    if len(a) == 0 or len(b) == 0:
+        return False
+    lo = np.maximum(a[:, None, 0], b[None, :, 0])
+    hi = np.minimum(a[:, None, 1], b[None, :, 1])
+    return bool(np.any(np.all(hi - lo > _TOL, axis=-1)))
+
+
+@dataclass(eq=False)
+class Placed:
+    """An object instance placed in the world frame (``p = R_y(yaw) p_obj + pos``)."""
+
+    shape: ObjectShape
+    yaw: float
+    pos: np.ndarray
+    boxes: np.ndarray                  # (P, 2, 3) world part boxes
+    support: int = -1                  # index of the supporting object; -1 floor, -2 wall
+    role: str = "floor"
+
+    @property
+    def category(self) -> str:
+        return self.shape.category
+
+    def transform(self) -> np.ndarray:
+        """(4, 4) object-to-world."""
+        T = np.eye(4)
+        T[:3, :3] = _rot_y(self.yaw)
+        T[:3, 3] = self.pos
+        return T
+
+    @property
+    def lo(self) -> np.ndarray:
+        return self.boxes[:, 0].min(0)
+
+    @property
+    def hi(self) -> np.ndarray:
+        return self.boxes[:, 1].max(0)
+
+    def world_supports(self) -> np.ndarray:
+        """(S, 6) supports as world rectangles ``(x0, x1, z0, z1, y, clearance)``."""
+        s = self.shape.supports
+        if len(s) == 0:
+            return np.empty((0, 6))
+        boxes = np.stack([np.stack([s[:, 0], s[:, 4], s[:, 2]], -1),
+                          np.stack([s[:, 1], s[:, 4], s[:, 3]], -1)], 1)
+        w = _world_boxes(boxes, self.yaw, self.pos)
+        return np.column_stack([w[:, 0, 0], w[:, 1, 0], w[:, 0, 2], w[:, 1, 2], w[:, 0, 1], s[:, 5]])
+
+
+class Furnisher:
+    """Places objects one by one into a room, keeping them apart.
+
+    Parameters
+    ----------
+    room : Room
+    rng : numpy.random.Generator
+    visible : callable (N, 3) world points -> (N,) bool, optional
+        Whether points are in the camera's view; placements are drawn to the
+        visible part of the room with probability ``focus``.
+    focus : float
+    obstacles : (Q, 2, 3) world boxes no object may overlap (camera space …)
+    floor_sampler : callable (rng, n) -> (m, 2) floor points (x, z) seen by the camera, optional
+    """
+
+    def __init__(self, room: Room, rng: np.random.Generator, *, visible=None, focus: float = 0.75,
+                 obstacles: np.ndarray | None = None, floor_sampler=None):
+        self.room = room
+        self.floor_sampler = floor_sampler
+        self.rng = rng
+        self.visible = visible
+        self.focus = focus
+        self.objects: list[Placed] = []
+        obs = [] if obstacles is None else list(np.asarray(obstacles).reshape(-1, 2, 3))
+        H = room.height
+        for s in room.soffits:
+            w = room.walls[s.wall]
+            a, b = w.point(0, s.bottom, -0.01), w.point(w.length, H + 0.01, s.depth)
+            obs.append(np.stack([np.minimum(a, b), np.maximum(a, b)]))
+        for w in room.walls:
+            for o in w.openings:
+                if o.kind == "door":
+                    a, b = w.point(o.s0 - 0.1, 0, -0.01), w.point(o.s1 + 0.1, o.y1, 0.85)
+                    obs.append(np.stack([np.minimum(a, b), np.maximum(a, b)]))
+        self.obstacles = np.array(obs).reshape(-1, 2, 3)
+        self._all = self.obstacles.copy()
+
+    # -- checks -------------------------------------------------------------------
+    def _fits_room(self, boxes: np.ndarray) -> bool:
+        lo, hi = boxes[:, 0].min(0), boxes[:, 1].max(0)
+        gx = np.linspace(lo[0], hi[0], 5)
+        gz = np.linspace(lo[2], hi[2], 5)
+        X, Z = np.meshgrid(gx, gz)
+        if not self.room.inside(X.ravel(), Z.ravel()).all() or lo[1] < -_TOL:
+            return False
+        return bool(np.all(hi[1] <= self.room.ceiling_at(X.ravel(), Z.ravel()) - 0.005))
+
+    def try_add(self, shape: ObjectShape, yaw: float, pos: np.ndarray, *, support: int = -1,
+                role: str = "floor", ignore_walls: bool = False) -> Placed | None:
+        """Add the object if it fits; return it (or None)."""
+        pos = np.asarray(pos, float)
+        boxes = _world_boxes(shape.part_boxes, yaw, pos)
+        if not self._fits_room(boxes) or _overlap(boxes, self._all):
+            return None
+        p = Placed(shape, float(yaw), pos, boxes, support, role)
+        self.objects.append(p)
+        self._all = np.concatenate([self._all, boxes])
+        return p
+
+    def _pick_visible(self, pts: np.ndarray) -> np.ndarray:
+        """Order candidate points: visible ones first with probability ``focus``."""
+        order = self.rng.permutation(len(pts))
+        if self.visible is not None and self.rng.random() < self.focus:
+            order = order[self.visible(pts[order])]
+        return order
+
+    # -- strategies -------------------------------------------------------------------
+    def against_wall(self, shape: ObjectShape, *, walls: list[int] | None = None, gap=(0.0, 0.04),
+                     tries: int = 60, role: str = "wall", y: float = 0.0,
+                     s_range: tuple[float, float] | None = None) -> Placed | None:
+        """Back of the object against a wall, front facing into the room."""
+        room = self.room
+        ks = list(range(len(room.walls))) if walls is None else list(walls)
+        lengths = np.array([room.walls[k].length for k in ks])
+        ks = [k for k, L in zip(ks, lengths) if L > shape.size[0] + 0.05]
+        if not ks:
+            return None
+        L = np.array([room.walls[k].length for k in ks])
+        cand = []
+        for _ in range(tries):
+            k = ks[int(self.rng.choice(len(ks), p=L / L.sum()))]
+            w = room.walls[k]
+            half = shape.size[0] / 2
+            if s_range is None:
+                s = self.rng.uniform(half + 0.01, w.length - half - 0.01)
+                if self.rng.random() < 0.3:   # snug into a corner
+                    s = half + 0.01 if self.rng.random() < 0.5 else w.length - half - 0.01
+            else:
+                s = self.rng.uniform(*s_range)
+            off = -shape.lo[2] + self.rng.uniform(*gap)
+            cand.append((k, s, off))
+        pts = np.array([room.walls[k].point(s, y + 0.5, off) for k, s, off in cand])
+        for i in self._pick_visible(pts):
+            k, s, off = cand[i]
+            w = room.walls[k]
+            yaw = np.arctan2(w.normal[0], w.normal[1])
+            pos = w.point(s, y, off)
+            if role == "on_wall" and not self._clear_of_openings(w, s, shape, y):
+                continue
+            p = self.try_add(shape, yaw, pos, role=role, support=-2 if role == "on_wall" else -1)
+            if p is not None:
+                p.wall = k
+                return p
+        return None
+
+    def _clear_of_openings(self, w, s, shape, y) -> bool:
+        half = shape.size[0] / 2
+        return all(not (s - half < o.s1 + 0.05 and o.s0 - 0.05 < s + half
+                        and y < o.y1 + 0.05 and o.y0 - 0.05 < y + shape.size[1]) for o in w.openings)
+
+    def free(self, shape: ObjectShape, *, yaw_jitter: float = 0.0, tries: int = 60,
+             centre: np.ndarray | None = None, spread: float = 1.0, role: str = "floor",
+             axis_aligned: bool = True) -> Placed | None:
+        """Free-standing on the floor, at a random position (near ``centre`` if given)."""
+        o = self.room.outline
+        lo, hi = o.min(0), o.max(0)
+        if centre is None and self.floor_sampler is not None and self.rng.random() < self.focus:
+            xz = self.floor_sampler(self.rng, tries)
+            tries = len(xz)
+        elif centre is None:
+            xz = self.rng.uniform(lo, hi, (tries, 2))
+        else:
+            xz = np.asarray(centre)[None] + self.rng.normal(0, spread, (tries, 2))
+        pts = np.column_stack([xz[:, 0], np.full(tries, 0.5), xz[:, 1]])
+        for i in self._pick_visible(pts):
+            base = self.rng.integers(4) * np.pi / 2 if axis_aligned else self.rng.uniform(0, 2 * np.pi)
+            yaw = base + self.rng.uniform(-yaw_jitter, yaw_jitter)
+            p = self.try_add(shape, yaw, np.array([xz[i, 0], 0.0, xz[i, 1]]), role=role)
+            if p is not None:
+                return p
+        return None
+
+    def facing(self, shape: ObjectShape, anchor: Placed, *, distance: float, side: str = "front",
+               yaw_jitter: float = 0.0, lateral: float = 0.0, role: str = "floor",
+               face_anchor: bool = True) -> Placed | None:
+        """In front of / beside ``anchor`` (object frame side), facing it."""
+        R = _rot_y(anchor.yaw)
+        a = anchor.shape
+        ax = {"front": np.array([0, 0, 1.0]), "back": np.array([0, 0, -1.0]),
+              "left": np.array([-1.0, 0, 0]), "right": np.array([1.0, 0, 0])}[side]
+        ext = a.hi[2] if side == "front" else -a.lo[2] if side == "back" else \
+            -a.lo[0] if side == "left" else a.hi[0]
+        own = -shape.lo[2] if face_anchor else shape.size[0] / 2
+        d_obj = ax * (ext + distance + own)
+        lat = np.array([ax[2], 0, -ax[0]]) * lateral
+        pos = anchor.pos + R @ (d_obj + lat)
+        pos[1] = 0.0
+        direction = -(R @ ax) if face_anchor else R @ np.array([0, 0, 1.0])
+        yaw = np.arctan2(direction[0], direction[2]) + self.rng.uniform(-yaw_jitter, yaw_jitter)
+        return self.try_add(shape, yaw, pos, role=role)
+
+    def beside(self, shape: ObjectShape, anchor: Placed, side: str, gap=(0.02, 0.12)) -> Placed | None:
+        """Next to ``anchor`` along the same wall, same orientation, backs aligned."""
+        R = _rot_y(anchor.yaw)
+        a = anchor.shape
+        g = self.rng.uniform(*gap)
+        if side == "left":
+            x = a.lo[0] - g - shape.hi[0]
+        else:
+            x = a.hi[0] + g - shape.lo[0]
+        z = a.lo[2] - shape.lo[2]
+        pos = anchor.pos + R @ np.array([x, 0, z])
+        pos[1] = 0.0
+        return self.try_add(shape, anchor.yaw, pos, role="wall")
+
+    def on(self, shape: ObjectShape, parent: int, *, tries: int = 12, yaw_jitter: float = 0.5,
+           along_back: bool = False) -> Placed | None:
+        """On one of the support surfaces of ``objects[parent]``."""
+        sup = self.objects[parent].world_supports()
+        ok = [k for k, s in enumerate(sup) if s[5] >= shape.size[1] + 0.01]
+        if not ok:
+            return None
+        area = np.array([(sup[k, 1] - sup[k, 0]) * (sup[k, 3] - sup[k, 2]) for k in ok])
+        for _ in range(tries):
+            k = ok[int(self.rng.choice(len(ok), p=area / area.sum()))]
+            x0, x1, z0, z1, y, _c = sup[k]
+            yaw = self.rng.integers(4) * np.pi / 2 + self.rng.uniform(-yaw_jitter, yaw_jitter)
+            if along_back:
+                yaw = self.objects[parent].yaw + self.rng.uniform(-0.05, 0.05)
+            boxes = _world_boxes(shape.part_boxes, yaw, np.zeros(3))
+            blo, bhi = boxes[:, 0].min(0), boxes[:, 1].max(0)
+            xa, xb = x0 - blo[0], x1 - bhi[0]
+            za, zb = z0 - blo[2], z1 - bhi[2]
+            if xa > xb or za > zb:
+                continue
+            pos = np.array([self.rng.uniform(xa, xb), y, self.rng.uniform(za, zb)])
+            if along_back:  # books stand at the back of a shelf
+                R = _rot_y(self.objects[parent].yaw)
+                back = R @ np.array([0, 0, -1.0])
+                t = [(z0 - blo[2]) if back[2] < -0.5 else (z1 - bhi[2]), (x0 - blo[0]) if back[0] < -0.5 else (x1 - bhi[0])]
+                if abs(back[2]) > 0.5:
+                    pos[2] = t[0]
+                else:
+                    pos[0] = t[1]
+            p = self.try_add(shape, yaw, pos, support=parent, role="on")
+            if p is not None:
+                return p
+        return None
+
+
+# -- recipes per scene type -------------------------------------------------------------
+
+def _n(rng, mean: float, clutter: float) -> int:
+    return int(rng.poisson(mean * clutter))
+
+
+def _small_on(F: Furnisher, rng, parents: list[int], count: int, cats: list[str], p=None) -> None:
+    parents = [i for i in parents if len(F.objects[i].shape.supports)]
+    if not parents:
+        return
+    for _ in range(count):
+        cat = str(rng.choice(cats, p=p))
+        i = parents[int(rng.integers(len(parents)))]
+        F.on(build_object(cat, rng), i, along_back=(cat == "books" and F.objects[i].category == "bookshelf"))
+
+
+def _floor_clutter(F: Furnisher, rng, count: int) -> None:
+    for _ in range(count):
+        cat = str(rng.choice(["box", "bag", "clothes", "box", "books"]))
+        s = build_object(cat, rng)
+        if rng.random() < 0.5:
+            F.against_wall(s, gap=(0.0, 0.3), tries=10, role="floor")
+        else:
+            F.free(s, yaw_jitter=0.6, tries=10)
+
+
+def _pictures(F: Furnisher, rng, count: int) -> None:
+    for _ in range(count):
+        s = build_object("picture", rng)
+        F.against_wall(s, y=float(rng.uniform(1.1, 1.7)), gap=(0.0, 0.0), tries=10, role="on_wall")
+
+
+def _window_dressing(F: Furnisher, rng, prob: float) -> None:
+    """Curtains beside (or blinds over) windows, hung just in front of the wall."""
+    room = F.room
+    for k, w in enumerate(room.walls):
+        for o in w.openings:
+            if o.kind != "window" or rng.random() > prob:
+                continue
+            top = min(room.height - 0.02, w.top - 0.01) - rng.uniform(0.0, 0.15)
+            if rng.random() < 0.3:  # blinds covering the window
+                s = build_object("curtain", rng, width=o.s1 - o.s0 + 0.1, height=o.y1 - o.y0 + 0.1)
+                y = o.y0 - 0.05
+                pos = w.point(0.5 * (o.s0 + o.s1), y, -s.lo[2] + 0.01)
+                F.try_add(s, np.arctan2(w.normal[0], w.normal[1]), pos, role="wall")
+                continue
+            for side in (0, 1):
+                cw = rng.uniform(0.3, 0.7)
+                s = build_object("curtain", rng, width=cw, height=top)
+                sc = o.s0 - cw / 2 + rng.uniform(0.0, 0.25) if side == 0 else o.s1 + cw / 2 - rng.uniform(0.0, 0.25)
+                if sc - cw / 2 < 0.01 or sc + cw / 2 > w.length - 0.01:
+                    continue
+                F.try_add(s, np.arctan2(w.normal[0], w.normal[1]), w.point(sc, 0.0, -s.lo[2] + 0.03), role="wall")
+
+
+def _table_with_chairs(F: Furnisher, rng, centre=None, n_chairs=None, coffee=False) -> Placed | None:
+    t = F.free(build_object("table", rng, coffee=coffee), centre=centre, spread=0.8)
+    if t is None:
+        return None
+    n = int(rng.integers(1, 5)) if n_chairs is None else n_chairs
+    sides = list(rng.permutation(["front", "back", "left", "right"]))[:n]
+    kind_rng = np.random.default_rng(rng.integers(2**32))
+    for side in sides:
+        F.facing(build_object("chair", kind_rng), t, distance=float(rng.uniform(0.0, 0.25)), side=side,
+                 yaw_jitter=0.35, lateral=float(rng.uniform(-0.2, 0.2)))
+    return t
+
+
+def _desk_set(F: Furnisher, rng, walls=None, screens=(1, 2)) -> None:
+    d = F.against_wall(build_object("desk", rng), walls=walls)
+    if d is None:
+        return
+    F.facing(build_object("chair", rng), d, distance=float(rng.uniform(0.0, 0.3)), yaw_jitter=0.5,
+             lateral=float(rng.uniform(-0.3, 0.3)))
+    i = F.objects.index(d)
+    for _ in range(int(rng.integers(*screens)) if screens[1] > screens[0] else screens[0]):
+        F.on(build_object("monitor", rng), i, yaw_jitter=0.3)
+    if rng.random() < 0.4:
+        F.on(build_object("lamp", rng, floor=False), i)
+
+
+def _bedroom(F, rng, c):
+    bed = F.against_wall(build_object("bed", rng))
+    if bed is not None:
+        for side in rng.permutation(["left", "right"])[: 1 + (rng.random() < 0.6)]:
+            ns = F.beside(build_object("night_stand", rng), bed, side)
+            if ns is not None and rng.random() < 0.75:
+                F.on(build_object("lamp", rng, floor=False), F.objects.index(ns))
+        bi = F.objects.index(bed)
+        for _ in range(int(rng.integers(1, 4))):
+            F.on(build_object("pillow", rng), bi, yaw_jitter=0.3)
+        _small_on(F, rng, [bi], _n(rng, 1.0, c), ["clothes", "books", "bag", "pillow"])
+    for cat, p in (("dresser", 0.7), ("cabinet", 0.6), ("bookshelf", 0.45), ("cabinet", 0.3)):
+        if rng.random() < p:
+            o = F.against_wall(build_object(cat, rng))
+            if o is not None and cat == "dresser" and rng.random() < 0.35:
+                F.on(build_object("tv", rng), F.objects.index(o))
+    if rng.random() < 0.45:
+        _desk_set(F, rng, screens=(0, 2))
+    if rng.random() < 0.3:
+        F.free(build_object("chair", rng), yaw_jitter=0.8)
+    _pictures(F, rng, int(rng.integers(0, 3)))
+
+
+def _living_room(F, rng, c):
+    sofa = F.against_wall(build_object("sofa", rng))
+    if sofa is not None:
+        F.facing(build_object("table", rng, coffee=True), sofa, distance=float(rng.uniform(0.3, 0.6)),
+                 side="front", face_anchor=False)
+        si = F.objects.index(sofa)
+        for _ in range(int(rng.integers(0, 4))):
+            F.on(build_object("pillow", rng), si, yaw_jitter=0.4)
+        if rng.random() < 0.5:
+            F.beside(build_object("night_stand", rng), sofa, str(rng.choice(["left", "right"])))
+    if rng.random() < 0.5:
+        F.free(build_object("sofa", rng), yaw_jitter=0.1)
+    for _ in range(int(rng.integers(0, 3))):
+        F.free(build_object("chair", rng), yaw_jitter=0.6)
+    tvs = F.against_wall(build_object("cabinet" if rng.random() < 0.6 else "dresser", rng))
+    if tvs is not None and rng.random() < 0.8:
+        F.on(build_object("tv", rng), F.objects.index(tvs), yaw_jitter=0.05)
+    for cat, p in (("bookshelf", 0.55), ("bookshelf", 0.25), ("cabinet", 0.4), ("lamp", 0.5)):
+        if rng.random() < p:
+            if cat == "lamp":
+                F.against_wall(build_object("lamp", rng, floor=True), gap=(0.05, 0.3))
+            else:
+                F.against_wall(build_object(cat, rng))
+    if rng.random() < 0.25:
+        _table_with_chairs(F, rng)
+    _pictures(F, rng, int(rng.integers(1, 4)))
+
+
+def _kitchen(F, rng, c):
+    walls = sorted(range(len(F.room.walls)), key=lambda k: -F.room.walls[k].length)
+    counters = []
+    for k in walls[: int(rng.integers(1, 3))]:
+        ct = F.against_wall(build_object("counter", rng), walls=[k], gap=(0.0, 0.01))
+        if ct is None:
+            continue
+        counters.append(F.objects.index(ct))
+        for _ in range(int(rng.integers(1, 3))):
+            cab = build_object("cabinet", rng, wall=True)
+            F.against_wall(cab, walls=[k], y=float(rng.uniform(1.4, 1.55)), gap=(0.0, 0.0), tries=15,
+                           role="on_wall")
+    if counters and rng.random() < 0.8:
+        F.on(build_object("sink", rng, kind="basin"), counters[0], yaw_jitter=0.0, tries=20)
+    if rng.random() < 0.8:
+        F.against_wall(build_object("refrigerator", rng))
+    if rng.random() < 0.5:
+        F.against_wall(build_object("cabinet", rng))
+    if rng.random() < 0.6:
+        _table_with_chairs(F, rng)
+
+
+def _office(F, rng, c):
+    for _ in range(int(rng.integers(1, 4))):
+        _desk_set(F, rng)
+    for cat, p in (("cabinet", 0.7), ("cabinet", 0.4), ("bookshelf", 0.5), ("bookshelf", 0.3)):
+        if rng.random() < p:
+            F.against_wall(build_object(cat, rng))
+    if rng.random() < 0.35:
+        F.against_wall(build_object("whiteboard", rng), y=float(rng.uniform(0.8, 1.0)), gap=(0.0, 0.0),
+                       role="on_wall")
+    if rng.random() < 0.3:
+        _table_with_chairs(F, rng)
+    if rng.random() < 0.3:
+        F.free(build_object("chair", rng), yaw_jitter=0.8)
+
+
+def _bathroom(F, rng, c):
+    if rng.random() < 0.55:
+        F.against_wall(build_object("bathtub", rng), gap=(0.0, 0.01))
+    F.against_wall(build_object("toilet", rng), gap=(0.0, 0.05))
+    F.against_wall(build_object("sink", rng, kind=str(rng.choice(["pedestal", "vanity"]))))
+    if rng.random() < 0.5:
+        F.against_wall(build_object("cabinet", rng))
+    if rng.random() < 0.4:
+        F.against_wall(build_object("cabinet", rng, wall=True), y=float(rng.uniform(1.3, 1.6)), gap=(0.0, 0.0),
+                       role="on_wall")
+    _pictures(F, rng, int(rng.random() < 0.3))
+
+
+def _dining_room(F, rng, c):
+    o = F.room.outline
+    _table_with_chairs(F, rng, centre=o.mean(0), n_chairs=int(rng.integers(2, 5)))
+    for cat, p in (("cabinet", 0.6), ("dresser", 0.4), ("bookshelf", 0.3), ("counter", 0.2)):
+        if rng.random() < p:
+            F.against_wall(build_object(cat, rng))
+    if rng.random() < 0.3:
+        F.against_wall(build_object("sofa", rng))
+    if rng.random() < 0.3:
+        F.against_wall(build_object("lamp", rng, floor=True), gap=(0.05, 0.3))
+    _pictures(F, rng, int(rng.integers(0, 3)))
+
+
+def _classroom(F, rng, c):
+    o = F.room.outline
+    lo, hi = o.min(0) + 1.0, o.max(0) - 1.0
+    rows, cols = int(rng.integers(2, 5)), int(rng.integers(2, 5))
+    for x in np.linspace(lo[0], hi[0], cols):
+        for z in np.linspace(lo[1], hi[1], rows):
+            d = F.free(build_object("desk", rng), centre=np.array([x, z]), spread=0.1, tries=6)
+            if d is not None:
+                F.facing(build_object("chair", rng), d, distance=float(rng.uniform(0.0, 0.3)), yaw_jitter=0.4)
+    F.against_wall(build_object("whiteboard", rng), y=float(rng.uniform(0.8, 1.0)), gap=(0.0, 0.0),
+                   role="on_wall")
+    for cat, p in (("table", 0.6), ("bookshelf", 0.5), ("cabinet", 0.5), ("cabinet", 0.3)):
+        if rng.random() < p:
+            if cat == "table":
+                F.free(build_object("table", rng))
+            else:
+                F.against_wall(build_object(cat, rng))
+
+
+_RECIPES = {"bedroom": _bedroom, "living_room": _living_room, "kitchen": _kitchen, "office": _office,
+            "bathroom": _bathroom, "dining_room": _dining_room, "classroom": _classroom}
+
+_SMALL_MIX = ["books", "box", "bottle", "cup", "books", "box", "bottle", "bag", "clothes"]
+
+
+def furnish(room: Room, scene_type: str, rng: np.random.Generator, *, clutter: float = 1.0,
+            visible=None, focus: float = 0.75, obstacles: np.ndarray | None = None,
+            floor_sampler=None) -> list[Placed]:
+    """Furnish ``room`` as a ``scene_type``; returns the placed objects.
+
+    Parameters
+    ----------
+    clutter : float
+        The difficulty knob: scales the numbers of extra furniture, small
+        objects on surfaces and floor clutter (1.0 resembles NYU).
+    """
+    if scene_type not in _RECIPES:
+        raise ValueError(f"scene type must be one of {sorted(_RECIPES)}, got {scene_type!r}")
+    rng = np.random.default_rng(rng)
+    F = Furnisher(room, rng, visible=visible, focus=focus, obstacles=obstacles,
+                  floor_sampler=floor_sampler)
+    _window_dressing(F, rng, 0.8)
+    _RECIPES[scene_type](F, rng, clutter)
+    # extra furniture grows with clutter: more storage against walls, chairs
+    for _ in range(_n(rng, 3.0, clutter)):
+        cat = str(rng.choice(["cabinet", "bookshelf", "chair", "dresser", "table", "night_stand", "box"],
+                             p=[0.3, 0.2, 0.15, 0.12, 0.05, 0.08, 0.1]))
+        s = build_object(cat, rng)
+        if cat in ("chair", "table"):
+            F.free(s, yaw_jitter=0.6)
+        else:
+            F.against_wall(s)
+    supports = [i for i, p in enumerate(F.objects) if len(p.shape.supports) and p.role != "on"]
+    _small_on(F, rng, supports, _n(rng, 12.0, clutter), _SMALL_MIX)
+    shelves = [i for i, p in enumerate(F.objects) if p.category == "bookshelf"]
+    for i in shelves:
+        for _ in range(_n(rng, 5.0, clutter)):
+            F.on(build_object("books" if rng.random() < 0.75 else "box", rng), i, along_back=True)
+    if scene_type in ("bedroom", "living_room", "bathroom", "office", "dining_room") and rng.random() < 0.6:
+        F.free(build_object("rug", rng), tries=30)
+    _floor_clutter(F, rng, _n(rng, 4.0, clutter))
+    _pictures(F, rng, _n(rng, 1.0, clutter))
+    return F.objects
