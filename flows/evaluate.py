@@ -28,7 +28,8 @@ from tasks.run import RunSpec, StageOutcome, run_stage
 from .progress import RunProgress
 from .records import headline_metrics, image_status, metric_rows, run_record, runs_row, utc_now
 
-__all__ = ["build_spec", "default_run_id", "evaluate_dataset", "evaluate_images", "resolve_model_id"]
+__all__ = ["build_spec", "default_run_id", "evaluate_dataset", "evaluate_images", "parse_settings",
+           "resolve_model_id", "run_from_cli"]
 
 
 def default_run_id(dataset: str, split: str | None) -> str:
@@ -78,10 +79,44 @@ def build_spec(*, workspace: str, dataset: str, run_id: str, stages: list[str] |
     forced: set[str] = set()
     for f in ([force] if isinstance(force, str) else list(force or [])):
         if f not in chosen:
-            raise ValueError(f"--force {f!r}: not a stage of this run ({', '.join(chosen)})")
+            raise ValueError(f"--force {f!r}: not a stage of this run ({', '.join(s.name for s in ordered)})")
         forced |= downstream(ordered, f)
     return RunSpec(workspace=workspace, dataset=dataset, run_id=run_id, stages=tuple(ordered),
                    configs=cfgs, model_id=model_id, seed=seed, force=frozenset(forced))
+
+
+def prepare_run(*, workspace: str | None, dataset: str, split: str | None, limit: int | None,
+                image_ids: list[str] | None, run_id: str | None, model_id: str | None,
+                stages: list[str] | None, configs: dict | None, seed: int, force, proposals: str):
+    """Resolve a run's inputs, raising ``ValueError`` for any bad one *before* a flow starts.
+
+    Returns
+    -------
+    (workspace, url, image ids, run id, model id, RunSpec)
+    """
+    from storage import Workspace
+
+    from .app import workspace_url
+
+    url = workspace_url(workspace)
+    ws = Workspace(url)
+    ds = ws.dataset(dataset)
+    split = split or None
+    ids = list(image_ids) if image_ids else ds.image_ids(split=split)
+    if limit is not None:
+        if limit < 1:
+            raise ValueError(f"--limit must be >= 1, got {limit}")
+        ids = ids[:limit]
+    if not ids:
+        raise ValueError(f"dataset {dataset!r} has no complete images" + (f" in split {split!r}" if split else ""))
+    run_id = run_id or default_run_id(dataset, split)
+    model_id = resolve_model_id(ws, model_id, stages)
+    spec = build_spec(workspace=url, dataset=dataset, run_id=run_id, stages=stages, configs=configs,
+                      model_id=model_id, seed=seed, force=force, proposals=proposals)
+    if model_id and any(s.load_models is not None for s in spec.stages) and model_id not in ws.list_models():
+        raise ValueError(f"model {model_id!r} is not in workspace {url} "
+                         f"(models: {', '.join(ws.list_models()) or 'none'}; train with `scene3d train`)")
+    return ws, url, ids, run_id, model_id, spec
 
 
 def resolve_model_id(ws, model_id: str | None, stages: list[str] | None = None) -> str | None:
@@ -204,28 +239,13 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
     dict
         The run record plus ``headline`` metrics and per-image ``statuses``.
     """
-    from storage import Workspace
-
-    from .app import workspace_url
     from .runtime import task_runner
 
     logger = get_run_logger()
-    url = workspace_url(workspace)
-    ws = Workspace(url)
-    ds = ws.dataset(dataset)
+    ws, url, ids, run_id, model_id, spec = prepare_run(
+        workspace=workspace, dataset=dataset, split=split, limit=limit, image_ids=image_ids, run_id=run_id,
+        model_id=model_id, stages=stages, configs=configs, seed=seed, force=force, proposals=proposals)
     split = split or None
-    ids = list(image_ids) if image_ids else ds.image_ids(split=split)
-    if limit is not None:
-        if limit < 1:
-            raise ValueError(f"--limit must be >= 1, got {limit}")
-        ids = ids[:limit]
-    if not ids:
-        raise ValueError(f"dataset {dataset!r} has no complete images"
-                         + (f" in split {split!r}" if split else ""))
-    run_id = run_id or default_run_id(dataset, split)
-    model_id = resolve_model_id(ws, model_id, stages)
-    spec = build_spec(workspace=url, dataset=dataset, run_id=run_id, stages=stages, configs=configs,
-                      model_id=model_id, seed=seed, force=force, proposals=proposals)
     if missing_stages():
         logger.info("stages not implemented (left out): %s", ", ".join(missing_stages()))
     config = {"stages": {s.name: config_to_dict(spec.configs[s.name]) for s in spec.stages},
@@ -264,3 +284,84 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
     return dict(record, headline=headline, statuses=statuses,
                 outcomes=[o.to_dict() for o in outcomes], stages=[s.name for s in spec.stages],
                 missing_stages=missing_stages())
+
+
+def parse_settings(settings: list[str] | None = None, config_file: str | None = None) -> dict[str, dict]:
+    """Config overrides from ``--config FILE.json`` and ``--set stage.field=value`` (JSON values).
+
+    >>> parse_settings(["layout.nms_dist=0.3", "scoring.baselines=[\"sensor\"]"])
+    {'layout': {'nms_dist': 0.3}, 'scoring': {'baselines': ['sensor']}}
+    """
+    import json
+
+    out: dict[str, dict] = {}
+    if config_file:
+        import fsspec
+
+        with fsspec.open(config_file, "r") as fh:
+            try:
+                data = json.load(fh)
+            except ValueError as e:
+                raise ValueError(f"--config {config_file}: not valid JSON ({e})") from None
+        if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
+            raise ValueError(f"--config {config_file}: must be a JSON object {{stage: {{field: value}}}}")
+        out = {k: dict(v) for k, v in data.items()}
+    for item in settings or []:
+        name, sep, value = item.partition("=")
+        stage, dot, fld = name.partition(".")
+        if not sep or not dot or not stage or not fld:
+            raise ValueError(f"--set {item!r}: expected STAGE.FIELD=VALUE, e.g. layout.nms_dist=0.2")
+        try:
+            v = json.loads(value)
+        except ValueError:
+            v = value  # a bare string
+        out.setdefault(stage, {})[fld] = v
+    return out
+
+
+def run_from_cli(workspace: str, *, dataset: str, split: str | None, baselines: list[str] | None,
+                 run_id: str | None, limit: int | None, model_id: str | None, seed: int,
+                 workers: int | None, scheduler: str | None, force: list[str] | None,
+                 proposals: str, settings: list[str] | None = None, config_file: str | None = None,
+                 echo=print) -> dict:
+    """What ``scene3d evaluate`` does: the flow with a live progress display.
+
+    ``baselines`` sets the scoring stage's ``baselines`` (the plain loop's ``--methods``).
+    """
+    from .display import live_progress
+    from .runtime import close_local_cluster, ensure_prefect_api
+
+    configs = parse_settings(settings, config_file)
+    if baselines is not None:
+        configs.setdefault("scoring", {}).setdefault("baselines", list(baselines))
+    if workers is not None and scheduler:
+        raise ValueError("give either --workers or --scheduler, not both")
+    if workers is not None and workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    # bad input -> one clear error before Prefect starts (no flow-failure traceback)
+    *_, run_id, model_id, _ = prepare_run(
+        workspace=workspace, dataset=dataset, split=split, limit=limit, image_ids=None, run_id=run_id,
+        model_id=model_id, stages=None, configs=configs, seed=seed, force=force, proposals=proposals)
+    ensure_prefect_api()
+    try:
+        with live_progress(echo):
+            return evaluate_dataset(dataset=dataset, model_id=model_id, run_id=run_id, limit=limit,
+                                    proposals=proposals, split=split, workers=workers, scheduler=scheduler,
+                                    force=force, configs=configs or None, seed=seed, workspace=workspace)
+    finally:
+        close_local_cluster()
+
+
+def print_run_summary(res: dict, echo=print) -> None:
+    """A few lines about a finished run (for the CLI)."""
+    echo(f"run {res['run_id']}: {res['images_ok']} ok, {res['images_failed']} failed, "
+         f"{res['images_skipped']} already up to date, of {res['images_total']} images; "
+         f"stages computed {res['stages_computed']}, reused {res['stages_reused']}, "
+         f"failed {res['stages_failed']}, skipped {res['stages_skipped']} ({res['seconds']:.1f} s)")
+    if res.get("missing_stages"):
+        echo(f"stages not implemented yet (not run): {', '.join(res['missing_stages'])}")
+    bad = [o for o in res.get("outcomes", []) if o["status"] == "failed"]
+    for o in bad[:10]:
+        echo(f"  failed {o['image_id']}: {o['message']}")
+    if len(bad) > 10:
+        echo(f"  … and {len(bad) - 10} more (see the errors table)")

@@ -91,8 +91,18 @@ def evaluate(dataset: str = typer.Option("synthrooms", "--dataset", "-d", help="
              limit: int = typer.Option(None, "--limit", help="Evaluate only the first N images."),
              model_id: str = typer.Option(None, "--model-id", help="Trained models for methods that need them."),
              seed: int = typer.Option(0, "--seed"),
+             workers: int = typer.Option(None, "--workers", help="Local Dask worker processes (default: one per core)."),
+             scheduler: str = typer.Option(None, "--scheduler", help="Existing Dask scheduler tcp://HOST:PORT."),
+             force: list[str] = typer.Option(None, "--force", help="Recompute from this stage on (repeatable)."),
+             proposals: str = typer.Option("auto", "--proposals", help="Object proposals: auto | annotated."),
+             settings: list[str] = typer.Option(None, "--set", help="Stage config override STAGE.FIELD=VALUE (repeatable)."),
+             config: str = typer.Option(None, "--config", help="JSON file {stage: {field: value}} of config overrides."),
+             plain: bool = typer.Option(False, "--plain", help="Plain loop over the methods only (no pipeline, no Prefect/Dask)."),
              workspace: str = WorkspaceOpt) -> None:
-    """Score methods (default: the paper's baselines) on a dataset split; rows go to the metrics Parquet."""
+    """Run the pipeline (Prefect flow over Dask workers) and score it with the baselines on a dataset split.
+
+    Re-running with the same --run-id computes only what changed or is missing.
+    """
     from storage import Workspace
 
     from scenelib.evaluation.tables import summarize, to_text
@@ -102,6 +112,15 @@ def evaluate(dataset: str = typer.Option("synthrooms", "--dataset", "-d", help="
         raise UserError("--methods must name at least one method")
     run_id = run_id or f"eval-{dataset}-{split}-{_dt.datetime.now(_dt.timezone.utc):%Y%m%d-%H%M%S}"
     ws = Workspace(workspace_url(workspace))
+    if not plain:  # the orchestrated run (flows.evaluate, owned by orchestration)
+        from ..evaluate import print_run_summary, run_from_cli
+
+        res = run_from_cli(ws.url, dataset=dataset, split=split, baselines=names, run_id=run_id, limit=limit,
+                           model_id=model_id, seed=seed, workers=workers, scheduler=scheduler, force=force,
+                           proposals=proposals, settings=settings, config_file=config, echo=typer.echo)
+        print_run_summary(res, echo=typer.echo)
+        typer.echo(to_text(summarize(ws.read_metrics([res["run_id"]]).to_pylist())))
+        return
     summary = run_plain_evaluation(ws, dataset, split, names, run_id=run_id, limit=limit,
                                    model_id=model_id, seed=seed, echo=typer.echo)
     typer.echo(f"run {run_id}: {summary['ok']} ok, {summary['failed']} failed of {summary['images']} images "
