@@ -326,6 +326,7 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
              "pose": pose, "n_objects": len(objects), "n_placed": len(placed),
              "openings": [{"kind": o.kind, "behind": o.behind} for w in room.walls for o in w.openings],
              "soffits": len(room.soffits),
+             "placed_categories": sorted({p.category for p in placed}),
              "support": [int(new_id.get(placed[k].support, -1)) if placed[k].support >= 0
                          else int(placed[k].support) for k in keep]}
     return SynthScene(frame=frame, gt=gt, depth_clean=r.depth, categories=categories,

@@ -25,8 +25,8 @@ from .room import Room
 __all__ = ["Placed", "Furnisher", "SCENE_TYPES", "furnish"]
 
 #: Scene types and their frequencies (NYU v2 is dominated by bedrooms, kitchens, living rooms).
-SCENE_TYPES = {"bedroom": 0.26, "living_room": 0.17, "kitchen": 0.16, "office": 0.13,
-               "bathroom": 0.1, "dining_room": 0.1, "classroom": 0.08}
+SCENE_TYPES = {"bedroom": 0.25, "living_room": 0.16, "kitchen": 0.16, "office": 0.13,
+               "bathroom": 0.12, "dining_room": 0.1, "classroom": 0.08}
 
 _TOL = 1e-4
 
@@ -442,8 +442,7 @@ def _kitchen(F, rng, c):
                            role="on_wall")
     if counters and rng.random() < 0.8:
         F.on(build_object("sink", rng, kind="basin"), counters[0], yaw_jitter=0.0, tries=20)
-    if rng.random() < 0.8:
-        F.against_wall(build_object("refrigerator", rng))
+    F.against_wall(build_object("refrigerator", rng))
     if rng.random() < 0.5:
         F.against_wall(build_object("cabinet", rng))
     if rng.random() < 0.6:
@@ -466,7 +465,7 @@ def _office(F, rng, c):
 
 
 def _bathroom(F, rng, c):
-    if rng.random() < 0.55:
+    if rng.random() < 0.7:
         F.against_wall(build_object("bathtub", rng), gap=(0.0, 0.01))
     F.against_wall(build_object("toilet", rng), gap=(0.0, 0.05))
     F.against_wall(build_object("sink", rng, kind=str(rng.choice(["pedestal", "vanity"]))))
@@ -481,7 +480,8 @@ def _bathroom(F, rng, c):
 def _dining_room(F, rng, c):
     o = F.room.outline
     _table_with_chairs(F, rng, centre=o.mean(0), n_chairs=int(rng.integers(2, 5)))
-    for cat, p in (("cabinet", 0.6), ("dresser", 0.4), ("bookshelf", 0.3), ("counter", 0.2)):
+    for cat, p in (("cabinet", 0.6), ("dresser", 0.4), ("bookshelf", 0.3), ("counter", 0.2),
+                   ("refrigerator", 0.15)):
         if rng.random() < p:
             F.against_wall(build_object(cat, rng))
     if rng.random() < 0.3:

@@ -189,10 +189,11 @@ def kinect_depth(depth: np.ndarray, normals: np.ndarray, albedo_lum: np.ndarray,
 def fill_depth(raw: np.ndarray) -> np.ndarray:
     """Fill missing depth (NYU's filled ``depths`` analogue).
 
-    Missing pixels take a smooth interpolation of the surrounding measured
-    depth: OpenCV Navier–Stokes inpainting on a coarse level, refined at full
-    resolution, so large holes (windows, shadows) are bridged by the
-    neighbouring surfaces as NYU's colourisation fill does.
+    Every missing pixel first takes the depth of its nearest measured pixel;
+    the holes are then smoothed by normalised Gaussian convolution whose
+    width grows with the hole size, so large holes (windows, shadows) are
+    bridged smoothly by the neighbouring surfaces as NYU's colourisation fill
+    does, while measured pixels keep their values.
 
     Parameters
     ----------
@@ -200,31 +201,23 @@ def fill_depth(raw: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    filled : (H, W) float32, metres, > 0 wherever any depth was measured
+    filled : (H, W) float32, metres, > 0 everywhere if any depth was measured
     """
-    import cv2
-
     raw = np.asarray(raw, np.float32)
-    miss = raw <= 0
+    miss = ~(raw > 0)
     if not miss.any() or miss.all():
         return raw.copy()
-    H, W = raw.shape
-    f = 4 if min(H, W) >= 240 else 1
-    if f > 1:
-        small = cv2.resize(raw, (W // f, H // f), interpolation=cv2.INTER_NEAREST)
-        sm = (small <= 0).astype(np.uint8)
-        coarse = cv2.inpaint(small, sm, 3, cv2.INPAINT_TELEA)
-        up = cv2.resize(coarse, (W, H), interpolation=cv2.INTER_LINEAR)
-        seed = np.where(miss, up, raw).astype(np.float32)
-        # refine the border of holes at full resolution
-        ring = miss & ~ndimage.binary_erosion(miss, iterations=3)
-        out = cv2.inpaint(np.where(miss & ~ring, seed, raw).astype(np.float32),
-                          ring.astype(np.uint8), 3, cv2.INPAINT_TELEA)
-        out = np.where(miss & ~ring, seed, out)
-    else:
-        out = cv2.inpaint(raw, miss.astype(np.uint8), 3, cv2.INPAINT_TELEA)
+    dist, idx = ndimage.distance_transform_edt(miss, return_indices=True)
+    nn = raw[idx[0], idx[1]].astype(np.float64)
+    out = nn.copy()
+    for sigma in (1.0, 3.0, 8.0):
+        band = miss & (dist > sigma / 2)
+        if not band.any():
+            break
+        sm = ndimage.gaussian_filter(nn, sigma)
+        out = np.where(band, sm, out)
     out = np.where(miss, out, raw)
-    return np.maximum(out, 0).astype(np.float32)
+    return out.astype(np.float32)
 
 
 # -- RGB ----------------------------------------------------------------------------

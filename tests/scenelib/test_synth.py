@@ -1,0 +1,290 @@
+"""SynthRooms: determinism, GT consistency, sensor model, variety, placement, CLI."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scenelib.camera import NYU_CAMERA
+from scenelib.render import render
+from scenelib.synth import (CATEGORIES, CATEGORY_ID, FURNITURE, ROOM_SHAPES, SMALL, SynthConfig,
+                            build_object, generate_scene, split_of)
+from scenelib.synth.pose import camera_rotation, wall_label
+from scenelib.synth.sensor import KinectModel, kinect_depth
+from scenelib.voxel import VoxelGrid, voxelize_mesh
+
+SMALL_CFG = SynthConfig(width=160, height=120)
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return [generate_scene(7, i, SMALL_CFG) for i in range(4)]
+
+
+def test_same_seed_identical_different_seed_differs(scenes):
+    a = scenes[1]
+    b = generate_scene(7, 1, SMALL_CFG)
+    for name in ("rgb", "depth", "depth_raw", "labels", "instances"):
+        x, y = getattr(a.frame, name), getattr(b.frame, name)
+        assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), name
+    assert a.depth_clean.tobytes() == b.depth_clean.tobytes()
+    assert a.gt.to_json() == b.gt.to_json()
+    c = generate_scene(8, 1, SMALL_CFG)
+    assert c.frame.rgb.tobytes() != a.frame.rgb.tobytes()
+    assert not np.array_equal(c.depth_clean, a.depth_clean)
+
+
+def test_frame_contract(scenes):
+    for s in scenes:
+        f = s.frame
+        assert f.rgb.shape == (120, 160, 3) and f.rgb.dtype == np.uint8
+        assert f.depth.dtype == np.float32 and f.depth_raw.dtype == np.float32
+        assert f.camera == NYU_CAMERA.scaled(0.25) == s.gt.camera
+        f.validate_depth()
+        raw = f.depth_raw
+        assert ((raw == 0) | ((raw >= 0.5) & (raw <= 10.0))).all()
+        assert (raw == 0).any() and (raw > 0).mean() > 0.6
+        filled = f.depth[raw == 0]
+        assert (filled > 0).mean() > 0.95           # NYU-like filled depth
+        R = s.gt.room_from_camera
+        assert np.allclose(R @ R.T, np.eye(3), atol=1e-9) and np.isclose(np.linalg.det(R), 1.0)
+        up = R.T @ np.array([0, 1.0, 0])
+        assert np.degrees(np.arccos(np.clip(up @ f.gravity, -1, 1))) < 3.0
+        assert s.split == split_of(int(f.image_id))
+        for o in s.gt.objects:
+            assert o.exemplar == f"synthrooms/{s.split}/{f.image_id}/{o.id}"
+
+
+def test_gt_render_reproduces_clean_depth_and_maps(scenes):
+    for s in scenes:
+        r = render(s.gt)
+        assert np.array_equal(r.depth, s.depth_clean)
+        inst = s.frame.instances
+        on = inst > 0
+        assert np.array_equal(on, r.instance >= 0)
+        cats = np.array([CATEGORY_ID[o.category] for o in s.gt.objects])
+        ids = np.array([o.id for o in s.gt.objects])
+        assert np.array_equal(ids, np.arange(len(ids)))
+        assert np.array_equal(s.categories[on], cats[inst[on] - 1])
+        # every pixel is an object, a layout surface, or an opening (a hole of a wall)
+        lay = (~on) & (s.categories > 0)
+        assert (r.layout[lay] > 0).all()
+        miss = r.depth == 0
+        hole_mask = np.zeros_like(miss)
+        cam = s.gt.camera
+        for surf in s.gt.layouts:
+            for h in surf.holes:
+                if (h[:, 2] <= 0.05).any():
+                    hole_mask[:] = True   # a hole crossing the camera plane: skip the check
+                    continue
+                uv = cam.project(h)
+                c0, c1 = int(np.floor(uv[:, 0].min())) - 1, int(np.ceil(uv[:, 0].max())) + 2
+                r0, r1 = int(np.floor(uv[:, 1].min())) - 1, int(np.ceil(uv[:, 1].max())) + 2
+                hole_mask[max(r0, 0):max(r1, 0), max(c0, 0):max(c1, 0)] = True
+        assert (hole_mask[miss]).all()
+        assert (s.categories[miss] == 0).all()
+        # layout-only render has a surface wherever the full render hits layout
+        assert (s.layout[lay] == r.layout[lay]).all()
+
+
+def test_noise_grows_with_depth_squared():
+    """Fit sigma(z) = a z^p on a plane at many depths: p ≈ 2 (disparity quantisation + noise)."""
+    rng = np.random.default_rng(0)
+    cam = NYU_CAMERA.scaled(0.5)
+    zs = np.array([1.0, 1.5, 2.0, 3.0, 4.0, 5.0])
+    sig = []
+    for z in zs:
+        depth = np.full(cam.shape, z, np.float32)
+        normals = np.zeros(cam.shape + (3,), np.float32)
+        normals[..., 2] = -1
+        raw = kinect_depth(depth, normals, np.full(cam.shape, 0.6), np.zeros(cam.shape, bool), cam,
+                           rng, KinectModel(far=(50.0, 60.0)))
+        ok = raw > 0
+        sig.append(np.std(raw[ok] - z))
+    p, loga = np.polyfit(np.log(zs), np.log(sig), 1)
+    assert 1.7 < p < 2.3, p
+    # Kinect v1 magnitude: a few mm at 1 m, several cm at 5 m
+    assert 0.0005 < sig[0] < 0.006 and 0.02 < sig[-1] < 0.12
+
+
+def test_noise_on_generated_scenes_grows_with_depth(scenes):
+    err, z = [], []
+    for s in scenes:
+        raw, clean = s.frame.depth_raw, s.depth_clean
+        ok = (raw > 0) & (clean > 0) & (np.abs(raw - clean) < 0.3 * clean)
+        err.append(raw[ok] - clean[ok])
+        z.append(clean[ok])
+    err, z = np.concatenate(err), np.concatenate(z)
+    near = np.std(err[(z > 0.8) & (z < 1.8)])
+    far = np.std(err[(z > 3.0) & (z < 5.0)])
+    assert far > 2.5 * near
+
+
+def test_dropout_concentrates_at_depth_edges(scenes):
+    from scipy import ndimage
+
+    rates_edge, rates_flat = [], []
+    for s in scenes:
+        d = s.depth_clean
+        mx = ndimage.maximum_filter(d, 3)
+        mn = ndimage.minimum_filter(np.where(d > 0, d, np.inf), 3)
+        edge = (d > 0) & (mx - mn > 0.1 * d)
+        flat = (d > 0) & ~ndimage.binary_dilation(edge, iterations=3) & (d < 4.0)
+        miss = s.frame.depth_raw == 0
+        rates_edge.append(miss[edge].mean())
+        rates_flat.append(miss[flat].mean())
+    assert np.mean(rates_edge) > 3 * np.mean(rates_flat)
+
+
+def test_camera_pose_ranges():
+    for i in range(12):
+        s = generate_scene(3, i, SynthConfig(width=80, height=60))
+        pose = s.attrs["pose"]
+        assert 1.0 <= pose["height"] <= 1.8
+        assert -35.0 <= pose["pitch_deg"] <= -5.0 and abs(pose["roll_deg"]) <= 3.0
+        R = s.gt.room_from_camera
+        fwd = R[:, 2]
+        assert np.isclose(np.degrees(np.arcsin(fwd[1])), pose["pitch_deg"], atol=1e-6)
+        # the floor lies 'height' below the camera: floor plane offset in camera frame
+        floor = [l for l in s.gt.layouts if l.label == 1][0]
+        assert np.isclose(floor.plane[3], pose["height"], atol=1e-9)
+        assert np.allclose(floor.plane[:3], R.T @ [0, 1, 0])
+
+
+def test_wall_label_rule():
+    # camera looking along +z (yaw 0): the wall at large z faces it (-z normal) -> front
+    assert wall_label(np.array([0, 0, -1.0]), 0.0) == 5
+    # camera right is -x for yaw 0 (x right in the camera = -x world); a wall whose
+    # inward normal points to the camera's right is on the left
+    R = camera_rotation(0.0, 0.0, 0.0)
+    right = R[:, 0]
+    assert wall_label(right, 0.0) == 3 and wall_label(-right, 0.0) == 4
+
+
+def test_split_fraction_like_nyu():
+    tr = np.mean([split_of(i) == "train" for i in range(2000)])
+    assert 0.52 < tr < 0.58
+
+
+def test_library_variety_and_fresh_instances():
+    rng = np.random.default_rng(0)
+    assert len(FURNITURE) >= 12 and len(SMALL) >= 4
+    for c in FURNITURE + SMALL:
+        a, b = build_object(c, rng), build_object(c, rng)
+        assert a.category == c and len(a.faces) > 0
+        assert a.vertices.min(0)[1] == pytest.approx(0.0, abs=1e-9)
+        assert a.vertices.shape != b.vertices.shape or not np.allclose(a.vertices, b.vertices)
+    assert len(set(CATEGORIES)) == len(CATEGORIES)
+    with pytest.raises(ValueError, match="category"):
+        build_object("spaceship", rng)
+    with pytest.raises(ValueError, match="difficulty"):
+        SynthConfig(difficulty="insane")
+    with pytest.raises(ValueError, match="4:3"):
+        SynthConfig(width=100, height=100)
+
+
+def test_variety_over_40_scenes():
+    cfg = SynthConfig(width=40, height=30)
+    cats, shapes, types = set(), set(), set()
+    for i in range(40):
+        s = generate_scene(11, i, cfg)
+        cats |= set(s.attrs["placed_categories"])
+        shapes.add(s.attrs["room_shape"])
+        types.add(s.attrs["scene_type"])
+    assert set(FURNITURE) <= cats, set(FURNITURE) - cats
+    assert set(ROOM_SHAPES) == shapes
+    assert len(types) >= 6
+
+
+def test_no_interpenetration_and_support(scenes):
+    import open3d as o3d
+
+    for s in scenes[:3]:
+        R = s.gt.room_from_camera
+        pts = np.concatenate([l.polygon for l in s.gt.layouts]) @ R.T
+        off = np.array([0.0037, 0.0051, 0.0029])
+        grid = VoxelGrid.around(pts.min(0) - 0.1, pts.max(0) + 0.1, 0.02)
+        grid = VoxelGrid(tuple(np.array(grid.origin) + off), grid.size, grid.shape)
+        count = np.zeros(grid.shape, np.int16)
+        for o in s.gt.objects:
+            count += voxelize_mesh(o.camera_vertices() @ R.T, o.faces, grid)
+        assert count.max() <= 1, "objects interpenetrate"
+        # every object placed on another rests on it: just below its bottom is inside the support
+        floor_y = (np.array([l.polygon for l in s.gt.layouts if l.label == 1][0]) @ R.T)[:, 1].mean()
+        for o, sup in zip(s.gt.objects, s.attrs["support"]):
+            v = o.camera_vertices() @ R.T
+            bottom = v[:, 1].min()
+            if sup == -1:
+                assert bottom == pytest.approx(floor_y, abs=1e-6)
+            elif sup >= 0:
+                parent = s.gt.objects[sup]
+                pv = parent.camera_vertices() @ R.T
+                sc = o3d.t.geometry.RaycastingScene()
+                sc.add_triangles(o3d.core.Tensor(pv.astype(np.float32)),
+                                 o3d.core.Tensor(parent.faces.astype(np.uint32)))
+                below = v[v[:, 1] < bottom + 1e-6].mean(0) - [0, 0.004, 0]
+                hit = sc.cast_rays(o3d.core.Tensor(np.r_[below + [0, 0.5, 0], [0, -1, 0]][None].astype(np.float32)))
+                t = float(hit["t_hit"].numpy()[0])
+                # the ray starts 0.496 m above the bottom and meets the support exactly there
+                assert t == pytest.approx(0.496, abs=1e-3), (o.category, parent.category, t)
+
+
+def test_small_objects_rest_on_surfaces():
+    """Small objects never float: each stands on the floor or on a support surface."""
+    for i in range(6):
+        s = generate_scene(5, i, SynthConfig(width=40, height=30))
+        R = s.gt.room_from_camera
+        floor_y = (np.array([l.polygon for l in s.gt.layouts if l.label == 1][0]) @ R.T)[:, 1].mean()
+        tops = {}
+        for o in s.gt.objects:
+            tops[o.id] = np.round((o.camera_vertices() @ R.T)[:, 1], 5)
+        for o, sup in zip(s.gt.objects, s.attrs["support"]):
+            if o.category not in SMALL:
+                continue
+            bottom = (o.camera_vertices() @ R.T)[:, 1].min()
+            if sup == -1:
+                assert bottom == pytest.approx(floor_y, abs=1e-6)
+            else:
+                assert sup >= 0, (o.category, sup)
+                assert np.isclose(tops[sup], round(bottom, 5), atol=2e-5).any()
+
+
+def test_cli_synth_writes_dataset(tmp_path, capsys):
+    from flows.cli import main
+    from storage import Workspace
+
+    ws = str(tmp_path / "ws")
+    assert main(["synth", "--scenes", "3", "--seed", "2", "--size", "80x60", "--jobs", "1",
+                 "--dataset", "mini", "--workspace", ws]) == 0
+    out = capsys.readouterr().out
+    assert "generated 3 scenes" in out and "occluded pixels" in out
+    ds = Workspace(ws).dataset("mini")
+    assert ds.image_ids() == ["000000", "000001", "000002"]
+    for i in ds.image_ids():
+        ref = generate_scene(2, int(i), SynthConfig(width=80, height=60, prefix="mini"))
+        f = ds.read_frame(i)
+        assert np.array_equal(f.rgb, ref.frame.rgb) and np.array_equal(f.depth_raw, ref.frame.depth_raw)
+        assert np.array_equal(ds.read_array(i, "depth_clean"), ref.depth_clean)
+        assert ds.read_gt(i).equals(ref.gt)
+        assert ds.image_attrs(i)["split"] == ref.split
+    assert main(["synth", "--scenes", "2", "--size", "80x80", "--workspace", ws]) == 2
+    assert "4:3" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_calibrated_to_nyu():
+    """DESIGN §5: at the default difficulty over >= 40 test scenes (see stats.py)."""
+    from scenelib.synth.stats import image_stats, summarize
+
+    cfg = SynthConfig(width=160, height=120)
+    rows, i = [], 0
+    while len(rows) < 40:
+        if split_of(i) == "test":
+            s = generate_scene(0, i, cfg)
+            rows.append(image_stats(s.gt, s.frame.depth))
+        i += 1
+    sm = summarize(rows)
+    print("SynthRooms test split calibration:", sm)
+    assert 0.55 <= sm["occluded_frac"] <= 0.75, sm
+    assert 0.55 <= sm["gap_m"] <= 0.95, sm
+    assert 0.70 <= sm["freespace_recall"] <= 0.90, sm
