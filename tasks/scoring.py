@@ -54,8 +54,9 @@ def compute(frame, upstream, models, cfg: ScoringConfig, rng) -> ScoreRows:
     if gt is None:
         raise ValueError(f"image {frame.image_id!r} has no 3D ground truth to score against")
     method = "ours_annotated" if cfg.proposals == "annotated" else "ours_auto"
-    scene = upstream["layout"].to_scene()
-    pred = Prediction.from_scene(scene, method, layout=True)
+    comp = upstream.get("composition")  # the full model (layouts + objects) of the composition stage
+    scene = comp.scene if comp is not None else upstream["layout"].to_scene()
+    pred = Prediction.from_scene(scene, method, layout=True, objects=True if comp is not None else None)
     seed = int(rng.integers(2**31))
     rows, errors = evaluate_image(frame, gt, list(cfg.baselines),
                                   cfg=EvalConfig(voxel_size=cfg.voxel_size, eps_rel=cfg.eps_rel),
@@ -70,6 +71,6 @@ def summarize(s: ScoreRows) -> dict:
 
 
 STAGE = register(Stage(
-    name="scoring", config_cls=ScoringConfig, inputs=("layout",), compute=compute, result_cls=ScoreRows,
+    name="scoring", config_cls=ScoringConfig, inputs=("layout", "composition"), compute=compute, result_cls=ScoreRows,
     needs_gt=True, code=("scenelib.evaluation", "scenelib.baselines", "scenelib.render", "scenelib.voxel"),
     summarize=summarize))
