@@ -124,6 +124,8 @@ class LayoutConfig:
     match_dist: float = 0.10
 
 
+#: standardised SVM inputs are clipped to ± this (robust to a test plane unlike any training plane)
+STANDARD_CLIP = 6.0
 #: floor of the log transform of the count features (fraction of valid points)
 _LOG_EPS = 1e-3
 
@@ -174,7 +176,7 @@ class PlaneModels:
     def score(self, label: int, features: np.ndarray) -> np.ndarray:
         """SVM decision values of (P, 12) features for class ``label``."""
         k = label - 1
-        X = (svm_input(features) - self.mean[k]) / self.scale[k]
+        X = np.clip((svm_input(features) - self.mean[k]) / self.scale[k], -STANDARD_CLIP, STANDARD_CLIP)
         return X @ self.coef[k] + self.intercept[k]
 
     def to_store(self) -> tuple[dict[str, np.ndarray], dict]:
@@ -622,3 +624,78 @@ def propose_layout(frame: Frame, pre: Preprocessed, models: PlaneModels,
         return LayoutProposals([], R, cand, keep, pre.camera, "no layout plane scored above the threshold")
     surfaces = surfaces_from_planes(pre, cand.labels[keep], cand.offsets[keep], cand.scores[keep], cfg)
     return LayoutProposals(surfaces, R, cand, keep, pre.camera)
+
+
+# --------------------------------------------------------------------------- evaluation methods
+def visible_layout_labels(pre: Preprocessed, *, full: bool = True) -> np.ndarray:
+    """Per-pixel layout labels of the structure classifier alone (NYUParser-style).
+
+    Each pixel takes the most likely of floor / wall / ceiling (the object
+    class is ignored: no reasoning about what lies behind an object); wall
+    superpixels are named left / right / front by their mean normal in the
+    room frame (+x → left, −x → right, +z → front, the GT naming rule), and
+    by their image column when the normal is not a wall normal.
+
+    Returns
+    -------
+    (H, W) (``full``) or (h, w) int16 labels 1..5
+    """
+    probs = np.where(np.isfinite(pre.sp_probs), pre.sp_probs, 0.0)
+    cls = np.argmax(probs[:, :3], axis=1)          # 0 floor, 1 wall, 2 ceiling
+    n = pre.sp_features[:, 0:3]
+    col = pre.sp_features[:, 15]
+    nx, nz = n[:, 0], n[:, 2]
+    defined = (np.abs(n).max(1) <= 1.0) & (np.maximum(np.abs(nx), np.abs(nz)) > 0.7)
+    wall = np.where(np.abs(nx) >= np.abs(nz), np.where(nx > 0, 3, 4), 5)
+    by_col = np.where(col < 1 / 3, 3, np.where(col > 2 / 3, 4, 5))
+    wall = np.where(defined, wall, by_col)
+    sp_label = np.where(cls == 0, 1, np.where(cls == 2, 2, wall)).astype(np.int16)
+    sp = pre.superpixels_full() if full else pre.superpixels
+    return sp_label[sp]
+
+
+_MODEL_CACHE: dict[int, tuple[object, object]] = {}
+
+
+def _trained(loader):
+    """TrainedModels of a model loader, cached per loader object (kept alive in the cache)."""
+    from .training import TrainedModels
+
+    hit = _MODEL_CACHE.get(id(loader))
+    if hit is not None and hit[0] is loader:
+        return hit[1]
+    models = TrainedModels.from_parts(loader)
+    if len(_MODEL_CACHE) >= 4:
+        _MODEL_CACHE.pop(next(iter(_MODEL_CACHE)))
+    _MODEL_CACHE[id(loader)] = (loader, models)
+    return models
+
+
+def _register_methods() -> None:
+    from .evaluation.prediction import Prediction
+    from .evaluation.registry import MethodInputs, register_method
+    from .preprocess import preprocess
+
+    @register_method("ours_layout", needs=("models",), replace=True,
+                     description="layout proposals alone (paper §3.2): planes, extents, cut-outs")
+    def ours_layout(inputs: MethodInputs) -> Prediction:
+        """Layout proposals alone (paper §3.2), scored on layout labels / depth and the room frame."""
+        tm = _trained(inputs.models)
+        frame = inputs.frame
+        pre = preprocess(frame, tm.preprocess_models, tm.preprocess_cfg)
+        lp = propose_layout(frame, pre, tm.planes, tm.layout_cfg)
+        return Prediction.from_scene(lp.to_scene(), "ours_layout", layout=True, objects=False, frame=True,
+                                     info={"message": lp.message, "surfaces": len(lp.surfaces),
+                                           "frame_found": bool(pre.frame.found)})
+
+    @register_method("visible_labeler", needs=("models",), replace=True,
+                     description="structure classifier's per-pixel layout labels, no occluded reasoning")
+    def visible_labeler(inputs: MethodInputs) -> Prediction:
+        """NYUParser-style baseline: each pixel's most likely layout class, walls named by normal."""
+        tm = _trained(inputs.models)
+        pre = preprocess(inputs.frame, tm.preprocess_models, tm.preprocess_cfg)
+        return Prediction(method="visible_labeler", layout_labels=visible_layout_labels(pre),
+                          room_from_camera=pre.R_room, families=frozenset({"layout_label"}))
+
+
+_register_methods()

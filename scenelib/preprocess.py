@@ -83,6 +83,10 @@ class PreprocessConfig:
     gravity_prior_deg : float
         With an accelerometer prior, candidate up axes further than this from
         it are rejected.
+    yaw_refine : {"none", "normals", "projection", "both"}
+        Re-estimation of the wall directions about the found up axis: from the
+        circular mode of all vertical-surface normals, and/or by the sharpest
+        top-view projection of the vertical-surface points.
     n_segments, compactness : int, float
         SLIC settings at the working resolution.
     depth_weight, normal_weight : float
@@ -102,6 +106,7 @@ class PreprocessConfig:
     mf_max_normals: int = 6000
     mf_refine_iters: int = 6
     gravity_prior_deg: float = 20.0
+    yaw_refine: str = "both"
     n_segments: int = 350
     compactness: float = 4.0
     depth_weight: float = 15.0
@@ -264,6 +269,105 @@ def _frame_from_up(up: np.ndarray) -> np.ndarray:
     return np.stack([x, y, np.cross(x, y)])
 
 
+def _refine_yaw(n: np.ndarray, R: np.ndarray, *, max_tilt_deg: float = 30.0, window_deg: float = 10.0,
+                min_fraction: float = 0.02) -> np.ndarray:
+    """Re-estimate the wall directions about a fixed up axis from *all*
+    near-vertical-surface normals.
+
+    Far walls seen by a Kinect have noisy normals, few within a tight cone of
+    the true axis, yet their horizontal directions still cluster around it.
+    The angle φ of each horizontal normal component, taken as 4φ (the four
+    wall directions coincide), gives a circular histogram whose peak, refined
+    by the circular mean within ``window_deg`` of it, is the yaw correction.
+
+    Parameters
+    ----------
+    n : (N, 3) unit normals, camera frame
+    R : (3, 3) camera → room with rows x, y (up), z
+
+    Returns
+    -------
+    (3, 3) camera → room with the same up axis and corrected wall axes
+    (``R`` itself when too few vertical-surface normals are seen).
+    """
+    up = R[1]
+    vert = np.abs(n @ up) < np.sin(np.radians(max_tilt_deg))
+    if vert.mean() < min_fraction or vert.sum() < 30:
+        return R
+    hx, hz = n[vert] @ R[0], n[vert] @ R[2]
+    w = np.hypot(hx, hz)
+    psi = np.mod(4.0 * np.arctan2(hz, hx), 2 * np.pi)
+    nb = 144
+    hist = np.bincount((psi / (2 * np.pi) * nb).astype(int) % nb, weights=w, minlength=nb)
+    hist = ndimage.uniform_filter1d(hist, 5, mode="wrap")
+    peak = (np.argmax(hist) + 0.5) * 2 * np.pi / nb
+    for _ in range(3):
+        d = np.angle(np.exp(1j * (psi - peak)))
+        m = np.abs(d) < np.radians(4 * window_deg)
+        if m.sum() < 10:
+            return R
+        peak = peak + np.angle(np.sum(w[m] * np.exp(1j * d[m])))
+    delta = peak / 4.0
+    delta = np.angle(np.exp(1j * 4 * delta)) / 4.0     # smallest correction, |delta| ≤ 45°/2
+    c, s_ = np.cos(delta), np.sin(delta)
+    x = c * R[0] + s_ * R[2]
+    return _name_axes(np.stack([x, up, np.cross(x, up)]), up)[0]
+
+
+def _projection_score(h: np.ndarray, angles: np.ndarray, bin_size: float) -> np.ndarray:
+    """Sharpness (Σ count²) of the 1D histograms of (M, 2) horizontal points
+    along both axes rotated by each angle (radians)."""
+    out = np.empty(len(angles))
+    for k, a in enumerate(angles):
+        c, s_ = np.cos(a), np.sin(a)
+        u = h[:, 0] * c + h[:, 1] * s_
+        v = -h[:, 0] * s_ + h[:, 1] * c
+        score = 0.0
+        for q in (u, v):
+            idx = np.floor((q - q.min()) / bin_size).astype(np.int64)
+            score += float(np.sum(np.bincount(idx).astype(np.float64) ** 2))
+        out[k] = score
+    return out
+
+
+def _yaw_by_projection(points: np.ndarray, normals: np.ndarray, R: np.ndarray, *, bin_size: float = 0.08,
+                       max_tilt_deg: float = 30.0, max_points: int = 6000,
+                       rng: np.random.Generator | None = None) -> np.ndarray:
+    """Wall directions that make the top view of vertical surfaces sharpest.
+
+    Walls are long straight lines in the top view; their points pile up in
+    few bins of the 1D projections on the correct wall axes even when their
+    normals are too noisy to vote. A coarse (1°) then fine (0.1°) search over
+    the yaw about ``R``'s up axis; the candidate is compared with ``R``'s own
+    yaw and kept only if sharper.
+
+    Parameters
+    ----------
+    points, normals : (N, 3) camera frame, valid points only
+    R : (3, 3) camera → room (rows x, up, z)
+    """
+    up = R[1]
+    vert = np.abs(normals @ up) < np.sin(np.radians(max_tilt_deg))
+    if vert.sum() < 50:
+        return R
+    P = points[vert]
+    if len(P) > max_points:
+        rng = np.random.default_rng(rng)
+        P = P[rng.choice(len(P), max_points, replace=False)]
+    h = np.stack([P @ R[0], P @ R[2]], axis=1)
+    coarse = np.radians(np.arange(-45.0, 45.0, 1.0))
+    sc = _projection_score(h, coarse, bin_size)
+    a0 = coarse[int(np.argmax(sc))]
+    fine = a0 + np.radians(np.arange(-1.0, 1.0001, 0.1))
+    sf = _projection_score(h, fine, bin_size)
+    best = fine[int(np.argmax(sf))]
+    if sf.max() <= _projection_score(h, np.array([0.0]), bin_size)[0]:
+        return R
+    c, s_ = np.cos(best), np.sin(best)
+    x = c * R[0] + s_ * R[2]
+    return _name_axes(np.stack([x, up, np.cross(x, up)]), up)[0]
+
+
 def manhattan_frame(normals: np.ndarray, *, gravity: np.ndarray | None = None,
                     cfg: PreprocessConfig = PreprocessConfig(),
                     rng: np.random.Generator | int | None = None) -> ManhattanFrame:
@@ -349,12 +453,16 @@ def manhattan_frame(normals: np.ndarray, *, gravity: np.ndarray | None = None,
             return ManhattanFrame(fallback, False,
                                   "no Manhattan frame found: no pair of orthogonal plane directions")
         R = _frame_from_up(a * np.sign(a @ up_hint))
+        if cfg.yaw_refine in ("normals", "both"):
+            R = _refine_yaw(n, R)
         sup = _axis_support(n, R, cos_t)
         return ManhattanFrame(R, True, "ok: wall directions not observed, yaw from the camera", sup)
     axes = best
     for deg in (cfg.mf_inlier_deg, 0.6 * cfg.mf_inlier_deg, 0.4 * cfg.mf_inlier_deg):
         axes = _refine_axes(n, axes, np.cos(np.radians(deg)), cfg.mf_refine_iters)
     R, _ = _name_axes(axes, up_hint)
+    if cfg.yaw_refine in ("normals", "both"):
+        R = _refine_yaw(n, R)
     sup = _axis_support(n, R, cos_t)
     if sup.max() < cfg.mf_min_support:
         return ManhattanFrame(fallback, False,
@@ -766,7 +874,12 @@ def preprocess_features(frame: Frame, cfg: PreprocessConfig = PreprocessConfig()
     depth = reduce_depth(depth_in, s)
     normals = estimate_normals(depth, cam, radius=cfg.normal_radius)
     lab = _rgb_to_lab(_reduce_rgb(frame.rgb, s))
-    mf = manhattan_frame(normals, gravity=frame.gravity, cfg=cfg, rng=_frame_rng(cfg, frame.image_id))
+    rng = _frame_rng(cfg, frame.image_id)
+    mf = manhattan_frame(normals, gravity=frame.gravity, cfg=cfg, rng=rng)
+    if mf.found and cfg.yaw_refine in ("projection", "both"):
+        ok = (depth > 0) & (np.linalg.norm(normals, axis=-1) > 0.5)
+        pc = (cam.rays() * depth[..., None])[ok].astype(np.float64)
+        mf.R_room = _yaw_by_projection(pc, normals[ok].astype(np.float64), mf.R_room, rng=rng)
     R = mf.R_room
     pts = (cam.rays() * depth[..., None]).astype(np.float64) @ R.T
     nrm = normals.astype(np.float64) @ R.T

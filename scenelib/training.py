@@ -27,6 +27,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from .config import config_to_dict
+from .layout import STANDARD_CLIP as _CLIP
 from .layout import FAMILIES, LayoutConfig, PlaneModels, camera_plane_to_room, scan_planes, svm_input
 from .preprocess import (PAIR_FEATURE_NAMES, SP_FEATURE_NAMES, STRUCTURE_CLASSES, PreprocessConfig,
                          Preprocessed, PreprocessModels, _boundary_pixels, preprocess_features)
@@ -329,17 +330,21 @@ def label_candidates(labels: np.ndarray, offsets: np.ndarray, gt_planes: list, c
     return y
 
 
+_MIN_SCALE = 0.5
+
+
 def _fit_svm(X: np.ndarray, y: np.ndarray, C: float, seed: int):
     from sklearn.svm import LinearSVC
 
     mean = X.mean(0)
-    scale = X.std(0)
-    scale[scale < 1e-9] = 1.0
+    # a floor on the spread: a feature (nearly) constant in training must not
+    # blow up on a test plane (the inputs are logs, so 0.5 is a factor of 1.6)
+    scale = np.maximum(X.std(0), _MIN_SCALE)
     if len(np.unique(y)) < 2:
         # one class only: a constant decision (positive if all positive)
         return mean, scale, np.zeros(X.shape[1]), (1.0 if (len(y) and y[0] == 1) else -1.0)
     svm = LinearSVC(C=C, class_weight="balanced", max_iter=20000, random_state=seed)
-    svm.fit((X - mean) / scale, y)
+    svm.fit(np.clip((X - mean) / scale, -_CLIP, _CLIP), y)
     return mean, scale, svm.coef_[0].astype(np.float64), float(svm.intercept_[0])
 
 
@@ -389,14 +394,14 @@ def train_plane_svms(samples: list[ImageSamples], cfg: TrainConfig = TrainConfig
             report[str(label)] = {"candidates": 0}
             continue
         mean[label - 1], scale[label - 1], coef[label - 1], icpt[label - 1] = _fit_svm(X, y, cfg.svm_c, cfg.seed)
-        ins = ((X - mean[label - 1]) / scale[label - 1]) @ coef[label - 1] + icpt[label - 1]
+        ins = np.clip((X - mean[label - 1]) / scale[label - 1], -_CLIP, _CLIP) @ coef[label - 1] + icpt[label - 1]
         held = np.zeros(len(X))
         if len(np.unique(g)) >= 2:
             for test in _folds(g, cfg.folds):
                 if (~test).sum() == 0:
                     continue
                 mu, sc, w, b = _fit_svm(X[~test], y[~test], cfg.svm_c, cfg.seed)
-                held[test] = ((X[test] - mu) / sc) @ w + b
+                held[test] = np.clip((X[test] - mu) / sc, -_CLIP, _CLIP) @ w + b
         else:
             held = ins
         report[str(label)] = {"in_sample": _pr(y, ins), "held_out": _pr(y, held)}
