@@ -67,7 +67,7 @@ class FitConfig:
     icp_iterations: int = 10
     icp_max_dist: float = 0.3
     icp_tol: float = 1e-3
-    max_points: int = 400
+    max_points: int = 150
     work_stride: int = 2
     init_scale_range: tuple[float, float] = (0.6, 1.6)
     min_points: int = 10
@@ -187,6 +187,45 @@ class ObjectCaster:
             th = zfar - th
             hit &= th > 0
         return np.where(hit, th, 0).astype(np.float32)
+
+
+    def cast_many(self, poses: Sequence[np.ndarray], camera: Camera,
+                  windows: Sequence[tuple[int, int, int, int]]) -> list[np.ndarray]:
+        """Front depth of the mesh under several poses, in ONE ray-casting call.
+
+        Parameters
+        ----------
+        poses : sequence of (4, 4) object_to_camera
+        camera : Camera
+        windows : sequence of (r0, r1, c0, c1), one per pose
+
+        Returns
+        -------
+        list of (h_i, w_i) float32 z-depth maps (0 on a miss), equal to
+        ``[self.cast(p, camera, w) for p, w in zip(poses, windows)]``.
+        """
+        import open3d as o3d
+
+        shapes, chunks = [], []
+        for pose, win in zip(poses, windows):
+            d = camera.rays(win).astype(np.float64)
+            shapes.append(d.shape[:2])
+            d = d.reshape(-1, 3)
+            Ainv = np.linalg.inv(pose[:3, :3])
+            d_obj = d @ Ainv.T
+            o_obj = np.broadcast_to(-(Ainv @ pose[:3, 3]), d.shape)
+            chunks.append(np.concatenate([o_obj, d_obj], 1))
+        if self.empty or not chunks:
+            return [np.zeros(sh, np.float32) for sh in shapes]
+        ans = self._scene.cast_rays(o3d.core.Tensor(np.concatenate(chunks).astype(np.float32)))
+        th = ans["t_hit"].numpy()
+        hit = np.isfinite(th) & (ans["geometry_ids"].numpy() != _MISS)
+        flat = np.where(hit, th, 0).astype(np.float32)
+        out, start = [], 0
+        for h, w in shapes:
+            out.append(flat[start:start + h * w].reshape(h, w))
+            start += h * w
+        return out
 
 
 # --------------------------------------------------------------------------- cost
@@ -313,6 +352,8 @@ class _RegionData:
     lo: np.ndarray              # robust room-frame box of the region
     hi: np.ndarray
     view_xz: np.ndarray         # horizontal unit viewing direction (room frame, x/z)
+    n_mask: int = 0             # working-resolution region pixels
+    icp_cam: Camera | None = None   # camera of the (coarser) renders whose points ICP uses
 
 
 def _union(a, b):
@@ -345,7 +386,11 @@ def _prepare_region(depth, camera, region_mask, R, cfg) -> _RegionData | None:
         m_w[np.minimum(rr // k, m_w.shape[0] - 1), np.minimum(cc // k, m_w.shape[1] - 1)] = True
     rows, cols = np.nonzero(m_w)
     bbox = (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1) if len(rows) else (0, 1, 0, 1)
-    return _RegionData(cam, d_w, m_w, bbox, pts, cKDTree(pts), lo, hi, vxz)
+    # ICP needs only ~max_points model points: render them on the coarsest grid that still
+    # gives the region about 4·max_points pixels (at most twice as coarse as the cost grid)
+    s_icp = int(np.clip(np.floor(np.sqrt(region_mask.sum() / (4.0 * cfg.max_points))), 1, 2 * k))
+    return _RegionData(cam, d_w, m_w, bbox, pts, cKDTree(pts), lo, hi, vxz, int(m_w.sum()),
+                       subsample_camera(camera, s_icp))
 
 
 def _initial_pose(ex_extents, rd: _RegionData, scale_rel: float, theta: float, cfg, base_scale: float):
@@ -381,13 +426,18 @@ def _render(caster, pose, rd: _RegionData, *, extra=True):
     return caster.cast(pose, rd.cam, win), win
 
 
-def _cost(caster, pose, rd: _RegionData, cfg) -> tuple[float, np.ndarray, tuple]:
-    d, win = _render(caster, pose, rd)
+def _cost_of(d: np.ndarray, win, rd: _RegionData, cfg) -> float:
+    """FittingCost of a model depth map ``d`` rendered in window ``win``."""
     r0, r1, c0, c1 = win
     # region pixels outside the window are all missing (the model is not there)
-    outside = rd.mask.sum() - rd.mask[r0:r1, c0:c1].sum()
+    outside = rd.n_mask - rd.mask[r0:r1, c0:c1].sum()
     cost = fitting_cost(rd.depth[r0:r1, c0:c1], d, rd.mask[r0:r1, c0:c1], cfg.c_missing)
-    return cost + cfg.c_missing * outside, d, win
+    return cost + cfg.c_missing * outside
+
+
+def _cost(caster, pose, rd: _RegionData, cfg) -> tuple[float, np.ndarray, tuple]:
+    d, win = _render(caster, pose, rd)
+    return _cost_of(d, win, rd, cfg), d, win
 
 
 def _model_points(d: np.ndarray, win, cam: Camera, max_points: int) -> np.ndarray:
@@ -428,9 +478,98 @@ def _icp_translation(model_pts: np.ndarray, rd: _RegionData, cfg) -> np.ndarray:
     return t
 
 
+def _icp_translation_batch(model_pts: Sequence[np.ndarray], rd: _RegionData, cfg) -> np.ndarray:
+    """:func:`_icp_translation` for H hypotheses at once (brute-force neighbours).
+
+    Parameters
+    ----------
+    model_pts : H arrays (N_h, 3) of rendered model points (camera frame)
+    rd : the region (its points ``rd.pts_cam``, (M, 3))
+
+    Returns
+    -------
+    t : (H, 3) translations; row h equals ``_icp_translation(model_pts[h], rd, cfg)``
+        up to ties between equidistant neighbours.
+
+    Notes
+    -----
+    One (H, N, M) matrix of squared distances per iteration gives both
+    directions (model → region: min over M; region → model: min over N);
+    hypotheses that converged (step < ``icp_tol``) or have fewer than 3
+    model points keep their translation.
+    """
+    H = len(model_pts)
+    t = np.zeros((H, 3))
+    if H == 0:
+        return t
+    N = max(1, max(len(p) for p in model_pts))
+    P = np.zeros((H, N, 3))
+    valid = np.zeros((H, N), bool)
+    for h, p in enumerate(model_pts):
+        P[h, :len(p)] = p
+        valid[h, :len(p)] = True
+    active = valid.sum(1) >= 3
+    # chunks of hypotheses whose (chunk, N, M) float32 distance block stays in cache
+    chunk = max(1, int(2_000_000 // max(N * len(rd.pts_cam) * 4, 1)))
+    for a in range(0, H, chunk):
+        sl = slice(a, min(a + chunk, H))
+        t[sl] = _icp_block(P[sl], valid[sl], active[sl].copy(), rd.pts_cam, cfg)
+    return t
+
+
+def _icp_block(P: np.ndarray, valid: np.ndarray, active: np.ndarray, R: np.ndarray, cfg) -> np.ndarray:
+    """Batched translation ICP of hypotheses ``P`` (A, N, 3) (``valid`` (A, N)) against points R (M, 3)."""
+    A = len(P)
+    t = np.zeros((A, 3))
+    # padding points sit far away: never a neighbour, never within icp_max_dist
+    P = np.where(valid[..., None], P, 1e4)
+    P32 = P.astype(np.float32)
+    R32 = R.astype(np.float32)
+    r2 = (R32 ** 2).sum(1)
+    md = float(cfg.icp_max_dist)
+    for _ in range(cfg.icp_iterations):
+        if not active.any():
+            break
+        idx = np.flatnonzero(active)
+        Q = P32[idx] + t[idx, None, :].astype(np.float32)     # (a, N, 3)
+        V = valid[idx]
+        D2 = (Q ** 2).sum(2)[:, :, None] + r2[None, None, :] - 2 * (Q @ R32.T)
+        np.maximum(D2, 0, out=D2)
+        j1 = np.argmin(D2, axis=2)                             # model -> region (a, N)
+        d1 = np.sqrt(np.take_along_axis(D2, j1[:, :, None], 2)[:, :, 0]).astype(np.float64)
+        i2 = np.argmin(D2, axis=1)                             # region -> model (a, M)
+        d2 = np.sqrt(np.take_along_axis(D2, i2[:, None, :], 1)[:, 0, :]).astype(np.float64)
+        ok1 = V & (d1 < md)                                    # strict, as cKDTree's distance_upper_bound
+        ok2 = np.isfinite(d2) & (d2 < md)
+        n_ok = ok1.sum(1) + ok2.sum(1)
+        Qd = P[idx] + t[idx, None, :]
+        res1 = R[j1] - Qd                                      # (a, N, 3)
+        res2 = R[None, :, :] - np.take_along_axis(Qd, i2[:, :, None], 1)   # (a, M, 3)
+        k1 = ok1 & (d1 <= np.maximum(2.5 * _masked_median(d1, ok1), 0.02)[:, None])
+        k2 = ok2 & (d2 <= np.maximum(2.5 * _masked_median(d2, ok2), 0.02)[:, None])
+        cnt = k1.sum(1) + k2.sum(1)
+        step = ((res1 * k1[..., None]).sum(1) + (res2 * k2[..., None]).sum(1)) / np.maximum(cnt, 1)[:, None]
+        stop = n_ok < 3
+        step[stop] = 0
+        t[idx] += step
+        done = stop | (np.linalg.norm(step, axis=1) < cfg.icp_tol)
+        active[idx[done]] = False
+    return t
+
+
+def _masked_median(d: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Median of each row of ``d`` over its ``ok`` entries (as ``np.median``); inf for a row without any."""
+    x = np.sort(np.where(ok, d, np.inf), axis=1)
+    n = ok.sum(1)
+    lo = np.take_along_axis(x, np.maximum((n - 1) // 2, 0)[:, None], 1)[:, 0]
+    hi = np.take_along_axis(x, np.minimum(n // 2, x.shape[1] - 1)[:, None], 1)[:, 0]
+    return np.where(n > 0, (lo + hi) / 2, np.inf)
+
+
 def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
                candidates: Sequence, cfg: FitConfig = FitConfig(), *,
-               room_from_camera: np.ndarray, region: int = -1) -> list[FitCandidate]:
+               room_from_camera: np.ndarray, region: int = -1,
+               casters: dict | None = None) -> list[FitCandidate]:
     """Fit retrieved exemplars to one region (paper §3.3 "Fitting 3D object models").
 
     Parameters
@@ -444,6 +583,10 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
     cfg : FitConfig
     room_from_camera : (3, 3) R_room (room y up)
     region : int, index of the region (recorded in the results)
+    casters : dict, optional
+        Cache ``exemplar id -> ObjectCaster`` shared across calls (the regions
+        of one image retrieve the same exemplars again and again; building a
+        ray-casting scene per call is the larger cost for small regions).
 
     Returns
     -------
@@ -478,7 +621,13 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
     rd = _prepare_region(depth.astype(np.float64), camera, mask.astype(bool), R, cfg)
     if rd is None or len(candidates) == 0:
         return []
-    casters = [ObjectCaster(c.vertices, c.faces) for c in candidates]
+    cache = casters if casters is not None else {}
+    casters = []
+    for c in candidates:
+        key = (str(c.id), len(c.vertices), len(c.faces))
+        if key not in cache:
+            cache[key] = ObjectCaster(c.vertices, c.faces)
+        casters.append(cache[key])
     init = []
     for k, (ex, cs) in enumerate(zip(candidates, casters)):
         s0 = _base_scale(ex.extents, rd, cfg)
@@ -487,20 +636,35 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         init.append((cost, k, s0))
     init.sort(key=lambda x: (x[0], x[1]))
     out: list[FitCandidate] = []
+    hyps = [(rel, theta) for rel in cfg.scales for theta in cfg.rotations_deg]
     for init_cost, k, s0 in init[: cfg.keep]:
         ex, cs = candidates[k], casters[k]
+        # all scale × rotation hypotheses at once: one cast, one batched ICP, one cast
+        poses, scales = [], []
+        for rel, theta in hyps:
+            s, c = _initial_pose(ex.extents, rd, rel, theta, cfg, s0)
+            poses.append(pose_to_camera(R, s, theta, c))
+            scales.append(s)
+        # the model points ICP needs (≤ max_points) are rendered on a grid twice as coarse
+        wins = [cs.window_of(p, rd.icp_cam) for p in poses]
+        maps = cs.cast_many([p for p, w in zip(poses, wins) if w is not None], rd.icp_cam,
+                            [w for w in wins if w is not None])
+        it = iter(maps)
+        pts = [_model_points(next(it), w, rd.icp_cam, cfg.max_points) if w is not None else np.zeros((0, 3))
+               for w in wins]
+        T = _icp_translation_batch(pts, rd, cfg)
+        aligned = []
+        for p, t in zip(poses, T):
+            p = p.copy()
+            p[:3, 3] += t
+            aligned.append(p)
+        wins = [_union(rd.bbox, cs.window_of(p, rd.cam)) for p in aligned]
+        maps = cs.cast_many(aligned, rd.cam, wins)
         best = None
-        for rel in cfg.scales:
-            for theta in cfg.rotations_deg:
-                s, c = _initial_pose(ex.extents, rd, rel, theta, cfg, s0)
-                pose = pose_to_camera(R, s, theta, c)
-                d, win = _render(cs, pose, rd)
-                t = _icp_translation(_model_points(d, win, rd.cam, cfg.max_points), rd, cfg)
-                pose = pose.copy()
-                pose[:3, 3] += t
-                cost, _, _ = _cost(cs, pose, rd, cfg)
-                if best is None or cost < best[0] - 1e-12:
-                    best = (cost, pose, s, theta)
+        for h, (p, d, w) in enumerate(zip(aligned, maps, wins)):
+            cost = _cost_of(d, w, rd, cfg)
+            if best is None or cost < best[0] - 1e-12:
+                best = (cost, p, scales[h], hyps[h][1])
         out.append(FitCandidate(str(ex.id), best[1], float(best[0]), float(best[2]), float(best[3]),
                                 region=int(region), rank=int(k), init_cost=float(init_cost)))
     out.sort(key=lambda f: (f.cost, f.rank))

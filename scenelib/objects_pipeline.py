@@ -171,9 +171,11 @@ def fitting_stage(frame: Frame, pre: Preprocessed, regions: RegionProposals, ret
     depth = np.where(np.isfinite(frame.depth), frame.depth, 0).astype(np.float32)
     fits = []
     lib = models.library
+    casters: dict = {}  # one ray-casting scene per exemplar, shared by the regions
     for r in range(len(regions)):
         cands = [lib[int(j)] for j in retrievals.rows[r]]
-        fits += fit_models(depth, frame.camera, regions.mask(r), cands, cfg, room_from_camera=pre.R_room, region=r)
+        fits += fit_models(depth, frame.camera, regions.mask(r), cands, cfg, room_from_camera=pre.R_room, region=r,
+                           casters=casters)
     return FitResults(fits)
 
 
