@@ -327,7 +327,7 @@ def _cabinet(b: _Builder, wall: bool = False) -> None:
         w, h, d = b.u(0.5, 1.6), b.u(0.5, 0.9), b.u(0.3, 0.38)
     else:
         w, d = b.u(0.4, 1.3), b.u(0.35, 0.62)
-        h = b.rng.choice([b.u(0.55, 0.95), b.u(1.6, 2.1)], p=[0.6, 0.4])
+        h = b.rng.choice([b.u(0.55, 0.95), b.u(1.6, 2.2)], p=[0.5, 0.5])
     m = b.mat(_WOOD if b.rng.random() < 0.55 else _NEUTRAL, "wood")
     hm = b.mat(_METAL, "metal")
     plinth = 0.0 if wall else b.u(0.0, 0.1)
@@ -355,8 +355,10 @@ def _dresser(b: _Builder) -> None:
     b.support(-w / 2 + 0.02, w / 2 - 0.02, -d / 2 + 0.02, d / 2 - 0.02, h, 1.0)
 
 
-def _bookshelf(b: _Builder) -> None:
+def _bookshelf(b: _Builder, height: float | None = None) -> None:
     w, d, h = b.u(0.6, 1.25), b.u(0.25, 0.42), b.u(0.8, 2.1)
+    if height is not None:  # a wall-hung shelf unit
+        h, d = height, b.u(0.2, 0.32)
     m = b.mat(_WOOD if b.rng.random() < 0.65 else _NEUTRAL, "wood")
     t = b.u(0.018, 0.03)
     b.box(-w / 2, -w / 2 + t, 0, h, -d / 2, d / 2, m)
@@ -515,7 +517,7 @@ def _whiteboard(b: _Builder) -> None:
 
 
 def _picture(b: _Builder) -> None:
-    w, h = b.u(0.25, 1.1), b.u(0.2, 0.85)
+    w, h = b.u(0.3, 1.2), b.u(0.25, 0.9)
     t = b.u(0.015, 0.045)
     b.box(-w / 2, w / 2, 0, h, -t, 0.0, b.mat(_WOOD if b.rng.random() < 0.6 else _NEUTRAL, "wood"))
     b.box(-w / 2 + 0.03, w / 2 - 0.03, 0.03, h - 0.03, 0.0, 0.003, b.mat(_VIVID, "paper", 0.3))
@@ -634,7 +636,7 @@ def build_object(category: str, rng: np.random.Generator, **variant) -> ObjectSh
     **variant
         Builder-specific switches: ``coffee=`` (table), ``floor=`` (lamp),
         ``wall=`` (cabinet), ``kind=`` (sink: pedestal|vanity|basin),
-        ``width=``/``height=`` (curtain).
+        ``width=``/``height=`` (curtain), ``height=`` (bookshelf: a wall-hung unit).
 
     Returns
     -------

@@ -115,6 +115,7 @@ class Furnisher:
                  obstacles: np.ndarray | None = None, floor_sampler=None):
         self.room = room
         self.floor_sampler = floor_sampler
+        self.pending_pictures = 0
         self.rng = rng
         self.visible = visible
         self.focus = focus
@@ -136,8 +137,9 @@ class Furnisher:
     # -- checks -------------------------------------------------------------------
     def _fits_room(self, boxes: np.ndarray) -> bool:
         lo, hi = boxes[:, 0].min(0), boxes[:, 1].max(0)
-        gx = np.linspace(lo[0], hi[0], 5)
-        gz = np.linspace(lo[2], hi[2], 5)
+        e = 1e-4  # objects may touch the walls: test points just inside the footprint
+        gx = np.linspace(lo[0] + e, hi[0] - e, 5)
+        gz = np.linspace(lo[2] + e, hi[2] - e, 5)
         X, Z = np.meshgrid(gx, gz)
         if not self.room.inside(X.ravel(), Z.ravel()).all() or lo[1] < -_TOL:
             return False
@@ -187,7 +189,7 @@ class Furnisher:
                 s = self.rng.uniform(*s_range)
             off = -shape.lo[2] + self.rng.uniform(*gap)
             cand.append((k, s, off))
-        pts = np.array([room.walls[k].point(s, y + 0.5, off) for k, s, off in cand])
+        pts = np.array([room.walls[k].point(s, y + min(0.5, shape.size[1] / 2), off) for k, s, off in cand])
         for i in self._pick_visible(pts):
             k, s, off = cand[i]
             w = room.walls[k]
@@ -323,6 +325,11 @@ def _floor_clutter(F: Furnisher, rng, count: int) -> None:
 
 
 def _pictures(F: Furnisher, rng, count: int) -> None:
+    """Queue ``count`` pictures; they are hung last, above whatever stands at the walls."""
+    F.pending_pictures += count
+
+
+def _hang_pictures(F: Furnisher, rng, count: int) -> None:
     for _ in range(count):
         s = build_object("picture", rng)
         F.against_wall(s, y=float(rng.uniform(1.1, 1.7)), gap=(0.0, 0.0), tries=10, role="on_wall")
@@ -513,6 +520,84 @@ def _classroom(F, rng, c):
 _RECIPES = {"bedroom": _bedroom, "living_room": _living_room, "kitchen": _kitchen, "office": _office,
             "bathroom": _bathroom, "dining_room": _dining_room, "classroom": _classroom}
 
+_WALL_FILL = {
+    "bedroom": ["dresser", "cabinet", "bookshelf", "night_stand", "desk", "cabinet", "box"],
+    "living_room": ["cabinet", "bookshelf", "sofa", "dresser", "chair", "bookshelf", "night_stand"],
+    "kitchen": ["counter", "cabinet", "cabinet", "refrigerator", "table", "box"],
+    "office": ["cabinet", "bookshelf", "desk", "cabinet", "box", "table"],
+    "bathroom": ["cabinet", "sink", "cabinet", "box"],
+    "dining_room": ["cabinet", "dresser", "chair", "bookshelf", "counter"],
+    "classroom": ["cabinet", "bookshelf", "desk", "table", "cabinet"],
+}
+
+
+def fill_walls(F: Furnisher, rng, cats: list[str], fill: float) -> None:
+    """Line the walls the camera sees with storage, as in NYU's cluttered rooms.
+
+    Walks along every wall in 0.25 m steps; at each visible, still free
+    position an object of a random category from ``cats`` is tried with
+    probability ``fill``.
+    """
+    if F.visible is None:
+        return
+    for k, w in enumerate(F.room.walls):
+        s_all = np.arange(0.15, w.length - 0.15, 0.25)
+        if len(s_all) == 0:
+            continue
+        pts = np.array([w.point(s, 1.0, 0.3) for s in s_all])
+        for s in rng.permutation(s_all[F.visible(pts)]):
+            if rng.random() > fill:
+                continue
+            shape = build_object(str(rng.choice(cats)), rng)
+            half = shape.size[0] / 2
+            if half + 0.01 > w.length - half - 0.01:
+                continue
+            lo, hi = max(half + 0.01, s - 0.2), min(w.length - half - 0.01, s + 0.2)
+            if lo <= hi:
+                F.against_wall(shape, walls=[k], s_range=(lo, hi), tries=6)
+
+
+_WALL_HANG = {
+    "bedroom": ["shelf", "picture", "picture", "cabinet", "tv"],
+    "living_room": ["shelf", "picture", "picture", "tv", "cabinet"],
+    "kitchen": ["cabinet", "cabinet", "shelf", "picture"],
+    "office": ["shelf", "cabinet", "whiteboard", "picture", "shelf"],
+    "bathroom": ["cabinet", "shelf", "picture"],
+    "dining_room": ["picture", "shelf", "cabinet", "picture"],
+    "classroom": ["whiteboard", "shelf", "picture", "cabinet"],
+}
+
+
+def hang_wall_items(F: Furnisher, rng, cats: list[str], fill: float) -> None:
+    """Wall-hung shelves, cabinets, screens and pictures above the furniture in view."""
+    if F.visible is None:
+        return
+    for k, w in enumerate(F.room.walls):
+        s_all = np.arange(0.3, w.length - 0.3, 0.3)
+        if len(s_all) == 0:
+            continue
+        pts = np.array([w.point(s, 1.6, 0.2) for s in s_all])
+        for s in rng.permutation(s_all[F.visible(pts)]):
+            if rng.random() > fill:
+                continue
+            cat = str(rng.choice(cats))
+            if cat == "shelf":
+                shape = build_object("bookshelf", rng, height=float(rng.uniform(0.3, 0.9)))
+            elif cat == "cabinet":
+                shape = build_object("cabinet", rng, wall=True)
+            else:
+                shape = build_object(cat, rng)
+            top = min(w.top, F.room.height) - 0.05
+            y = float(rng.uniform(1.15, max(1.2, top - shape.size[1])))
+            if y + shape.size[1] > top:
+                continue
+            half = shape.size[0] / 2
+            lo, hi = max(half + 0.01, s - 0.15), min(w.length - half - 0.01, s + 0.15)
+            if lo <= hi:
+                F.against_wall(shape, walls=[k], s_range=(lo, hi), tries=5, y=y, gap=(0.0, 0.0),
+                               role="on_wall")
+
+
 _SMALL_MIX = ["books", "box", "bottle", "cup", "books", "box", "bottle", "bag", "clothes"]
 
 
@@ -535,14 +620,16 @@ def furnish(room: Room, scene_type: str, rng: np.random.Generator, *, clutter: f
     _window_dressing(F, rng, 0.8)
     _RECIPES[scene_type](F, rng, clutter)
     # extra furniture grows with clutter: more storage against walls, chairs
-    for _ in range(_n(rng, 3.0, clutter)):
+    for _ in range(_n(rng, 5.0, clutter)):
         cat = str(rng.choice(["cabinet", "bookshelf", "chair", "dresser", "table", "night_stand", "box"],
-                             p=[0.3, 0.2, 0.15, 0.12, 0.05, 0.08, 0.1]))
+                             p=[0.32, 0.24, 0.14, 0.12, 0.04, 0.06, 0.08]))
         s = build_object(cat, rng)
         if cat in ("chair", "table"):
             F.free(s, yaw_jitter=0.6)
         else:
             F.against_wall(s)
+    fill_walls(F, rng, _WALL_FILL[scene_type], min(1.0, 0.9 * clutter))
+    hang_wall_items(F, rng, _WALL_HANG[scene_type], min(1.0, 0.85 * clutter))
     supports = [i for i, p in enumerate(F.objects) if len(p.shape.supports) and p.role != "on"]
     _small_on(F, rng, supports, _n(rng, 12.0, clutter), _SMALL_MIX)
     shelves = [i for i, p in enumerate(F.objects) if p.category == "bookshelf"]
@@ -552,5 +639,5 @@ def furnish(room: Room, scene_type: str, rng: np.random.Generator, *, clutter: f
     if scene_type in ("bedroom", "living_room", "bathroom", "office", "dining_room") and rng.random() < 0.6:
         F.free(build_object("rug", rng), tries=30)
     _floor_clutter(F, rng, _n(rng, 4.0, clutter))
-    _pictures(F, rng, _n(rng, 1.0, clutter))
+    _hang_pictures(F, rng, F.pending_pictures + _n(rng, 3.0, clutter))
     return F.objects

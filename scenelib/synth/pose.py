@@ -54,7 +54,8 @@ def wall_label(normal_world: np.ndarray, yaw: float) -> int:
 
 def sample_pose(room: Room, rng: np.random.Generator, *, height: tuple[float, float] = (1.0, 1.8),
                 pitch_deg: tuple[float, float] = (-35.0, -5.0), roll_deg: float = 3.0,
-                yaw_spread_deg: float = 40.0) -> tuple[np.ndarray, np.ndarray, dict]:
+                yaw_spread_deg: float = 40.0, view_range: tuple[float, float] = (1.3, 3.0)
+                ) -> tuple[np.ndarray, np.ndarray, dict]:
     """A hand-held pose standing near a wall and looking into the room.
 
     Returns
@@ -71,7 +72,7 @@ def sample_pose(room: Room, rng: np.random.Generator, *, height: tuple[float, fl
         k = int(rng.choice(len(room.walls), p=p))
         w = room.walls[k]
         s = rng.uniform(0.2, 0.8) * w.length
-        off = rng.uniform(0.35, 1.3)
+        off = rng.uniform(0.35, 2.5)
         q = w.p0 + s * w.direction + off * w.normal
         if not room.inside(q[0], q[1], margin=0.3):
             continue
@@ -82,12 +83,20 @@ def sample_pose(room: Room, rng: np.random.Generator, *, height: tuple[float, fl
         ahead = q[None] + np.linspace(0.3, 1.8, 6)[:, None] * fwd
         if not room.inside(ahead[:, 0], ahead[:, 1], margin=0.05).all():
             continue
+        # NYU is shot at close range: the wall straight ahead is within view_range
+        steps = np.arange(0.05, 12.0, 0.05)
+        track = q[None] + steps[:, None] * fwd
+        inside = room.inside(track[:, 0], track[:, 1])
+        dist = steps[np.argmin(inside)] if not inside.all() else steps[-1]
+        if attempt < 150 and not (view_range[0] <= dist <= view_range[1]):
+            continue
         hgt = rng.uniform(*height)
         # NYU pitches cluster around -15..-25 degrees: a triangular draw over the range
         pitch = np.deg2rad(rng.triangular(pitch_deg[0], 0.45 * pitch_deg[0] + 0.55 * pitch_deg[1], pitch_deg[1]))
         roll = np.deg2rad(rng.uniform(-roll_deg, roll_deg))
         R = camera_rotation(yaw, pitch, roll)
         info = {"yaw_deg": float(np.rad2deg(yaw)), "pitch_deg": float(np.rad2deg(pitch)),
-                "roll_deg": float(np.rad2deg(roll)), "height": float(hgt), "wall": k}
+                "roll_deg": float(np.rad2deg(roll)), "height": float(hgt), "wall": k,
+                "view_distance": float(dist)}
         return R, np.array([q[0], hgt, q[1]]), info
     raise RuntimeError("no camera pose found inside the room")  # pragma: no cover

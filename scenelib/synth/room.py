@@ -308,7 +308,7 @@ def make_room(rng: np.random.Generator, *, shape: str, size: tuple[float, float]
                 w = walls[k]
                 if kind == "door":
                     ow, y0, y1 = rng.uniform(0.75, 0.95), 0.0, rng.uniform(2.0, 2.15)
-                    behind = "hall" if rng.random() < 0.6 else "missing"
+                    behind = "hall"
                 elif kind == "window":
                     ow = rng.uniform(0.6, 2.0)
                     y0 = rng.uniform(0.7, 1.05)

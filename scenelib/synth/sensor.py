@@ -325,7 +325,10 @@ def shade_rgb(albedo: np.ndarray, normals: np.ndarray, points: np.ndarray, hit: 
         hv /= np.maximum(np.linalg.norm(hv, axis=-1, keepdims=True), 1e-9)
         spec = spec + power * vis * np.clip(np.sum(normals * hv, -1), 0, None) ** 40 / d2 * 4.0
     img = lin * E[..., None] + 0.25 * (glossy * spec)[..., None]
-    img = np.where(hit[..., None], img, 0.02)
+    # no surface: daylight through glass, brighter than the room (over-exposed like NYU windows)
+    lum_hit = np.percentile((lin * E[..., None]).mean(-1)[hit], 60) if hit.any() else 0.2
+    sky = np.array([0.92, 0.95, 1.0]) * lum_hit * rng.uniform(4.0, 10.0)
+    img = np.where(hit[..., None], img, sky)
     # auto exposure on the median luminance, vignetting, tone curve
     lum = img.mean(-1)
     key = np.percentile(lum[hit], 60) if hit.any() else 1.0
