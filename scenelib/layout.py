@@ -105,6 +105,13 @@ class LayoutConfig:
     match_dist : float
         Training: a candidate within this distance of a ground-truth plane of
         its class is a positive (metres).
+    close_room : bool
+        Close the room where the SVMs kept no plane of a class (not in the
+        paper, whose later scene composition chooses among proposals; here the
+        layout is scored alone): the farthest candidate of that class with
+        f1 ≥ ``close_min_support`` and f6 ≤ ``close_max_behind`` (nothing
+        seen behind it, as for a room boundary) is added; a missing floor
+        falls back to the prior's most likely floor height below all points.
     """
 
     sigma_p: float = 0.025
@@ -122,6 +129,9 @@ class LayoutConfig:
     min_cutout_pixels: int = 6
     min_cutout_area: float = 0.03
     match_dist: float = 0.10
+    close_room: bool = True
+    close_min_support: float = 0.004
+    close_max_behind: float = 0.02
 
 
 #: standardised SVM inputs are clipped to ± this (robust to a test plane unlike any training plane)
@@ -620,10 +630,49 @@ def propose_layout(frame: Frame, pre: Preprocessed, models: PlaneModels,
     cand = scan_planes(pre, cfg, models)
     keep = nms_planes(cand.labels, cand.offsets, cand.scores, cfg.nms_dist)
     keep = keep[cand.scores[keep] > cfg.score_threshold]
+    message = "ok"
+    if cfg.close_room:
+        cand, keep, closed = _close_room(pre, cand, keep, models, cfg)
+        if closed:
+            message = "ok; closed with " + ", ".join(closed)
     if len(keep) == 0:
         return LayoutProposals([], R, cand, keep, pre.camera, "no layout plane scored above the threshold")
     surfaces = surfaces_from_planes(pre, cand.labels[keep], cand.offsets[keep], cand.scores[keep], cfg)
-    return LayoutProposals(surfaces, R, cand, keep, pre.camera)
+    return LayoutProposals(surfaces, R, cand, keep, pre.camera, message)
+
+
+def _close_room(pre: Preprocessed, cand: PlaneCandidates, keep: np.ndarray, models: PlaneModels,
+                cfg: LayoutConfig) -> tuple[PlaneCandidates, np.ndarray, list[str]]:
+    """Add a closing plane for each class without a kept plane (see ``LayoutConfig.close_room``)."""
+    from .scene import LAYOUT_NAMES
+
+    kept_labels = set(int(x) for x in cand.labels[keep])
+    keep = list(int(k) for k in keep)
+    closed: list[str] = []
+    for label in (1, 3, 4, 5, 2):
+        if label in kept_labels:
+            continue
+        m = np.flatnonzero((cand.labels == label) & (cand.features[:, 0] >= cfg.close_min_support)
+                           & (cand.features[:, 5] <= cfg.close_max_behind))
+        if len(m):
+            k = int(m[np.argmax(np.abs(cand.offsets[m]))])
+            keep.append(k)
+            closed.append(f"{LAYOUT_NAMES[label]} candidate at {cand.offsets[k]:+.2f} m")
+        elif label == 1:
+            ps = _point_set(pre)
+            if len(ps.P) == 0:
+                continue
+            prior = models.prior_grid[int(np.argmax(models.prior_logpdf[0]))]
+            lowest = float(np.percentile(ps.P[:, 1], 0.5))
+            o = min(prior, lowest - cfg.nms_dist) if prior < 0 else lowest - cfg.nms_dist
+            if o >= -cfg.min_offset:
+                continue
+            F = plane_features(ps, 1, np.array([o]), cfg, models)
+            cand = PlaneCandidates(np.r_[cand.labels, 1], np.r_[cand.offsets, o], np.vstack([cand.features, F]),
+                                   np.r_[cand.scores, models.score(1, F)])
+            keep.append(len(cand.labels) - 1)
+            closed.append(f"floor from the prior at {o:+.2f} m")
+    return cand, np.array(keep, np.int64), closed
 
 
 # --------------------------------------------------------------------------- evaluation methods

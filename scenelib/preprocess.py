@@ -38,6 +38,7 @@ __all__ = [
     "Preprocessed",
     "PreprocessModels",
     "reduce_depth",
+    "adaptive_normals",
     "work_camera",
     "manhattan_frame",
     "floor_height",
@@ -67,8 +68,11 @@ class PreprocessConfig:
     ----------
     work_scale : int
         Integer subsampling factor of the working resolution (4: 640×480 → 160×120).
-    normal_radius : int
-        Half window (working pixels) of the PCA normals.
+    normal_radii, normal_depths : tuple of int, tuple of float
+        Half windows (working pixels) of the PCA normals, growing with depth:
+        ``normal_radii[k]`` is used up to ``normal_depths[k]`` metres (the last
+        beyond). Kinect depth noise grows with depth², so far walls need a
+        wider window for a usable normal.
     mf_inlier_deg : float
         A normal within this angle of a Manhattan axis supports it.
     mf_min_support : float
@@ -83,10 +87,15 @@ class PreprocessConfig:
     gravity_prior_deg : float
         With an accelerometer prior, candidate up axes further than this from
         it are rejected.
-    yaw_refine : {"none", "normals", "projection", "both"}
-        Re-estimation of the wall directions about the found up axis: from the
-        circular mode of all vertical-surface normals, and/or by the sharpest
-        top-view projection of the vertical-surface points.
+    yaw_refine : bool
+        Re-estimate the wall directions about the found up axis: the sharpest
+        top-view projection of the vertical-surface points (1° search), then
+        the circular mean of all vertical-surface normals near it.
+    use_raw_depth : bool
+        Use the sensor's raw depth (holes stay missing) rather than the filled
+        depth when the frame has one with ≥ 20 % valid pixels: hole filling
+        invents depth at edges and far surfaces that the normals and the plane
+        scan would trust.
     n_segments, compactness : int, float
         SLIC settings at the working resolution.
     depth_weight, normal_weight : float
@@ -99,14 +108,16 @@ class PreprocessConfig:
     """
 
     work_scale: int = 4
-    normal_radius: int = 2
+    normal_radii: tuple = (2, 4, 6)
+    normal_depths: tuple = (2.5, 4.0)
     mf_inlier_deg: float = 10.0
     mf_min_support: float = 0.08
     mf_seeds: int = 300
     mf_max_normals: int = 6000
     mf_refine_iters: int = 6
     gravity_prior_deg: float = 20.0
-    yaw_refine: str = "both"
+    yaw_refine: bool = False
+    use_raw_depth: bool = True
     n_segments: int = 350
     compactness: float = 4.0
     depth_weight: float = 15.0
@@ -277,8 +288,8 @@ def _refine_yaw(n: np.ndarray, R: np.ndarray, *, max_tilt_deg: float = 30.0, win
     Far walls seen by a Kinect have noisy normals, few within a tight cone of
     the true axis, yet their horizontal directions still cluster around it.
     The angle φ of each horizontal normal component, taken as 4φ (the four
-    wall directions coincide), gives a circular histogram whose peak, refined
-    by the circular mean within ``window_deg`` of it, is the yaw correction.
+    wall directions coincide), is averaged circularly within ``window_deg``
+    of ``R``'s yaw (re-centred a few times): the yaw correction.
 
     Parameters
     ----------
@@ -297,10 +308,7 @@ def _refine_yaw(n: np.ndarray, R: np.ndarray, *, max_tilt_deg: float = 30.0, win
     hx, hz = n[vert] @ R[0], n[vert] @ R[2]
     w = np.hypot(hx, hz)
     psi = np.mod(4.0 * np.arctan2(hz, hx), 2 * np.pi)
-    nb = 144
-    hist = np.bincount((psi / (2 * np.pi) * nb).astype(int) % nb, weights=w, minlength=nb)
-    hist = ndimage.uniform_filter1d(hist, 5, mode="wrap")
-    peak = (np.argmax(hist) + 0.5) * 2 * np.pi / nb
+    peak = 0.0                                   # start from R's own yaw
     for _ in range(3):
         d = np.angle(np.exp(1j * (psi - peak)))
         m = np.abs(d) < np.radians(4 * window_deg)
@@ -358,14 +366,38 @@ def _yaw_by_projection(points: np.ndarray, normals: np.ndarray, R: np.ndarray, *
     coarse = np.radians(np.arange(-45.0, 45.0, 1.0))
     sc = _projection_score(h, coarse, bin_size)
     a0 = coarse[int(np.argmax(sc))]
-    fine = a0 + np.radians(np.arange(-1.0, 1.0001, 0.1))
-    sf = _projection_score(h, fine, bin_size)
-    best = fine[int(np.argmax(sf))]
-    if sf.max() <= _projection_score(h, np.array([0.0]), bin_size)[0]:
+    best = a0
+    if abs(best) < np.radians(1.5) or sc.max() <= _projection_score(h, np.array([0.0]), bin_size)[0]:
         return R
     c, s_ = np.cos(best), np.sin(best)
     x = c * R[0] + s_ * R[2]
     return _name_axes(np.stack([x, up, np.cross(x, up)]), up)[0]
+
+
+def adaptive_normals(depth: np.ndarray, camera: Camera, *, radii=(2, 4, 6), depths=(2.5, 4.0)) -> np.ndarray:
+    """PCA normals whose window grows with depth.
+
+    Parameters
+    ----------
+    depth : (h, w) float, metres, 0 = missing
+    camera : Camera of ``depth``
+    radii : half windows in pixels; ``radii[k]`` applies below ``depths[k]``
+    depths : increasing depth limits (metres), ``len(radii) - 1`` of them
+
+    Returns
+    -------
+    (h, w, 3) float32 unit normals towards the camera, camera frame, 0 = undefined
+    """
+    radii, depths = tuple(int(r) for r in radii), tuple(float(d) for d in depths)
+    if len(radii) != len(depths) + 1 or list(depths) != sorted(depths):
+        raise ValueError(f"normal radii must be one more than increasing depth limits, got {radii}, {depths}")
+    out = estimate_normals(depth, camera, radius=radii[0])
+    for r, lo in zip(radii[1:], depths):
+        far = depth > lo
+        if far.any():
+            n = estimate_normals(depth, camera, radius=r)
+            out[far] = n[far]
+    return out
 
 
 def manhattan_frame(normals: np.ndarray, *, gravity: np.ndarray | None = None,
@@ -453,16 +485,12 @@ def manhattan_frame(normals: np.ndarray, *, gravity: np.ndarray | None = None,
             return ManhattanFrame(fallback, False,
                                   "no Manhattan frame found: no pair of orthogonal plane directions")
         R = _frame_from_up(a * np.sign(a @ up_hint))
-        if cfg.yaw_refine in ("normals", "both"):
-            R = _refine_yaw(n, R)
         sup = _axis_support(n, R, cos_t)
         return ManhattanFrame(R, True, "ok: wall directions not observed, yaw from the camera", sup)
     axes = best
     for deg in (cfg.mf_inlier_deg, 0.6 * cfg.mf_inlier_deg, 0.4 * cfg.mf_inlier_deg):
         axes = _refine_axes(n, axes, np.cos(np.radians(deg)), cfg.mf_refine_iters)
     R, _ = _name_axes(axes, up_hint)
-    if cfg.yaw_refine in ("normals", "both"):
-        R = _refine_yaw(n, R)
     sup = _axis_support(n, R, cos_t)
     if sup.max() < cfg.mf_min_support:
         return ManhattanFrame(fallback, False,
@@ -869,17 +897,21 @@ def preprocess_features(frame: Frame, cfg: PreprocessConfig = PreprocessConfig()
     s = int(cfg.work_scale)
     if s < 1 or frame.camera.height // s < 8 or frame.camera.width // s < 8:
         raise ValueError(f"work_scale must leave at least 8×8 working pixels, got {s} for {frame.camera.shape}")
-    depth_in = np.where(np.isfinite(frame.depth), frame.depth, 0).astype(np.float32)
+    src = frame.depth
+    if cfg.use_raw_depth and frame.depth_raw is not None and np.mean(frame.depth_raw > 0) >= 0.2:
+        src = frame.depth_raw
+    depth_in = np.where(np.isfinite(src), src, 0).astype(np.float32)
     cam = work_camera(frame.camera, s)
     depth = reduce_depth(depth_in, s)
-    normals = estimate_normals(depth, cam, radius=cfg.normal_radius)
+    normals = adaptive_normals(depth, cam, radii=cfg.normal_radii, depths=cfg.normal_depths)
     lab = _rgb_to_lab(_reduce_rgb(frame.rgb, s))
     rng = _frame_rng(cfg, frame.image_id)
     mf = manhattan_frame(normals, gravity=frame.gravity, cfg=cfg, rng=rng)
-    if mf.found and cfg.yaw_refine in ("projection", "both"):
+    if mf.found and cfg.yaw_refine:
         ok = (depth > 0) & (np.linalg.norm(normals, axis=-1) > 0.5)
         pc = (cam.rays() * depth[..., None])[ok].astype(np.float64)
-        mf.R_room = _yaw_by_projection(pc, normals[ok].astype(np.float64), mf.R_room, rng=rng)
+        nc = normals[ok].astype(np.float64)
+        mf.R_room = _refine_yaw(nc, _yaw_by_projection(pc, nc, mf.R_room, rng=rng))
     R = mf.R_room
     pts = (cam.rays() * depth[..., None]).astype(np.float64) @ R.T
     nrm = normals.astype(np.float64) @ R.T
