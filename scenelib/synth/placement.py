@@ -308,9 +308,15 @@ def _small_on(F: Furnisher, rng, parents: list[int], count: int, cats: list[str]
     parents = [i for i in parents if len(F.objects[i].shape.supports)]
     if not parents:
         return
+    wts = np.ones(len(parents))
+    if F.visible is not None:  # things on furniture in view are what the camera records
+        tops = np.array([[(F.objects[i].lo[0] + F.objects[i].hi[0]) / 2, F.objects[i].hi[1],
+                          (F.objects[i].lo[2] + F.objects[i].hi[2]) / 2] for i in parents])
+        wts += 5.0 * F.visible(tops)
+    wts /= wts.sum()
     for _ in range(count):
         cat = str(rng.choice(cats, p=p))
-        i = parents[int(rng.integers(len(parents)))]
+        i = parents[int(rng.choice(len(parents), p=wts))]
         F.on(build_object(cat, rng), i, along_back=(cat == "books" and F.objects[i].category == "bookshelf"))
 
 
@@ -332,7 +338,7 @@ def _pictures(F: Furnisher, rng, count: int) -> None:
 def _hang_pictures(F: Furnisher, rng, count: int) -> None:
     for _ in range(count):
         s = build_object("picture", rng)
-        F.against_wall(s, y=float(rng.uniform(1.1, 1.7)), gap=(0.0, 0.0), tries=10, role="on_wall")
+        F.against_wall(s, y=float(rng.uniform(0.9, 1.7)), gap=(0.0, 0.0), tries=10, role="on_wall")
 
 
 def _window_dressing(F: Furnisher, rng, prob: float) -> None:
@@ -544,8 +550,10 @@ def fill_walls(F: Furnisher, rng, cats: list[str], fill: float) -> None:
         s_all = np.arange(0.15, w.length - 0.15, 0.25)
         if len(s_all) == 0:
             continue
-        pts = np.array([w.point(s, 1.0, 0.3) for s in s_all])
-        for s in rng.permutation(s_all[F.visible(pts)]):
+        vis = np.zeros(len(s_all), bool)
+        for hgt in (0.3, 1.0):
+            vis |= F.visible(np.array([w.point(s, hgt, 0.3) for s in s_all]))
+        for s in rng.permutation(s_all[vis]):
             if rng.random() > fill:
                 continue
             shape = build_object(str(rng.choice(cats)), rng)
@@ -588,7 +596,8 @@ def hang_wall_items(F: Furnisher, rng, cats: list[str], fill: float) -> None:
             else:
                 shape = build_object(cat, rng)
             top = min(w.top, F.room.height) - 0.05
-            y = float(rng.uniform(1.15, max(1.2, top - shape.size[1])))
+            y0 = 1.3 if cat == "cabinet" else 0.85
+            y = float(rng.uniform(y0, max(y0 + 0.05, top - shape.size[1])))
             if y + shape.size[1] > top:
                 continue
             half = shape.size[0] / 2
@@ -629,9 +638,9 @@ def furnish(room: Room, scene_type: str, rng: np.random.Generator, *, clutter: f
         else:
             F.against_wall(s)
     fill_walls(F, rng, _WALL_FILL[scene_type], min(1.0, 0.9 * clutter))
-    hang_wall_items(F, rng, _WALL_HANG[scene_type], min(1.0, 0.85 * clutter))
+    hang_wall_items(F, rng, _WALL_HANG[scene_type], min(1.0, 1.0 * clutter))
     supports = [i for i, p in enumerate(F.objects) if len(p.shape.supports) and p.role != "on"]
-    _small_on(F, rng, supports, _n(rng, 12.0, clutter), _SMALL_MIX)
+    _small_on(F, rng, supports, _n(rng, 16.0, clutter), _SMALL_MIX)
     shelves = [i for i, p in enumerate(F.objects) if p.category == "bookshelf"]
     for i in shelves:
         for _ in range(_n(rng, 5.0, clutter)):
