@@ -43,6 +43,9 @@ def build_report(ws, run_ids: list[str] | None = None, out: str | None = None) -
     for k, p in paths.items():
         with fsspec.open(p, "w") as fh:
             fh.write(texts[k])
+    from .objects import write_retrieval_confusion  # paper Fig. 6c: top-1 / top-10 retrieval confusion
+
+    paths.update({f"confusion_{k}": v for k, v in write_retrieval_confusion(ws, run_ids, base).items()})
     return {"paths": paths, "text": to_text(tables), "tables": tables}
 
 

@@ -66,6 +66,9 @@ def train_workspace(ws, dataset: str, model_id: str, *, limit: int | None = None
         ws.save_model(model_id, name, arrays, _clean(meta))
     # check the stored form loads (arrays + JSON only)
     TrainedModels.from_parts(lambda name: ws.load_model(model_id, name))
+    from .objects import train_objects_workspace  # the object models: codebooks, CCA metrics, exemplar library
+
+    models.report["objects"] = train_objects_workspace(ws, dataset, model_id, limit=limit, echo=echo)
     _write_report(ws, model_id, models.report)
     return models.report
 
@@ -109,4 +112,7 @@ def train(dataset: str = typer.Option("synthrooms", "--dataset", "-d", help="Dat
     typer.echo(f"training model {model_id!r} on {dataset}/train")
     report = train_workspace(ws, dataset, model_id, limit=limit, echo=typer.echo)
     typer.echo(_summary(report))
+    from .objects import summary_lines
+
+    typer.echo("\n".join(summary_lines(report["objects"])))
     typer.echo(f"stored model {model_id!r}: boundary, structure, plane_svms, training_report")

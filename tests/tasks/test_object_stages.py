@@ -142,3 +142,25 @@ def test_missing_object_models_fail_the_stage_with_a_clear_message(ws, tmp_path)
         outs[s.name] = execute_stage(spec, image, s.name, {n: outs[n] for n in s.inputs})
     assert outs["regions"].status == "ok"
     assert outs["retrieval"].status == "failed" and "object_library" in outs["retrieval"].message
+
+
+def test_report_writes_the_retrieval_confusion(ws, tmp_path):
+    from PIL import Image
+
+    from flows.commands.report import build_report
+    from flows.records import metric_rows
+
+    spec, image, outs = _run(ws, "auto", "auto", {"regions": {"num_proposals": 8}})
+    rows = metric_rows(list(outs.values()), run_id="auto", dataset="synthrooms", split="test", config_hash="x",
+                       code_version="x", method="ours_auto")
+    assert {r["method"] for r in rows if r["family"] == "retrieval"} == set(METHODS)
+    ws.write_metric_rows(rows, run_id="auto")
+    res = build_report(ws, ["auto"], out=str(tmp_path / "rep.html"))
+    p = res["paths"]
+    assert p["confusion_png"].endswith("rep-retrieval-confusion.png")
+    img = Image.open(p["confusion_png"])
+    assert img.size[0] > 50 and img.size[1] > 30
+    lines = open(p["confusion_csv"]).read().strip().splitlines()
+    ev = RetrievalEval.from_store(*ws.stage("auto", image, "retrieval_eval").read())
+    n_cats = min(15, len(set(ev.true)))
+    assert len(lines) == 1 + 2 * n_cats and lines[0].startswith("which,true,")
