@@ -13,6 +13,12 @@ objects and 0.05 on layout. Figures:
 - ``compose_s``: composition with 100 regions × 3 fitted models (300 candidates) and
   5 layout surfaces, cost maps at 160×120.
 
+``--synth``: the real object stages (``scenelib.objects_pipeline``) on a 640×480
+SynthRooms test image, with pre-processing / layout / object models trained on
+``--train`` SynthRooms train images: ``stage_<name>_s`` wall-clock seconds and
+``stage_<name>_cpu_s`` process CPU seconds per stage (100 proposals, 10 exemplars,
+3 aligned, paper settings), and ``objects_total_s`` (regions → composition).
+
 Written as ``timing`` metric rows (run id ``bench-objects-<date>``) and printed.
 """
 
@@ -93,12 +99,81 @@ def superpixel_graph(instance: np.ndarray, cell: int = 16):
     return sp, e, boundary, objectness, np.bincount(sp.ravel(), minlength=S)
 
 
+def bench_synth(n_train: int = 6, seed: int = 0, size: int = 640, proposals: int = 100):
+    """Per-stage seconds of the real object stages on one SynthRooms test image."""
+    from scenelib.layout import propose_layout
+    from scenelib.objects_pipeline import (RegionsStageConfig, RetrievalStageConfig, composition_stage,
+                                           fitting_stage, regions_stage, retrieval_stage)
+    from scenelib.preprocess import preprocess
+    from scenelib.synth import SynthConfig, generate_scene
+    from scenelib.training import train_models
+    from scenelib.training_objects import train_object_models
+
+    cfg = SynthConfig(width=size, height=size * 3 // 4)
+    train, test, i = [], None, 0
+    while len(train) < n_train or test is None:
+        s = generate_scene(seed, i, cfg)
+        if s.split == "train" and len(train) < n_train:
+            train.append((s.frame, s.gt))
+        elif s.split == "test" and test is None:
+            test = s
+        i += 1
+    t = time.perf_counter()
+    tm = train_models(train)
+    om = train_object_models(train)
+    train_s = time.perf_counter() - t
+    rows: list[tuple[str, str, float]] = [("train_s", "s", train_s)]
+    frame = test.frame
+    clock = {}
+
+    def timed(name, fn):
+        t0, c0 = time.perf_counter(), time.process_time()
+        out = fn()
+        clock[name] = (time.perf_counter() - t0, time.process_time() - c0)
+        return out
+
+    pre = timed("preprocess", lambda: preprocess(frame, tm.preprocess_models))
+    lay = timed("layout", lambda: propose_layout(frame, pre, tm.planes))
+    reg = timed("regions", lambda: regions_stage(frame, pre, RegionsStageConfig(num_proposals=proposals),
+                                                 np.random.default_rng(0)))
+    ret = timed("retrieval", lambda: retrieval_stage(frame, pre, reg, om, RetrievalStageConfig()))
+    fits = timed("fitting", lambda: fitting_stage(frame, pre, reg, ret, om, FitConfig()))
+    comp = timed("composition", lambda: composition_stage(frame, pre, lay.surfaces, reg, fits, om,
+                                                          CompositionConfig()))
+    for name, (wall, cpu) in clock.items():
+        rows.append((f"stage_{name}_s", "s", wall))
+        rows.append((f"stage_{name}_cpu_s", "s", cpu))
+    obj = ("regions", "retrieval", "fitting", "composition")
+    rows.append(("objects_total_s", "s", sum(clock[n][0] for n in obj)))
+    rows.append(("objects_total_cpu_s", "s", sum(clock[n][1] for n in obj)))
+    rows.append(("fit_s_per_region", "s", clock["fitting"][0] / max(len(reg), 1)))
+    info = (f"{len(train)} train images ({len(om.library)} exemplars), test image {frame.image_id}: "
+            f"{len(reg)} proposals, {len(fits)} fits, {len(comp.selected_objects)} objects + "
+            f"{len(comp.selected_layouts)} layouts selected")
+    return rows, info
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workspace", default=None)
     ap.add_argument("--fit-regions", type=int, default=4)
     ap.add_argument("--no-write", action="store_true", help="print only; do not write timing rows")
+    ap.add_argument("--synth", action="store_true", help="the real object stages on a 640x480 SynthRooms image")
+    ap.add_argument("--train", type=int, default=6, help="--synth: SynthRooms train images")
+    ap.add_argument("--proposals", type=int, default=100)
     args = ap.parse_args()
+    if args.synth:
+        rows, info = bench_synth(args.train, proposals=args.proposals)
+        rows.append(("peak_rss_mb", "MiB", peak_rss_mb()))
+        print(f"machine: {machine()}\n{info}")
+        for name, unit, v in rows:
+            print(f"  {name:24s} {v:8.3f} {unit}")
+        if not args.no_write:
+            try:
+                write_timing(args.workspace, run_id("objects-synth"), rows)
+            except Exception as exc:  # storage missing or unwritable: figures were printed
+                print(f"(timing rows not written: {exc})")
+        return
     scene, meshes = bench_scene()
     r = render(scene)
     depth, cam = r.depth, NYU_CAMERA
