@@ -87,10 +87,9 @@ class PreprocessConfig:
     gravity_prior_deg : float
         With an accelerometer prior, candidate up axes further than this from
         it are rejected.
-    yaw_refine : bool
-        Re-estimate the wall directions about the found up axis: the sharpest
-        top-view projection of the vertical-surface points (1° search), then
-        the circular mean of all vertical-surface normals near it.
+    mf_area_weighted : bool
+        Weight each normal by depth² (the surface area its pixel covers) in
+        the frame search.
     use_raw_depth : bool
         Use the sensor's raw depth (holes stay missing) rather than the filled
         depth when the frame has one with ≥ 20 % valid pixels: hole filling
@@ -116,7 +115,7 @@ class PreprocessConfig:
     mf_max_normals: int = 6000
     mf_refine_iters: int = 6
     gravity_prior_deg: float = 20.0
-    yaw_refine: bool = False
+    mf_area_weighted: bool = True
     use_raw_depth: bool = True
     n_segments: int = 350
     compactness: float = 4.0
@@ -280,100 +279,6 @@ def _frame_from_up(up: np.ndarray) -> np.ndarray:
     return np.stack([x, y, np.cross(x, y)])
 
 
-def _refine_yaw(n: np.ndarray, R: np.ndarray, *, max_tilt_deg: float = 30.0, window_deg: float = 10.0,
-                min_fraction: float = 0.02) -> np.ndarray:
-    """Re-estimate the wall directions about a fixed up axis from *all*
-    near-vertical-surface normals.
-
-    Far walls seen by a Kinect have noisy normals, few within a tight cone of
-    the true axis, yet their horizontal directions still cluster around it.
-    The angle φ of each horizontal normal component, taken as 4φ (the four
-    wall directions coincide), is averaged circularly within ``window_deg``
-    of ``R``'s yaw (re-centred a few times): the yaw correction.
-
-    Parameters
-    ----------
-    n : (N, 3) unit normals, camera frame
-    R : (3, 3) camera → room with rows x, y (up), z
-
-    Returns
-    -------
-    (3, 3) camera → room with the same up axis and corrected wall axes
-    (``R`` itself when too few vertical-surface normals are seen).
-    """
-    up = R[1]
-    vert = np.abs(n @ up) < np.sin(np.radians(max_tilt_deg))
-    if vert.mean() < min_fraction or vert.sum() < 30:
-        return R
-    hx, hz = n[vert] @ R[0], n[vert] @ R[2]
-    w = np.hypot(hx, hz)
-    psi = np.mod(4.0 * np.arctan2(hz, hx), 2 * np.pi)
-    peak = 0.0                                   # start from R's own yaw
-    for _ in range(3):
-        d = np.angle(np.exp(1j * (psi - peak)))
-        m = np.abs(d) < np.radians(4 * window_deg)
-        if m.sum() < 10:
-            return R
-        peak = peak + np.angle(np.sum(w[m] * np.exp(1j * d[m])))
-    delta = peak / 4.0
-    delta = np.angle(np.exp(1j * 4 * delta)) / 4.0     # smallest correction, |delta| ≤ 45°/2
-    c, s_ = np.cos(delta), np.sin(delta)
-    x = c * R[0] + s_ * R[2]
-    return _name_axes(np.stack([x, up, np.cross(x, up)]), up)[0]
-
-
-def _projection_score(h: np.ndarray, angles: np.ndarray, bin_size: float) -> np.ndarray:
-    """Sharpness (Σ count²) of the 1D histograms of (M, 2) horizontal points
-    along both axes rotated by each angle (radians)."""
-    out = np.empty(len(angles))
-    for k, a in enumerate(angles):
-        c, s_ = np.cos(a), np.sin(a)
-        u = h[:, 0] * c + h[:, 1] * s_
-        v = -h[:, 0] * s_ + h[:, 1] * c
-        score = 0.0
-        for q in (u, v):
-            idx = np.floor((q - q.min()) / bin_size).astype(np.int64)
-            score += float(np.sum(np.bincount(idx).astype(np.float64) ** 2))
-        out[k] = score
-    return out
-
-
-def _yaw_by_projection(points: np.ndarray, normals: np.ndarray, R: np.ndarray, *, bin_size: float = 0.08,
-                       max_tilt_deg: float = 30.0, max_points: int = 6000,
-                       rng: np.random.Generator | None = None) -> np.ndarray:
-    """Wall directions that make the top view of vertical surfaces sharpest.
-
-    Walls are long straight lines in the top view; their points pile up in
-    few bins of the 1D projections on the correct wall axes even when their
-    normals are too noisy to vote. A coarse (1°) then fine (0.1°) search over
-    the yaw about ``R``'s up axis; the candidate is compared with ``R``'s own
-    yaw and kept only if sharper.
-
-    Parameters
-    ----------
-    points, normals : (N, 3) camera frame, valid points only
-    R : (3, 3) camera → room (rows x, up, z)
-    """
-    up = R[1]
-    vert = np.abs(normals @ up) < np.sin(np.radians(max_tilt_deg))
-    if vert.sum() < 50:
-        return R
-    P = points[vert]
-    if len(P) > max_points:
-        rng = np.random.default_rng(rng)
-        P = P[rng.choice(len(P), max_points, replace=False)]
-    h = np.stack([P @ R[0], P @ R[2]], axis=1)
-    coarse = np.radians(np.arange(-45.0, 45.0, 1.0))
-    sc = _projection_score(h, coarse, bin_size)
-    a0 = coarse[int(np.argmax(sc))]
-    best = a0
-    if abs(best) < np.radians(1.5) or sc.max() <= _projection_score(h, np.array([0.0]), bin_size)[0]:
-        return R
-    c, s_ = np.cos(best), np.sin(best)
-    x = c * R[0] + s_ * R[2]
-    return _name_axes(np.stack([x, up, np.cross(x, up)]), up)[0]
-
-
 def adaptive_normals(depth: np.ndarray, camera: Camera, *, radii=(2, 4, 6), depths=(2.5, 4.0)) -> np.ndarray:
     """PCA normals whose window grows with depth.
 
@@ -401,6 +306,7 @@ def adaptive_normals(depth: np.ndarray, camera: Camera, *, radii=(2, 4, 6), dept
 
 
 def manhattan_frame(normals: np.ndarray, *, gravity: np.ndarray | None = None,
+                    weights: np.ndarray | None = None,
                     cfg: PreprocessConfig = PreprocessConfig(),
                     rng: np.random.Generator | int | None = None) -> ManhattanFrame:
     """Find the room's three orthogonal directions from surface normals.
@@ -417,6 +323,10 @@ def manhattan_frame(normals: np.ndarray, *, gravity: np.ndarray | None = None,
     normals : (..., 3) float, unit or zero (undefined), camera frame
     gravity : (3,) float, optional
         "Up" direction in the camera frame from an accelerometer.
+    weights : (...,) float, optional
+        Weight of each normal (e.g. depth², the surface area a pixel covers,
+        so that large far walls outweigh near clutter); applied by weighted
+        resampling of the normals.
     cfg : PreprocessConfig
     rng : numpy Generator or seed
 
@@ -440,10 +350,19 @@ def manhattan_frame(normals: np.ndarray, *, gravity: np.ndarray | None = None,
     up_hint = gravity if gravity is not None else np.array([0.0, -1.0, 0.0])
     fallback = _frame_from_up(gravity) if gravity is not None else LEVEL_ROOM_FROM_CAMERA.copy()
     norm = np.linalg.norm(n, axis=1)
+    w = None
+    if weights is not None:
+        w = np.asarray(weights, dtype=np.float64).reshape(-1)
+        if w.shape != norm.shape or not np.isfinite(w).all() or (w < 0).any():
+            raise ValueError(f"weights must be ({len(norm)},) finite and ≥ 0, got {w.shape}")
+        w = w[norm > 0.5]
     n = n[norm > 0.5] / norm[norm > 0.5, None]
     if len(n) < 50:
         return ManhattanFrame(fallback, False, f"no Manhattan frame found: only {len(n)} valid normals")
-    if len(n) > cfg.mf_max_normals:
+    if w is not None and w.sum() > 0:
+        # weighted resampling: every count below becomes a weighted count
+        n = n[rng.choice(len(n), cfg.mf_max_normals, replace=True, p=w / w.sum())]
+    elif len(n) > cfg.mf_max_normals:
         n = n[rng.choice(len(n), cfg.mf_max_normals, replace=False)]
     cos_t = np.cos(np.radians(cfg.mf_inlier_deg))
     sin_t = np.sin(np.radians(cfg.mf_inlier_deg))
@@ -906,12 +825,8 @@ def preprocess_features(frame: Frame, cfg: PreprocessConfig = PreprocessConfig()
     normals = adaptive_normals(depth, cam, radii=cfg.normal_radii, depths=cfg.normal_depths)
     lab = _rgb_to_lab(_reduce_rgb(frame.rgb, s))
     rng = _frame_rng(cfg, frame.image_id)
-    mf = manhattan_frame(normals, gravity=frame.gravity, cfg=cfg, rng=rng)
-    if mf.found and cfg.yaw_refine:
-        ok = (depth > 0) & (np.linalg.norm(normals, axis=-1) > 0.5)
-        pc = (cam.rays() * depth[..., None])[ok].astype(np.float64)
-        nc = normals[ok].astype(np.float64)
-        mf.R_room = _refine_yaw(nc, _yaw_by_projection(pc, nc, mf.R_room, rng=rng))
+    mf = manhattan_frame(normals, gravity=frame.gravity, cfg=cfg, rng=rng,
+                         weights=depth.astype(np.float64) ** 2 if cfg.mf_area_weighted else None)
     R = mf.R_room
     pts = (cam.rays() * depth[..., None]).astype(np.float64) @ R.T
     nrm = normals.astype(np.float64) @ R.T
