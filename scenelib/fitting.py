@@ -54,6 +54,11 @@ class FitConfig:
     work_stride : int
         Cost maps are evaluated on every ``work_stride``-th pixel (exact
         nearest subsampling, 2 → 320×240 for NYU); 1 = full resolution.
+    work_pixels : int
+        Regions with more than this many pixels on the ``work_stride`` grid
+        are evaluated on a coarser grid (stride up to 2·``work_stride``) that
+        keeps about this many; costs are rescaled to ``work_stride``-grid
+        pixel units, so they stay comparable between regions.
     init_scale_range : (float, float)
         Clip of the initial scale (region box / source box).
     min_points : int
@@ -67,8 +72,9 @@ class FitConfig:
     icp_iterations: int = 10
     icp_max_dist: float = 0.3
     icp_tol: float = 1e-3
-    max_points: int = 150
+    max_points: int = 100
     work_stride: int = 2
+    work_pixels: int = 2500
     init_scale_range: tuple[float, float] = (0.6, 1.6)
     min_points: int = 10
 
@@ -190,7 +196,7 @@ class ObjectCaster:
 
 
     def cast_many(self, poses: Sequence[np.ndarray], camera: Camera,
-                  windows: Sequence[tuple[int, int, int, int]]) -> list[np.ndarray]:
+                  windows: Sequence[tuple[int, int, int, int]], rays: np.ndarray | None = None) -> list[np.ndarray]:
         """Front depth of the mesh under several poses, in ONE ray-casting call.
 
         Parameters
@@ -198,6 +204,7 @@ class ObjectCaster:
         poses : sequence of (4, 4) object_to_camera
         camera : Camera
         windows : sequence of (r0, r1, c0, c1), one per pose
+        rays : (H, W, 3) float, optional, ``camera.rays()`` computed once by the caller
 
         Returns
         -------
@@ -208,16 +215,20 @@ class ObjectCaster:
 
         shapes, chunks = [], []
         for pose, win in zip(poses, windows):
-            d = camera.rays(win).astype(np.float64)
+            if rays is None:
+                d = camera.rays(win).astype(np.float32)
+            else:
+                d = rays[win[0]:win[1], win[2]:win[3]]
             shapes.append(d.shape[:2])
             d = d.reshape(-1, 3)
             Ainv = np.linalg.inv(pose[:3, :3])
-            d_obj = d @ Ainv.T
-            o_obj = np.broadcast_to(-(Ainv @ pose[:3, 3]), d.shape)
-            chunks.append(np.concatenate([o_obj, d_obj], 1))
+            ray = np.empty((len(d), 6), np.float32)
+            ray[:, :3] = -(Ainv @ pose[:3, 3])
+            ray[:, 3:] = d @ Ainv.T.astype(np.float32)
+            chunks.append(ray)
         if self.empty or not chunks:
             return [np.zeros(sh, np.float32) for sh in shapes]
-        ans = self._scene.cast_rays(o3d.core.Tensor(np.concatenate(chunks).astype(np.float32)))
+        ans = self._scene.cast_rays(o3d.core.Tensor(np.concatenate(chunks)))
         th = ans["t_hit"].numpy()
         hit = np.isfinite(th) & (ans["geometry_ids"].numpy() != _MISS)
         flat = np.where(hit, th, 0).astype(np.float32)
@@ -279,7 +290,8 @@ class FitCandidate:
     ----------
     exemplar_id : str
     object_to_camera : (4, 4) float64
-    cost : float, FittingCost at the working resolution
+    cost : float, FittingCost in pixels of the ``work_stride`` grid (a large
+        region evaluated on a coarser grid is rescaled, see ``FitConfig.work_pixels``)
     scale : float, absolute scale applied to the exemplar
     rotation : float, degrees about the room y axis, relative to the source
     region : int, index of the region proposal (-1 if unknown)
@@ -354,6 +366,9 @@ class _RegionData:
     view_xz: np.ndarray         # horizontal unit viewing direction (room frame, x/z)
     n_mask: int = 0             # working-resolution region pixels
     icp_cam: Camera | None = None   # camera of the (coarser) renders whose points ICP uses
+    unit: float = 1.0               # cost multiplier to work_stride-grid pixel units
+    rays: np.ndarray | None = None      # (h, w, 3) float32 z = 1 rays of ``cam``
+    icp_rays: np.ndarray | None = None  # (h', w', 3) of ``icp_cam``
 
 
 def _union(a, b):
@@ -377,7 +392,9 @@ def _prepare_region(depth, camera, region_mask, R, cfg) -> _RegionData | None:
     v = R @ (centre_cam / max(np.linalg.norm(centre_cam), 1e-9))
     vxz = np.array([v[0], v[2]])
     vxz = vxz / np.linalg.norm(vxz) if np.linalg.norm(vxz) > 1e-6 else np.array([0.0, 1.0])
-    k = cfg.work_stride
+    k0 = int(cfg.work_stride)
+    n_full = int(region_mask.sum())
+    k = int(np.clip(np.floor(np.sqrt(n_full / max(cfg.work_pixels, 1))), k0, 2 * k0))
     cam = subsample_camera(camera, k)
     d_w = subsample(depth, k).astype(np.float64)
     m_w = subsample(region_mask, k).astype(bool)
@@ -388,9 +405,10 @@ def _prepare_region(depth, camera, region_mask, R, cfg) -> _RegionData | None:
     bbox = (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1) if len(rows) else (0, 1, 0, 1)
     # ICP needs only ~max_points model points: render them on the coarsest grid that still
     # gives the region about 4·max_points pixels (at most twice as coarse as the cost grid)
-    s_icp = int(np.clip(np.floor(np.sqrt(region_mask.sum() / (4.0 * cfg.max_points))), 1, 2 * k))
-    return _RegionData(cam, d_w, m_w, bbox, pts, cKDTree(pts), lo, hi, vxz, int(m_w.sum()),
-                       subsample_camera(camera, s_icp))
+    s_icp = int(np.clip(np.floor(np.sqrt(n_full / (4.0 * cfg.max_points))), 1, 2 * k))
+    icp_cam = subsample_camera(camera, s_icp)
+    return _RegionData(cam, d_w, m_w, bbox, pts, cKDTree(pts), lo, hi, vxz, int(m_w.sum()), icp_cam,
+                       (k / k0) ** 2, cam.rays().astype(np.float32), icp_cam.rays().astype(np.float32))
 
 
 def _initial_pose(ex_extents, rd: _RegionData, scale_rel: float, theta: float, cfg, base_scale: float):
@@ -423,7 +441,7 @@ def _render(caster, pose, rd: _RegionData, *, extra=True):
     win = rd.bbox
     if extra:
         win = _union(win, caster.window_of(pose, rd.cam))
-    return caster.cast(pose, rd.cam, win), win
+    return caster.cast_many([pose], rd.cam, [win], rays=rd.rays)[0], win
 
 
 def _cost_of(d: np.ndarray, win, rd: _RegionData, cfg) -> float:
@@ -432,7 +450,7 @@ def _cost_of(d: np.ndarray, win, rd: _RegionData, cfg) -> float:
     # region pixels outside the window are all missing (the model is not there)
     outside = rd.n_mask - rd.mask[r0:r1, c0:c1].sum()
     cost = fitting_cost(rd.depth[r0:r1, c0:c1], d, rd.mask[r0:r1, c0:c1], cfg.c_missing)
-    return cost + cfg.c_missing * outside
+    return (cost + cfg.c_missing * outside) * rd.unit
 
 
 def _cost(caster, pose, rd: _RegionData, cfg) -> tuple[float, np.ndarray, tuple]:
@@ -440,8 +458,9 @@ def _cost(caster, pose, rd: _RegionData, cfg) -> tuple[float, np.ndarray, tuple]
     return _cost_of(d, win, rd, cfg), d, win
 
 
-def _model_points(d: np.ndarray, win, cam: Camera, max_points: int) -> np.ndarray:
-    rays = cam.rays(win)
+def _model_points(d: np.ndarray, win, cam, max_points: int) -> np.ndarray:
+    """Camera-frame points of a depth map rendered in ``win`` (``cam``: Camera or its full (H, W, 3) rays)."""
+    rays = cam.rays(win) if isinstance(cam, Camera) else cam[win[0]:win[1], win[2]:win[3]]
     hit = d > 0
     p = (rays * d[..., None])[hit].astype(np.float64)
     if len(p) > max_points:
@@ -648,9 +667,9 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         # the model points ICP needs (≤ max_points) are rendered on a grid twice as coarse
         wins = [cs.window_of(p, rd.icp_cam) for p in poses]
         maps = cs.cast_many([p for p, w in zip(poses, wins) if w is not None], rd.icp_cam,
-                            [w for w in wins if w is not None])
+                            [w for w in wins if w is not None], rays=rd.icp_rays)
         it = iter(maps)
-        pts = [_model_points(next(it), w, rd.icp_cam, cfg.max_points) if w is not None else np.zeros((0, 3))
+        pts = [_model_points(next(it), w, rd.icp_rays, cfg.max_points) if w is not None else np.zeros((0, 3))
                for w in wins]
         T = _icp_translation_batch(pts, rd, cfg)
         aligned = []
@@ -659,7 +678,7 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
             p[:3, 3] += t
             aligned.append(p)
         wins = [_union(rd.bbox, cs.window_of(p, rd.cam)) for p in aligned]
-        maps = cs.cast_many(aligned, rd.cam, wins)
+        maps = cs.cast_many(aligned, rd.cam, wins, rays=rd.rays)
         best = None
         for h, (p, d, w) in enumerate(zip(aligned, maps, wins)):
             cost = _cost_of(d, w, rd, cfg)

@@ -17,7 +17,12 @@ def test_cast_many_equals_single_casts():
     wins = [(10, 90, 20, 140), (0, 120, 0, 160), (40, 60, 50, 70)]
     many = oc.cast_many(poses, CAM, wins)
     for p, w, m in zip(poses, wins, many):
-        np.testing.assert_array_equal(m, oc.cast(p, CAM, w))
+        ref = oc.cast(p, CAM, w)
+        assert m.shape == ref.shape
+        # float32 rays: the same hits but for (at most) a grazing pixel, the same depths
+        assert np.count_nonzero((m > 0) != (ref > 0)) <= 2
+        both = (m > 0) & (ref > 0)
+        np.testing.assert_allclose(m[both], ref[both], rtol=1e-5)
     assert any((m > 0).any() for m in many)
 
 
