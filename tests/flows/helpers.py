@@ -76,4 +76,9 @@ def synth_workspace(ws, n: int, *, size: int = 160, seed: int = 0, model_id: str
     train = [(ds.read_frame(i), ds.read_gt(i)) for i in ds.image_ids("train")]
     for name, (arrays, meta) in train_models(train).to_parts().items():
         ws.save_model(model_id, name, arrays, meta)
+    # the object stages' models (codebook, CCA metrics, exemplar library), small codebook for speed
+    from scenelib.training_objects import ObjectTrainConfig, train_object_models
+
+    for name, (arrays, meta) in train_object_models(train, ObjectTrainConfig(codebook_k=16)).to_parts().items():
+        ws.save_model(model_id, name, arrays, meta)
     return ds
