@@ -25,8 +25,8 @@ from tasks.keys import run_code_version
 from tasks.registry import downstream, get_stage, missing_stages, order_stages, registered
 from tasks.run import RunSpec, StageOutcome, run_stage
 
-from .progress import RunProgress
-from .records import headline_metrics, image_status, metric_rows, run_record, runs_row, utc_now
+from flows.progress import RunProgress
+from flows.records import headline_metrics, image_status, metric_rows, run_record, runs_row, utc_now
 
 __all__ = ["build_spec", "default_run_id", "evaluate_dataset", "evaluate_images", "parse_settings",
            "resolve_model_id", "run_from_cli"]
@@ -96,7 +96,7 @@ def prepare_run(*, workspace: str | None, dataset: str, split: str | None, limit
     """
     from storage import Workspace
 
-    from .app import workspace_url
+    from flows.app import workspace_url
 
     url = workspace_url(workspace)
     ws = Workspace(url)
@@ -239,7 +239,7 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
     dict
         The run record plus ``headline`` metrics and per-image ``statuses``.
     """
-    from .runtime import task_runner
+    from flows.runtime import task_runner
 
     logger = get_run_logger()
     ws, url, ids, run_id, model_id, spec = prepare_run(
@@ -328,8 +328,8 @@ def run_from_cli(workspace: str, *, dataset: str, split: str | None, baselines: 
 
     ``baselines`` sets the scoring stage's ``baselines`` (the plain loop's ``--methods``).
     """
-    from .display import live_progress
-    from .runtime import close_local_cluster, ensure_prefect_api
+    from flows.display import live_progress
+    from flows.runtime import close_local_cluster, ensure_prefect_api
 
     configs = parse_settings(settings, config_file)
     if baselines is not None:
@@ -365,3 +365,13 @@ def print_run_summary(res: dict, echo=print) -> None:
         echo(f"  failed {o['image_id']}: {o['message']}")
     if len(bad) > 10:
         echo(f"  … and {len(bad) - 10} more (see the errors table)")
+
+
+if __name__ != "flows.evaluate":
+    # Loaded from its file path (the prefect.yaml entrypoint ``flows/evaluate.py:evaluate_dataset``):
+    # hand out the package module's flows, so that everything shipped to Dask workers
+    # pickles by reference to the importable ``flows.evaluate``.
+    from flows import evaluate as _package_module
+
+    evaluate_dataset = _package_module.evaluate_dataset
+    evaluate_images = _package_module.evaluate_images

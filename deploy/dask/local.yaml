@@ -1,0 +1,16 @@
+# One machine: what `scene3d evaluate` builds by default (flows/runtime.py:local_cluster).
+# Use it as is (nothing to start), or tune with SCENE3D_WORKERS / SCENE3D_WORKER_MEMORY.
+#
+#   distributed.LocalCluster(n_workers=<cores>, threads_per_worker=1, processes=True,
+#                            memory_limit=<0.8 * RAM / n_workers>, host="127.0.0.1",
+#                            dashboard_address=None)
+#
+# One thread per worker: the stages are numpy/Open3D heavy and hold the GIL in places;
+# processes give real parallelism and a per-worker memory limit.
+cluster:
+  class: distributed.LocalCluster
+  n_workers: null            # null = one per core (SCENE3D_WORKERS overrides)
+  threads_per_worker: 1
+  processes: true
+  memory_limit: null         # null = 0.8 * RAM / n_workers (SCENE3D_WORKER_MEMORY="4GiB" overrides)
+  host: 127.0.0.1

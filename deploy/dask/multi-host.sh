@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Several machines: one Dask scheduler, workers on other hosts; then point scene3d at it.
+# Every host needs: the same checkout/venv (pip install . — a regular, non-editable
+# install is safest on workers), the same SCENE3D_WORKSPACE (shared folder or s3:// URL),
+# and PREFECT_API_URL of the Prefect server (deploy/docker-compose.yml).
+set -euo pipefail
+
+SCHED_HOST=${SCHED_HOST:-scheduler-host}
+PORT=${PORT:-8786}
+
+case "${1:-}" in
+  scheduler)
+    # on $SCHED_HOST
+    exec dask scheduler --host 0.0.0.0 --port "$PORT" --dashboard-address :8787
+    ;;
+  worker)
+    # on each worker host: one process per core, one thread each, a memory limit
+    NPROC=${NPROC:-$(nproc)}
+    exec dask worker "tcp://$SCHED_HOST:$PORT" --nworkers "$NPROC" --nthreads 1 \
+      --memory-limit "${MEMORY_LIMIT:-4GiB}" --local-directory "${LOCAL_DIR:-/tmp/dask-scene3d}"
+    ;;
+  run)
+    # anywhere with the checkout: the same command as on one machine, a different address
+    exec scene3d evaluate --scheduler "tcp://$SCHED_HOST:$PORT" "${@:2}"
+    ;;
+  *)
+    echo "usage: $0 scheduler | worker | run [scene3d evaluate options]" >&2
+    exit 2
+    ;;
+esac

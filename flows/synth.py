@@ -1,0 +1,77 @@
+"""The ``synth`` flow: SynthRooms scenes generated in parallel on Dask workers.
+
+One task per scene (``flows.commands.synth.make_one``: generate, then store).
+Resumable: a scene already stored complete with the same generator version,
+seed, index, difficulty and size is not generated again.
+"""
+
+from __future__ import annotations
+
+from prefect import flow, get_run_logger, task
+from prefect.cache_policies import NO_CACHE
+from prefect.futures import as_completed
+
+__all__ = ["synth_dataset", "synth_scene"]
+
+
+@task(name="synth-scene", task_run_name="synth/{index}", retries=2, retry_delay_seconds=1,
+      cache_policy=NO_CACHE)
+def synth_scene(url: str, dataset: str, seed: int, index: int, cfg_kw: dict) -> dict:
+    """Generate and store scene ``index``; a small summary back (split, seconds, statistics)."""
+    from .commands.synth import make_one
+
+    return make_one(url, dataset, seed, index, cfg_kw)
+
+
+def _up_to_date(ds, image_id: str, seed: int, index: int, cfg_kw: dict) -> bool:
+    from scenelib.synth import GENERATOR_VERSION
+
+    if image_id not in ds:
+        return False
+    a = ds.image_attrs(image_id)
+    return (a.get("generator") == GENERATOR_VERSION and a.get("seed") == seed and a.get("index") == index
+            and a.get("difficulty") == cfg_kw["difficulty"]
+            and list(a.get("shape", [])) == [cfg_kw["height"], cfg_kw["width"]])
+
+
+@flow(name="synth-scenes", validate_parameters=False)
+def _synth_scenes(url: str, dataset: str, seed: int, indices: list[int], cfg_kw: dict) -> list[dict]:
+    futs = [synth_scene.submit(url, dataset, seed, i, cfg_kw) for i in indices]
+    out = []
+    for f in as_completed(futs):
+        out.append(f.result())
+    return sorted(out, key=lambda r: r["index"])
+
+
+@flow(name="synth")
+def synth_dataset(scenes: int, seed: int = 0, dataset: str = "synthrooms", size: str = "640x480",
+                  difficulty: str = "nyu", start: int = 0, workers: int | None = None,
+                  scheduler: str | None = None, workspace: str | None = None) -> dict:
+    """Generate SynthRooms scenes ``start .. start+scenes-1`` into ``dataset``.
+
+    Returns
+    -------
+    dict
+        ``generated`` and ``skipped`` (already stored) counts and per-split image counts.
+    """
+    from storage import Workspace
+
+    from scenelib.synth import image_id_of
+
+    from .app import workspace_url
+    from .commands.synth import parse_size
+    from .runtime import task_runner
+
+    if scenes < 1:
+        raise ValueError(f"--scenes must be at least 1, got {scenes}")
+    w, h = parse_size(size)
+    url = workspace_url(workspace)
+    ds = Workspace(url).dataset(dataset, create=True)
+    cfg_kw = {"width": w, "height": h, "difficulty": difficulty, "prefix": dataset}
+    todo = [i for i in range(start, start + scenes) if not _up_to_date(ds, image_id_of(i), seed, i, cfg_kw)]
+    rows = []
+    if todo:
+        rows = _synth_scenes.with_options(task_runner=task_runner(workers=workers, scheduler=scheduler))(
+            url, dataset, seed, todo, cfg_kw)
+    get_run_logger().info("synth: %d generated, %d already stored", len(rows), scenes - len(todo))
+    return {"generated": len(rows), "skipped": scenes - len(todo), "splits": ds.splits(), "rows": rows}
