@@ -28,10 +28,11 @@ __all__ = ["DIFFICULTIES", "SynthConfig", "SynthScene", "generate_scene", "split
 GENERATOR_VERSION = "synthrooms/1"
 
 #: Difficulty presets: clutter scales the number of objects, focus the share
-#: placed in view. "nyu" (the default) is calibrated to NYU v2 (DESIGN §5).
-DIFFICULTIES = {"easy": {"clutter": 0.35, "focus": 0.45},
-                "nyu": {"clutter": 1.0, "focus": 0.9},
-                "hard": {"clutter": 1.7, "focus": 0.95}}
+#: placed in view, near_clear (m) the depth in front of the camera kept free.
+#: "nyu" (the default) is calibrated to NYU v2 (DESIGN §5).
+DIFFICULTIES = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0},
+                "nyu": {"clutter": 1.0, "focus": 0.9, "near_clear": 0.7},
+                "hard": {"clutter": 1.7, "focus": 0.95, "near_clear": 0.5}}
 
 _ROOM_SIZE = {"bedroom": ((3.0, 5.0), (3.2, 5.5)), "living_room": ((3.8, 7.0), (4.0, 7.0)),
               "kitchen": ((2.5, 4.8), (3.0, 5.5)), "office": ((3.0, 6.5), (3.2, 6.5)),
@@ -196,7 +197,12 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
         xz = xz[room.inside(xz[:, 0], xz[:, 1], margin=0.1)]
         return xz[:n] if len(xz) else rng.uniform(room.outline.min(0), room.outline.max(0), (n, 2))
 
-    obstacle = np.array([[[c[0] - 0.3, 0.0, c[2] - 0.3], [c[0] + 0.3, room_h, c[2] + 0.3]]])
+    # the photographer's space, and a clear near field: hand-held shots keep ~0.9 m to the nearest thing
+    near = np.array([[u, v, 1.0] for u in (-cam.cx / cam.fx, (cam.width - cam.cx) / cam.fx)
+                     for v in (-cam.cy / cam.fy, (cam.height - cam.cy) / cam.fy)]) * preset["near_clear"]
+    near = np.vstack([np.zeros((1, 3)), near]) @ R_wc.T + c
+    obstacle = np.array([[[c[0] - 0.3, 0.0, c[2] - 0.3], [c[0] + 0.3, room_h, c[2] + 0.3]],
+                         [near.min(0), near.max(0)]])
     placed = furnish(room, scene_type, rs["furniture"], clutter=cfg.clutter_level, visible=visible,
                      focus=preset["focus"], obstacles=obstacle, floor_sampler=floor_sampler)
 
@@ -231,9 +237,13 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
     hits, rscene = cast(meshes, cam)
     nL, nO = len(lay_meshes), len(obj_meshes)
 
-    # keep the objects that are seen (as NYU annotates visible objects)
-    seen = np.unique(hits.mesh[(hits.mesh >= nL) & (hits.mesh < nL + nO)]) - nL
-    keep = [int(k) for k in seen]
+    # keep the objects that are seen (as NYU annotates visible objects) and their supports
+    seen = set(int(k) for k in np.unique(hits.mesh[(hits.mesh >= nL) & (hits.mesh < nL + nO)]) - nL)
+    for k in list(seen):  # and whatever supports them, so support relations stay in the GT
+        while placed[k].support >= 0:
+            k = placed[k].support
+            seen.add(k)
+    keep = sorted(seen)
     new_id = {k: j for j, k in enumerate(keep)}
     objects = []
     for k in keep:
@@ -327,7 +337,7 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
              "openings": [{"kind": o.kind, "behind": o.behind} for w in room.walls for o in w.openings],
              "soffits": len(room.soffits),
              "placed_categories": sorted({p.category for p in placed}),
-             "support": [int(new_id.get(placed[k].support, -1)) if placed[k].support >= 0
+             "support": [int(new_id[placed[k].support]) if placed[k].support >= 0
                          else int(placed[k].support) for k in keep]}
     return SynthScene(frame=frame, gt=gt, depth_clean=r.depth, categories=categories,
                       layout=lay_only.layout, split=split, attrs=attrs)

@@ -544,7 +544,8 @@ def _rug(b: _Builder) -> None:
 
 def _box(b: _Builder) -> None:
     w, d, h = b.u(0.1, 0.55), b.u(0.1, 0.45), b.u(0.06, 0.45)
-    m = b.mat(np.vstack([_WOOD[[2, 4]] * 1.05, _NEUTRAL[[0, 1]], _VIVID]), "paper")
+    cardboard = np.array([(196, 160, 115), (180, 140, 95), (205, 180, 140)]) / 255
+    m = b.mat(np.vstack([cardboard, cardboard, _NEUTRAL[[0, 1, 4]], _VIVID[[0, 1, 3, 8]]]), "plain", 0.08)
     b.box(-w / 2, w / 2, 0, h, -d / 2, d / 2, m)
     if b.rng.random() < 0.4:
         b.box(-w / 2 - 0.005, w / 2 + 0.005, h, h + 0.015, -d / 2 - 0.005, d / 2 + 0.005, m)

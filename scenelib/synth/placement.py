@@ -324,7 +324,7 @@ def _floor_clutter(F: Furnisher, rng, count: int) -> None:
     for _ in range(count):
         cat = str(rng.choice(["box", "bag", "clothes", "box", "books"]))
         s = build_object(cat, rng)
-        if rng.random() < 0.5:
+        if rng.random() < 0.8:
             F.against_wall(s, gap=(0.0, 0.3), tries=10, role="floor")
         else:
             F.free(s, yaw_jitter=0.6, tries=10)
@@ -458,6 +458,10 @@ def _kitchen(F, rng, c):
     F.against_wall(build_object("refrigerator", rng))
     if rng.random() < 0.5:
         F.against_wall(build_object("cabinet", rng))
+    if rng.random() < 0.45:  # a kitchen island
+        isl = F.free(build_object("counter", rng), tries=40)
+        if isl is not None:
+            _small_on(F, rng, [F.objects.index(isl)], int(rng.integers(1, 5)), ["bottle", "cup", "box", "books"])
     if rng.random() < 0.6:
         _table_with_chairs(F, rng)
 
@@ -631,7 +635,7 @@ def furnish(room: Room, scene_type: str, rng: np.random.Generator, *, clutter: f
     # extra furniture grows with clutter: more storage against walls, chairs
     for _ in range(_n(rng, 5.0, clutter)):
         cat = str(rng.choice(["cabinet", "bookshelf", "chair", "dresser", "table", "night_stand", "box"],
-                             p=[0.32, 0.24, 0.14, 0.12, 0.04, 0.06, 0.08]))
+                             p=[0.36, 0.26, 0.06, 0.14, 0.03, 0.07, 0.08]))
         s = build_object(cat, rng)
         if cat in ("chair", "table"):
             F.free(s, yaw_jitter=0.6)

@@ -249,6 +249,20 @@ def test_small_objects_rest_on_surfaces():
                 assert np.isclose(tops[sup], round(bottom, 5), atol=2e-5).any()
 
 
+def test_difficulty_knob_orders_occlusion():
+    from scenelib.synth.stats import image_stats, summarize
+
+    occ = {}
+    for d in ("easy", "nyu", "hard"):
+        cfg = SynthConfig(width=80, height=60, difficulty=d)
+        rows = []
+        for i in range(12):
+            s = generate_scene(1, i, cfg)
+            rows.append(image_stats(s.gt, s.frame.depth, freespace=False))
+        occ[d] = summarize(rows)["occluded_frac"]
+    assert occ["easy"] + 0.1 < occ["nyu"] < occ["hard"], occ
+
+
 def test_cli_synth_writes_dataset(tmp_path, capsys):
     from flows.cli import main
     from storage import Workspace
