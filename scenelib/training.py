@@ -195,10 +195,26 @@ class TrainedModels:
             _, rep = load("training_report")
         except Exception:  # noqa: BLE001 - the report is optional
             rep = {}
-        pcfg = PreprocessConfig(**b_m["preprocess_cfg"]) if "preprocess_cfg" in b_m else PreprocessConfig()
-        lcfg = LayoutConfig(**p_m["layout_cfg"]) if "layout_cfg" in p_m else LayoutConfig()
+        pcfg = _config_from_dict(PreprocessConfig, b_m.get("preprocess_cfg", {}))
+        lcfg = _config_from_dict(LayoutConfig, p_m.get("layout_cfg", {}))
         return cls(TreeEnsemble.from_store(b_a, b_m), TreeEnsemble.from_store(s_a, s_m),
                    PlaneModels.from_store(p_a, p_m), rep, pcfg, lcfg)
+
+
+def _config_from_dict(cls, d: dict):
+    """A frozen config from its stored JSON dict (lists back to tuples; fields
+    the stored dict lacks keep their defaults)."""
+    import dataclasses
+
+    kw = {}
+    for f in dataclasses.fields(cls):
+        if f.name in d:
+            v = d[f.name]
+            kw[f.name] = tuple(v) if isinstance(v, list) else v
+    unknown = sorted(set(d) - {f.name for f in dataclasses.fields(cls)})
+    if unknown:
+        raise ValueError(f"stored {cls.__name__} has unknown fields {unknown}; retrain with `scene3d train`")
+    return cls(**kw)
 
 
 # --------------------------------------------------------------------------- samples from ground truth

@@ -59,7 +59,7 @@ def box_room(R: np.ndarray, *, x=(-2.0, 2.2), floor=-1.3, ceiling=1.4, front=-4.
     x : (left, right) wall x, room frame (m); floor, ceiling : y; front : z (< 0)
     window : (x0, x1, y0, y1) window rectangle in the front wall (room frame), with a
         backdrop 1 m behind it
-    boxes : list of (lo (3,), hi (3,)) room-frame object boxes
+    boxes : list of (lo (3,), hi (3,)[, category]) room-frame object boxes
     noise : depth noise std (m) added to every pixel
     """
     rng = np.random.default_rng(rng)
@@ -79,13 +79,14 @@ def box_room(R: np.ndarray, *, x=(-2.0, 2.2), floor=-1.3, ceiling=1.4, front=-4.
             holes.append(_rect(2, front, np.array([wx0, wy0, 0]), np.array([wx1, wy1, 0])) @ R)
         layouts.append(LayoutSurface(label, np.r_[R.T @ n_room, d], poly_room @ R, holes, id=k))
     objects = []
-    for i, (blo, bhi) in enumerate(boxes or []):
-        blo, bhi = np.asarray(blo, float), np.asarray(bhi, float)
+    for i, spec in enumerate(boxes or []):
+        blo, bhi = np.asarray(spec[0], float), np.asarray(spec[1], float)
+        category = spec[2] if len(spec) > 2 else "box"
         m = trimesh.creation.box(bhi - blo)
         T = np.eye(4)
         T[:3, :3] = R.T
         T[:3, 3] = R.T @ ((blo + bhi) / 2)
-        objects.append(SceneObject(m.vertices, m.faces, T, "box", id=i + 1))
+        objects.append(SceneObject(m.vertices, m.faces, T, category, id=i + 1))
     gt = SceneModel(cam, R, layouts, objects)
     extra = []
     if window is not None:
@@ -118,11 +119,12 @@ def random_room(seed: int, camera: Camera | None = None, noise: float = 0.005,
     x = (-rng.uniform(1.5, 2.8), rng.uniform(1.5, 2.8))
     floor, ceiling, front = -rng.uniform(1.1, 1.6), rng.uniform(1.0, 1.6), -rng.uniform(3.0, 5.5)
     boxes = []
-    for _ in range(rng.integers(2, 6)):
+    for k in range(rng.integers(2, 6)):
         w, d, h = rng.uniform(0.3, 1.2), rng.uniform(0.3, 0.9), rng.uniform(0.3, 1.4)
         cx = rng.uniform(x[0] + w / 2, x[1] - w / 2)
         cz = rng.uniform(front + d / 2, -1.0)
-        boxes.append(([cx - w / 2, floor, cz - d / 2], [cx + w / 2, floor + h, cz + d / 2]))
+        boxes.append(([cx - w / 2, floor, cz - d / 2], [cx + w / 2, floor + h, cz + d / 2],
+                      ("box", "cabinet")[k % 2]))
     win = None
     if window:
         wx0 = rng.uniform(x[0] + 0.2, 0.0)
