@@ -17,9 +17,9 @@ from ..camera import NYU_CAMERA, Camera
 from ..render import render
 from ..scene import Frame, LayoutSurface, SceneModel, SceneObject, triangulate_surface
 from .library import CATEGORY_ID, TEX
-from .placement import SCENE_TYPES, Placed, furnish
+from .placement import SCENE_TYPES, furnish
 from .pose import sample_pose, wall_label
-from .room import ROOM_SHAPES, make_room
+from .room import make_room
 from .sensor import KinectModel, cast, fill_depth, kinect_depth, occluded, shade_rgb, texture
 
 __all__ = ["DIFFICULTIES", "SynthConfig", "SynthScene", "generate_scene", "split_of", "image_id_of",
@@ -93,7 +93,20 @@ class SynthScene:
     categories : (H, W) int16, ids into ``library.CATEGORIES``
     layout : (H, W) int16, GT layout labels with objects removed (0 = opening)
     split : "train" | "test"
-    attrs : dict, JSON-able description (scene type, room shape, pose, …)
+    attrs : dict, JSON-able description (scene type, room shape, pose, …);
+        ``attrs["support"][k]`` is the id of the object GT object ``k`` stands
+        on, -1 for the floor, -2 for a wall it hangs on.
+
+    Notes
+    -----
+    GT objects are the placed objects seen in the image plus whatever
+    supports them. Wall labels follow :func:`scenelib.synth.pose.wall_label`
+    (the inward normal in the camera's yaw frame: facing the camera within
+    45° = front, pointing to the camera's right = left wall, else right).
+    What is seen through openings (corridors behind doors, scenery behind
+    windows, shelving recesses) is sensor-only backdrop: it is in the RGB
+    and the observed depth but not in ``gt`` (so ``depth_clean`` is 0 there
+    and the categories are 0), like NYU's annotations.
     """
 
     frame: Frame

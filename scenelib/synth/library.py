@@ -559,7 +559,7 @@ def _books(b: _Builder) -> None:
         for _ in range(min(n, 6)):
             t, w = b.u(0.015, 0.05), b.u(0.14, 0.3)
             dx, dz = b.u(-0.02, 0.02), b.u(-0.02, 0.02)
-            b.box(-w / 2 + dx, w / 2 + dx, y, y + t, -d / 2 + dz, d / 2 + dz, b.mat(_VIVID, "paper", 0.2))
+            b.box(-w / 2 + dx, w / 2 + dx, y, y + t, -d / 2 + dz, d / 2 + dz, b.mat(_VIVID, "plain", 0.2))
             y += t
         return
     x = 0.0
@@ -567,7 +567,7 @@ def _books(b: _Builder) -> None:
     x = -ts.sum() / 2
     for t in ts:
         h = b.u(0.16, 0.3)
-        b.box(x, x + t, 0, h, -d / 2, -d / 2 + b.u(0.8, 1.0) * d, b.mat(_VIVID, "paper", 0.2))
+        b.box(x, x + t, 0, h, -d / 2, -d / 2 + b.u(0.8, 1.0) * d, b.mat(_VIVID, "plain", 0.2))
         x += t
 
 

@@ -15,7 +15,7 @@ outside of the room. Boxes may touch (a cup *on* a table).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -65,6 +65,7 @@ class Placed:
     boxes: np.ndarray                  # (P, 2, 3) world part boxes
     support: int = -1                  # index of the supporting object; -1 floor, -2 wall
     role: str = "floor"
+    wall: int = -1                     # index of the wall it stands against, -1 none
 
     @property
     def category(self) -> str:

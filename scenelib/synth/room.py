@@ -176,7 +176,6 @@ class Room:
                 lo, hi = np.minimum(a, b), np.maximum(a, b)
                 th = 0.05
                 # a hollow box behind the hole: back, sides, floor, top (each closed)
-                back = np.where(n > 0.5, lo, np.where(n < -0.5, hi, 0))
                 for axis_lo, axis_hi in _shell(lo, hi, n, th):
                     meshes.append(M.box(axis_lo, axis_hi))
                 if o.behind == "recess":
@@ -185,7 +184,6 @@ class Room:
                         p = w.point(o.s0, y - 0.015, -depth)
                         q = w.point(o.s1, y + 0.015, -0.02)
                         meshes.append(M.box(np.minimum(p, q), np.maximum(p, q)))
-                del back
         return meshes
 
 
