@@ -25,7 +25,7 @@ def ws(tmp_path_factory):
     ws = Workspace(str(tmp_path_factory.mktemp("objects") / "ws"))
     ds = ws.dataset("synthrooms", create=True)
     cfg = SynthConfig(width=160, height=120)
-    for i in range(6):
+    for i in range(5):  # 2 train, 3 test images
         s = generate_scene(0, i, cfg)
         ds.write_image(image_id_of(i), s.frame, split=s.split, gt=s.gt, extra=s.extra(), attrs=s.attrs)
     train = [(ds.read_frame(i), ds.read_gt(i)) for i in ds.image_ids("train")]
@@ -41,6 +41,8 @@ def _run(ws, run_id, proposals, configs=None):
     from flows.evaluate import build_spec
     from tasks.run import execute_stage
 
+    configs = dict(configs or {})
+    configs.setdefault("scoring", {"baselines": ["sensor"]})  # ours only (and one cheap baseline): fast
     spec = build_spec(workspace=ws.url, dataset="synthrooms", run_id=run_id, model_id="default",
                       proposals=proposals, configs=configs)
     image = ws.dataset("synthrooms").image_ids("test")[0]
