@@ -37,7 +37,7 @@ from .retrieval import region_features_batch
 
 __all__ = ["RegionsStageConfig", "RetrievalStageConfig", "RetrievalEvalConfig", "Retrievals", "RetrievalEval",
            "regions_stage", "retrieval_stage", "fitting_stage", "composition_stage", "retrieval_eval_stage",
-           "metric_projection"]
+           "metric_projection", "ProposalsEvalConfig", "ProposalsEval", "proposals_eval_stage"]
 
 
 # --------------------------------------------------------------------------- regions
@@ -317,3 +317,50 @@ def retrieval_eval_stage(frame: Frame, pre: Preprocessed, gt: SceneModel | None,
             rows.append({"method": method, "family": "retrieval", "metric": metric,
                          "value": n / Q if Q else float("nan"), "num": float(n), "den": float(Q)})
     return RetrievalEval(list(cfg.methods), true, top1, hit1, hitk, cfg.k, rows)
+
+
+# --------------------------------------------------------------------------- proposal recall
+@dataclass(frozen=True)
+class ProposalsEvalConfig:
+    """Region-proposal recall of GT objects (DESIGN §6 ``proposals``).
+
+    Attributes
+    ----------
+    proposals : {"auto", "annotated"}, names the rows' method ``ours_auto`` / ``ours_annotated``
+    """
+
+    proposals: str = "auto"
+
+
+@dataclass
+class ProposalsEval:
+    """Best IoU of every GT object over the regions, and the ``proposals`` metric rows."""
+
+    ids: np.ndarray
+    best_iou: np.ndarray
+    rows: list = field(default_factory=list)
+
+    def to_store(self) -> tuple[dict[str, np.ndarray], dict]:
+        return ({"ids": np.asarray(self.ids, np.int64), "best_iou": np.asarray(self.best_iou, np.float64)},
+                {"format": "scene3d.proposals_eval/1", "rows": self.rows})
+
+    @classmethod
+    def from_store(cls, arrays: dict, attrs: dict) -> "ProposalsEval":
+        return cls(np.asarray(arrays["ids"]), np.asarray(arrays["best_iou"]), list(attrs.get("rows", [])))
+
+
+def proposals_eval_stage(frame: Frame, regions: RegionProposals,
+                         cfg: ProposalsEvalConfig = ProposalsEvalConfig()) -> ProposalsEval:
+    """``recall_iou50``, ``recall_iou70``, ``mean_best_iou`` of the GT instance masks over the regions
+    (:func:`scenelib.evaluation.proposals.proposal_counts`), pooled over GT objects via num / den."""
+    from .evaluation.proposals import proposal_best_iou, proposal_counts
+
+    if frame.instances is None:
+        raise ValueError(f"image {frame.image_id!r} has no instance map: proposal recall needs GT instances")
+    inst = np.asarray(frame.instances)
+    masks = regions.masks()
+    ids, best = proposal_best_iou(inst, masks)
+    method = "ours_annotated" if cfg.proposals == "annotated" else "ours_auto"
+    rows = [{"method": method, "family": "proposals", "metric": k, "value": r.value, "num": r.num, "den": r.den}
+            for k, r in proposal_counts(inst, masks).items()]
+    return ProposalsEval(ids, best, rows)

@@ -1,13 +1,15 @@
-"""Task adapter of region proposals (paper §3.3): ``scenelib.objects_pipeline.regions_stage``."""
+"""Task adapters of region proposals (paper §3.3, ``scenelib.objects_pipeline.regions_stage``) and of
+their recall of the GT objects (``proposals_eval``, the DESIGN §6 ``proposals`` rows)."""
 
 from __future__ import annotations
 
-from scenelib.objects_pipeline import RegionsStageConfig, regions_stage
+from scenelib.objects_pipeline import (ProposalsEval, ProposalsEvalConfig, RegionsStageConfig, proposals_eval_stage,
+                                       regions_stage)
 from scenelib.regions import RegionProposals
 
 from .registry import Stage, register
 
-__all__ = ["STAGE"]
+__all__ = ["STAGE", "EVAL_STAGE"]
 
 
 def compute(frame, upstream, models, cfg: RegionsStageConfig, rng) -> RegionProposals:
@@ -21,3 +23,18 @@ def summarize(r: RegionProposals) -> dict:
 STAGE = register(Stage(
     name="regions", config_cls=RegionsStageConfig, inputs=("preprocess",), compute=compute,
     result_cls=RegionProposals, code=("scenelib.regions", "scenelib.objects_pipeline"), summarize=summarize))
+
+
+def compute_eval(frame, upstream, models, cfg: ProposalsEvalConfig, rng) -> ProposalsEval:
+    return proposals_eval_stage(frame, upstream["regions"], cfg)
+
+
+def summarize_eval(r: ProposalsEval) -> dict:
+    return {"rows": r.rows}
+
+
+#: ``proposals`` metric rows (recall of GT objects by the regions); outside the DESIGN §4 chain
+EVAL_STAGE = register(Stage(
+    name="proposals_eval", config_cls=ProposalsEvalConfig, inputs=("regions",), compute=compute_eval,
+    result_cls=ProposalsEval, needs_gt=True, code=("scenelib.objects_pipeline", "scenelib.evaluation.proposals"),
+    summarize=summarize_eval))

@@ -13,7 +13,7 @@ from scenelib.fitting import FitResults
 from scenelib.regions import RegionProposals
 from scenelib.training_objects import METHODS, ObjectTrainConfig, train_object_models
 
-OBJECT_STAGES = ("regions", "retrieval", "retrieval_eval", "fitting", "composition")
+OBJECT_STAGES = ("regions", "proposals_eval", "retrieval", "retrieval_eval", "fitting", "composition")
 
 
 @pytest.fixture(scope="module")
@@ -87,6 +87,19 @@ def test_auto_pipeline_through_tasks(ws):
     got = {(r["method"], r["metric"]) for r in outs["retrieval_eval"].summary["rows"]}
     assert got == {(m, x) for m in METHODS for x in ("top1_acc", "top10_acc")}
     assert all(r["num"] <= r["den"] == len(ev.true) for r in ev.rows)
+    # proposal recall rows: num / den over the image's GT objects, best IoUs recomputed by hand
+    from scenelib.objects_pipeline import ProposalsEval
+
+    pe = ProposalsEval.from_store(*read("proposals_eval"))
+    inst = frame.instances
+    masks = reg.masks()
+    for gid, best in zip(pe.ids, pe.best_iou):
+        g = inst == gid
+        ious = [(g & m).sum() / (g | m).sum() for m in masks]
+        assert best == pytest.approx(max(ious))
+    prow = {r["metric"]: r for r in outs["proposals_eval"].summary["rows"]}
+    assert prow["recall_iou50"]["den"] == len(pe.ids) == len(np.unique(inst[inst > 0]))
+    assert prow["recall_iou50"]["num"] == (pe.best_iou >= 0.5).sum() >= prow["recall_iou70"]["num"]
     # re-running loads every stage from its marker
     _, _, again = _run(ws, "auto", "auto", {"regions": {"num_proposals": 8}})
     assert not any(o.computed for o in again.values())
