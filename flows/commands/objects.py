@@ -117,28 +117,34 @@ def confusion_csv(categories: list, top1: np.ndarray, topk: np.ndarray, k: int) 
 
 
 def confusion_png(categories: list, top1: np.ndarray, topk: np.ndarray, k: int, cell: int = 14) -> bytes:
-    """Side-by-side top-1 / top-k confusion heat maps (white 0 → black 1, NaN rows grey) as PNG bytes."""
+    """Side-by-side top-1 / top-k confusion heat maps (white 0 → black 1, NaN rows grey) as PNG bytes.
+
+    Rows are true categories, columns predicted ones, numbered in the same order.
+    """
     from PIL import Image, ImageDraw
 
     n = len(categories)
-    label_w = 8 + 6 * max([len(str(c)) for c in categories] + [4])
+    label_w = 8 + 6 * max([len(str(c)) + 3 for c in categories] + [4])
     gap = 20
     W = label_w + 2 * n * cell + gap + 10
-    H = 24 + n * cell + 10
+    top = 36  # title, then the column numbers (= the row numbers of the labels)
+    H = top + n * cell + 10
     img = Image.new("RGB", (W, H), "white")
     d = ImageDraw.Draw(img)
     for p, (title, m) in enumerate((("top-1", top1), (f"top-{k}", topk))):
         x0 = label_w + p * (n * cell + gap)
         d.text((x0, 4), title, fill="black")
+        for j in range(n):
+            d.text((x0 + j * cell + 2, 20), str(j + 1)[-2:], fill=(90, 90, 90))
         m = np.asarray(m, float)
         for i in range(n):
             for j in range(n):
                 v = m[i, j] if m.size else float("nan")
                 col = (200, 200, 200) if not np.isfinite(v) else (int(255 * (1 - v)),) * 3
-                d.rectangle([x0 + j * cell, 24 + i * cell, x0 + (j + 1) * cell - 1, 24 + (i + 1) * cell - 1],
+                d.rectangle([x0 + j * cell, top + i * cell, x0 + (j + 1) * cell - 1, top + (i + 1) * cell - 1],
                             fill=col, outline=(230, 230, 230))
     for i, c in enumerate(categories):
-        d.text((4, 24 + i * cell + 1), str(c)[:20], fill="black")
+        d.text((4, top + i * cell + 1), f"{i + 1} {str(c)[:20]}", fill="black")
     buf = io.BytesIO()
     img.save(buf, format="PNG")
     return buf.getvalue()
