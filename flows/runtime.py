@@ -121,7 +121,7 @@ def local_cluster(workers: int | None = None, memory_limit: str | None = None):
         if _CLUSTER is not None:
             _close_locked()
         _CLUSTER = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, memory_limit=mem,
-                                host="127.0.0.1", dashboard_address=None, silence_logs=40)
+                                host="127.0.0.1", dashboard_address="127.0.0.1:0", silence_logs=40)
         _CLUSTER_ARGS = (n, mem)
         return _CLUSTER
 

@@ -13,6 +13,10 @@ from scenelib.scene import Frame
 
 CAM = NYU_CAMERA.scaled(0.125)  # 80x60
 
+#: fewer proposals / exemplars / poses than the paper, so that a flow test takes seconds per image
+FAST = {"regions": {"num_proposals": 6}, "retrieval": {"k": 3},
+        "fitting": {"keep": 1, "scales": [0.9, 1.1], "rotations_deg": [0.0, 90.0]}}
+
 
 def toy_frame(i: int, *, zero_depth: bool = False) -> Frame:
     rng = np.random.default_rng(100 + i)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from helpers import kill_tree, synth_workspace
+from helpers import FAST, kill_tree, synth_workspace
 
 from storage import Workspace
 
@@ -64,7 +64,7 @@ def test_served_deployment_triggered_once_completes(tmp_path):
                     pass
             assert time.time() - t0 < 120 and served.poll() is None, (tmp_path / "serve.log").read_text()[-3000:]
             time.sleep(0.5)
-        run = run_deployment("evaluate/evaluate", parameters={"limit": 1, "run_id": "deployed"}, timeout=300)
+        run = run_deployment("evaluate/evaluate", parameters={"limit": 1, "run_id": "deployed", "configs": FAST}, timeout=300)
         assert run.state is not None and run.state.is_completed(), (run.state, (tmp_path / "serve.log").read_text()[-3000:])
     finally:
         kill_tree(served.pid)

@@ -10,13 +10,20 @@ import shutil
 import numpy as np
 import pytest
 
-from helpers import markers, synth_workspace
+from helpers import FAST, markers, synth_workspace
 
 from flows.evaluate import evaluate_dataset
 from storage import Workspace
 from tasks.registry import registered
 
-STAGES = ["preprocess", "layout", "scoring"]
+PIPELINE = ["preprocess", "layout", "regions", "retrieval", "fitting", "composition", "scoring"]
+
+
+def fast(**more):
+    out = {k: dict(v) for k, v in FAST.items()}
+    for k, v in more.items():
+        out.setdefault(k, {}).update(v)
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -35,16 +42,22 @@ def ws(base_ws, tmp_path):
     return Workspace(str(dst))
 
 
-def test_registered_stages_are_the_implemented_ones():
-    assert [n for n in registered() if not n.startswith("toy_")] == STAGES
+def test_every_pipeline_stage_is_registered():
+    from tasks.registry import missing_stages, order_stages
+
+    names = [s.name for s in order_stages(s for n, s in registered().items() if not n.startswith("toy_"))]
+    assert missing_stages() == []
+    assert [n for n in names if n in PIPELINE] == PIPELINE  # in pipeline order
 
 
 def test_end_to_end_writes_every_stage_output_and_metric_row(ws):
     ds = ws.dataset("synthrooms")
     ids = ds.image_ids("test")[:3]
     assert len(ids) == 3
-    res = evaluate_dataset(dataset="synthrooms", workspace=ws.url, run_id="e2e", limit=3, workers=2)
-    assert res["stages"] == STAGES
+    res = evaluate_dataset(dataset="synthrooms", workspace=ws.url, run_id="e2e", limit=3, workers=2,
+                           configs=fast())
+    STAGES = res["stages"]
+    assert set(PIPELINE) <= set(STAGES)
     assert res["images_ok"] == 3 and res["images_failed"] == 0, res["outcomes"]
     ms = markers(ws, "e2e", ids, STAGES)
     assert all(m is not None and m["status"] == "ok" for m in ms.values())
@@ -83,21 +96,23 @@ def test_end_to_end_writes_every_stage_output_and_metric_row(ws):
         sum(r["num"] for r in sel) / sum(r["den"] for r in sel), abs=1e-6)
 
 
-def test_config_change_reprocesses_layout_and_scoring_only(ws):
+def test_config_change_reprocesses_that_stage_and_downstream_only(ws):
     common = dict(dataset="synthrooms", workspace=ws.url, run_id="cfg", limit=2, workers=2)
-    evaluate_dataset(**common)
+    STAGES = evaluate_dataset(**common, configs=fast())["stages"]
     ids = ws.dataset("synthrooms").image_ids("test")[:2]
     before = markers(ws, "cfg", ids, STAGES)
-    res = evaluate_dataset(**common, configs={"layout": {"nms_dist": 0.3}})
+    res = evaluate_dataset(**common, configs=fast(layout={"nms_dist": 0.3}))
     computed = {(o["image_id"], o["stage"]) for o in res["outcomes"] if o["computed"]}
-    assert computed == {(i, s) for i in ids for s in ("layout", "scoring")}
+    # layout and what depends on it: composition (uses the layout surfaces) and scoring
+    assert computed == {(i, s) for i in ids for s in ("layout", "composition", "scoring")}
     after = markers(ws, "cfg", ids, STAGES)
     for i in ids:
-        assert after[(i, "preprocess")] == before[(i, "preprocess")]  # untouched, same write time
+        for s in set(STAGES) - {"layout", "composition", "scoring"}:
+            assert after[(i, s)] == before[(i, s)]  # untouched, same write time
         assert after[(i, "layout")]["key"] != before[(i, "layout")]["key"]
         assert after[(i, "scoring")]["key"] != before[(i, "scoring")]["key"]
     # and a scoring-only change touches scoring only
-    res = evaluate_dataset(**common, configs={"layout": {"nms_dist": 0.3}, "scoring": {"baselines": ["sensor"]}})
+    res = evaluate_dataset(**common, configs=fast(layout={"nms_dist": 0.3}, scoring={"baselines": ["sensor"]}))
     computed = {(o["image_id"], o["stage"]) for o in res["outcomes"] if o["computed"]}
     assert computed == {(i, "scoring") for i in ids}
 
@@ -117,7 +132,8 @@ def test_bad_frames_fail_alone(ws):
     assert chunks
     with open(chunks[0], "wb") as fh:
         fh.write(b"not a zstd frame" * 5)
-    res = evaluate_dataset(dataset="synthrooms", workspace=ws.url, run_id="bad", limit=4, workers=2)
+    res = evaluate_dataset(dataset="synthrooms", workspace=ws.url, run_id="bad", limit=4, workers=2,
+                           configs=fast())
     assert res["statuses"] == {ids[0]: "ok", zero: "failed", corrupt: "failed", ids[3]: "ok"}
     errors = {r["image_id"]: r for r in ws.read_errors("bad").to_pylist()}
     assert set(errors) == {zero, corrupt}
