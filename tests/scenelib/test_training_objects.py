@@ -189,3 +189,20 @@ def test_training_errors():
               instances=np.zeros((12, 16), np.int32))
     with pytest.raises(ValueError):
         train_object_models([(f, SceneModel(cam, np.eye(3), [], []))], CFG)
+
+
+def test_no_regions_gives_empty_retrievals_fits_and_an_object_free_composition(models, scenes):
+    from scenelib.objects_pipeline import composition_stage, fitting_stage, retrieval_stage
+    from scenelib.regions import RegionProposals
+
+    s = scenes[1][0]
+    pre = preprocess_features(s.frame)
+    pre.sp_probs[:] = 0.5
+    H, W = s.frame.depth.shape
+    empty = RegionProposals(np.zeros((H, W), np.int32), np.zeros((0, 1), bool), [], [])
+    ret = retrieval_stage(s.frame, pre, empty, models)
+    assert len(ret) == 0 and ret.features.shape == (0, models.library.features.shape[1])
+    fits = fitting_stage(s.frame, pre, empty, ret, models)
+    assert len(fits) == 0
+    comp = composition_stage(s.frame, pre, s.gt.layouts, empty, fits, models)
+    assert len(comp.scene.objects) == 0 and len(comp.selected_layouts) >= 1
