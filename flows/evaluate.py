@@ -23,7 +23,7 @@ from prefect.futures import as_completed
 from scenelib.config import config_to_dict, stable_hash
 from tasks.keys import run_code_version
 from tasks.registry import downstream, get_stage, missing_stages, order_stages, registered
-from tasks.run import RunSpec, StageOutcome, run_stage
+from tasks.run import RunSpec, StageOutcome, run_stage, valid_outcomes
 
 from flows.progress import RunProgress
 from flows.records import headline_metrics, image_status, metric_rows, run_record, runs_row, utc_now
@@ -148,21 +148,28 @@ def _failed(image_id: str, stage: str, e: BaseException) -> StageOutcome:
 def evaluate_images(spec: RunSpec, image_ids: list[str]) -> list[StageOutcome]:
     """Submit one task per (image, stage), chained through their inputs; collect outcomes.
 
+    Pairs whose stored output is already valid (:func:`tasks.run.valid_outcomes`)
+    are taken as they are, without a task.
+
     A task that still fails after its retries (a transient fault that did not go
     away) fails only its image: it is recorded as ``failed`` and the image's
     downstream stages as ``skipped``; the run goes on.
     """
     logger = get_run_logger()
     progress = RunProgress(spec.run_id, [s.name for s in spec.stages], len(image_ids))
+    outcomes: dict[tuple[str, str], StageOutcome] = valid_outcomes(spec, image_ids)
+    for (_, stage), out in outcomes.items():
+        progress.update(stage, out.status, out.computed)
     futures: dict[Any, tuple[str, str]] = {}
-    by_key: dict[tuple[str, str], Any] = {}
+    by_key: dict[tuple[str, str], Any] = dict(outcomes)
     for image_id in image_ids:
         for s in spec.stages:
+            if (image_id, s.name) in outcomes:
+                continue  # already valid: no task
             up = {n: by_key[(image_id, n)] for n in s.inputs}
             fut = run_stage.submit(spec, image_id, s.name, up)
             by_key[(image_id, s.name)] = fut
             futures[fut] = (image_id, s.name)
-    outcomes: dict[tuple[str, str], StageOutcome] = {}
     for fut in as_completed(list(futures)):
         image_id, stage = futures[fut]
         try:

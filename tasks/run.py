@@ -241,3 +241,43 @@ def run_stage(spec: RunSpec, image_id: str, stage_name: str,
     twice; deterministic failures come back as a ``failed`` outcome.
     """
     return execute_stage(spec, image_id, stage_name, upstream)
+
+
+def valid_outcomes(spec: RunSpec, image_ids: list[str]) -> dict[tuple[str, str], StageOutcome]:
+    """The (image, stage) pairs whose stored output is already valid, without running a task.
+
+    Keys depend only on configs, code, data and models — not on results — so
+    the flow can check every marker up front (a small JSON read each) and
+    submit tasks only for the rest. A pair counts only if all its inputs are
+    valid too, and never for a forced stage. The tasks still check their own
+    markers: this is a shortcut, not the source of truth.
+
+    Returns
+    -------
+    dict (image_id, stage) -> StageOutcome with ``computed=False``
+    """
+    ws = _workspace(spec.workspace)
+    out: dict[tuple[str, str], StageOutcome] = {}
+    try:
+        ds = _dataset(spec.workspace, spec.dataset)
+        fingerprints = {s.name: _model_fingerprint(spec, s) for s in spec.stages}
+    except DETERMINISTIC_ERRORS:
+        return out
+    for image_id in image_ids:
+        try:
+            dkey = data_key(spec.dataset, image_id, ds.image_attrs(image_id))
+        except DETERMINISTIC_ERRORS:
+            continue
+        keys: dict[str, str] = {}
+        for s in spec.stages:
+            if s.name in spec.force or any(i not in keys for i in s.inputs):
+                continue
+            key = stage_key(s, spec.configs[s.name], {i: keys[i] for i in s.inputs}, dkey, fingerprints[s.name])
+            st = ws.stage(spec.run_id, image_id, s.name)
+            m = st.marker()
+            if m and m.get("status") == "ok" and m.get("key") == key:
+                keys[s.name] = key
+                out[(image_id, s.name)] = StageOutcome(
+                    image_id=image_id, stage=s.name, status="ok", key=key, computed=False,
+                    seconds=float(m.get("seconds") or 0.0), summary=_stored_summary(st))
+    return out

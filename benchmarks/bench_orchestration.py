@@ -1,0 +1,180 @@
+"""Cost and speed-up of the orchestration (issue: orchestrated dataset service).
+
+On the same N SynthRooms test images (default 20, 160×120):
+
+* the plain sequential loop over the registered scenelib stages (in memory,
+  no storage, no Prefect, no Dask) — the stage time;
+* the orchestrated ``evaluate`` flow on a LocalCluster with 1 and with 2
+  workers (Zarr outputs + markers, Parquet rows, Prefect task runs);
+* a re-run of the finished 2-worker run (every marker valid);
+* peak RSS per worker process.
+
+Figures: per-image orchestration overhead ((T_1worker − T_plain) / N and as a
+fraction of the stage time), speed-up of 2 workers over 1, re-run time as a
+fraction of the original. Targets: overhead < 5 %, speed-up ≥ 1.8× on 2 cores,
+re-run < 5 %.
+
+    python benchmarks/bench_orchestration.py [--images 20] [--size 160] [--full] [--workspace WS]
+
+``--full`` uses the paper's stage configs (fitting ~1 min per image here);
+the default uses the tests' fast config (fewer proposals / exemplars / poses).
+The Prefect API server and the cluster are started before timing (their
+start-up is reported separately). Writes ``timing`` rows to the workspace.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+FAST = {"regions": {"num_proposals": 6}, "retrieval": {"k": 3},
+        "fitting": {"keep": 1, "scales": [0.9, 1.1], "rotations_deg": [0.0, 90.0]}}
+
+
+def make_workspace(url: str, n_test: int, size: int) -> None:
+    """SynthRooms scenes until ``n_test`` test images exist, and models trained on the train split."""
+    from scenelib.synth import SynthConfig, generate_scene, image_id_of
+    from scenelib.training import train_models
+    from scenelib.training_objects import ObjectTrainConfig, train_object_models
+    from storage import Workspace
+
+    ws = Workspace(url)
+    ds = ws.dataset("synthrooms", create=True)
+    cfg = SynthConfig(width=size, height=size * 3 // 4)
+    i = 0
+    while len(ds.image_ids("test")) < n_test:
+        s = generate_scene(0, i, cfg)
+        ds.write_image(image_id_of(i), s.frame, split=s.split, gt=s.gt, extra=s.extra(), attrs=s.attrs)
+        i += 1
+    train = [(ds.read_frame(j), ds.read_gt(j)) for j in ds.image_ids("train")]
+    for name, (a, m) in train_models(train).to_parts().items():
+        ws.save_model("default", name, a, m)
+    for name, (a, m) in train_object_models(train, ObjectTrainConfig()).to_parts().items():
+        ws.save_model("default", name, a, m)
+
+
+def plain_loop(url: str, ids: list[str], configs: dict, model_id: str = "default") -> tuple[float, dict]:
+    """The stages called one after another per image, results kept in memory."""
+    from flows.evaluate import build_spec
+    from storage import Workspace
+    from tasks.keys import stage_rng
+
+    ws = Workspace(url)
+    ds = ws.dataset("synthrooms")
+    spec = build_spec(workspace=url, dataset="synthrooms", run_id="plain", configs=configs, model_id=model_id)
+    models = {}
+    for s in spec.stages:  # loading models is per worker in the flow too: not timed
+        if s.load_models is not None:
+            models[s.name] = s.load_models(ws, model_id)
+    per_stage = defaultdict(float)
+    t0 = time.perf_counter()
+    for image_id in ids:
+        frame = ds.read_frame(image_id)
+        gt = ds.read_gt(image_id)
+        results = {}
+        for s in spec.stages:
+            up = {n: results[n] for n in s.inputs}
+            if s.needs_gt:
+                up["gt"] = gt
+            t = time.perf_counter()
+            results[s.name] = s.compute(frame, up, models.get(s.name), spec.configs[s.name],
+                                        stage_rng(0, image_id, s.name))
+            per_stage[s.name] += time.perf_counter() - t
+    return time.perf_counter() - t0, dict(per_stage)
+
+
+def flow_run(url: str, run_id: str, n: int, workers: int, configs: dict) -> tuple[float, dict]:
+    from flows.evaluate import evaluate_dataset
+
+    t0 = time.perf_counter()
+    res = evaluate_dataset(dataset="synthrooms", workspace=url, run_id=run_id, limit=n, workers=workers,
+                           configs=configs)
+    return time.perf_counter() - t0, res
+
+
+def peak_per_worker(res: dict) -> dict[int, float]:
+    out: dict[int, float] = {}
+    for o in res["outcomes"]:
+        out[o["pid"]] = max(out.get(o["pid"], 0.0), o["peak_rss_mb"])
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--images", type=int, default=20)
+    ap.add_argument("--size", type=int, default=160, help="image width (4:3)")
+    ap.add_argument("--full", action="store_true", help="the paper's stage configs (slow)")
+    ap.add_argument("--workspace", default=None, help="default: a new temporary folder")
+    args = ap.parse_args()
+    os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
+
+    from common import machine, run_id as bench_run_id, write_timing
+
+    from flows.runtime import close_local_cluster, ensure_prefect_api, local_cluster
+
+    url = args.workspace or tempfile.mkdtemp(prefix="bench-orch-")
+    configs = {} if args.full else FAST
+    t = time.perf_counter()
+    make_workspace(url, args.images, args.size)
+    print(f"workspace {url}: {args.images} test images at {args.size}x{args.size * 3 // 4} "
+          f"(set-up {time.perf_counter() - t:.0f} s); configs: {'paper' if args.full else 'fast'}")
+    from storage import Workspace
+
+    ids = Workspace(url).dataset("synthrooms").image_ids("test")[: args.images]
+
+    t_plain, per_stage = plain_loop(url, ids, configs)
+    stage_total = sum(per_stage.values())
+
+    t = time.perf_counter()
+    api = ensure_prefect_api()
+    t_api = time.perf_counter() - t
+    t = time.perf_counter()
+    local_cluster(1)
+    t_c1 = time.perf_counter() - t
+    flow_run(url, "warmup", 1, 1, configs)  # first flow run: imports and model loading on the worker
+    t1, r1 = flow_run(url, "w1", len(ids), 1, configs)
+    t = time.perf_counter()
+    local_cluster(2)
+    t_c2 = time.perf_counter() - t
+    flow_run(url, "warmup2", 2, 2, configs)
+    t2, r2 = flow_run(url, "w2", len(ids), 2, configs)
+    tr, rr = flow_run(url, "w2", len(ids), 2, configs)
+    close_local_cluster()
+    assert r1["stages_computed"] == r2["stages_computed"] == len(ids) * len(r1["stages"])
+    assert rr["stages_computed"] == 0, rr["stages_computed"]
+
+    n = len(ids)
+    flow_stage_s = sum(o["seconds"] for o in r1["outcomes"])
+    overhead = (t1 - t_plain) / n
+    rows = [
+        ("plain_loop_s", "s", t_plain), ("plain_stage_s", "s", stage_total),
+        ("flow_1worker_s", "s", t1), ("flow_2workers_s", "s", t2), ("rerun_finished_s", "s", tr),
+        ("overhead_per_image_s", "s", overhead), ("overhead_frac", "", (t1 - t_plain) / t_plain),
+        ("speedup_2_workers", "x", t1 / t2), ("speedup_2_workers_vs_plain", "x", t_plain / t2),
+        ("rerun_frac", "", tr / t2), ("prefect_api_start_s", "s", t_api),
+        ("cluster_start_1_s", "s", t_c1), ("cluster_start_2_s", "s", t_c2),
+        ("flow_1worker_stage_s", "s", flow_stage_s),
+    ]
+    peaks = peak_per_worker(r2)
+    for k, (pid, mb) in enumerate(sorted(peaks.items())):
+        rows.append((f"peak_rss_worker{k}_mb", "MiB", mb))
+    print(f"machine: {machine()} (shared: other jobs may run)  Prefect API {api}")
+    print(f"stages: {', '.join(r1['stages'])}")
+    for s, v in per_stage.items():
+        print(f"  plain {s:15s} {v / n:8.3f} s/image")
+    for m, unit, v in rows:
+        print(f"  {m:28s} {v:10.3f} {unit}")
+    print(f"targets: overhead < 5 % ({100 * (t1 - t_plain) / t_plain:.1f} %), speed-up >= 1.8x "
+          f"({t1 / t2:.2f}x), re-run < 5 % ({100 * tr / t2:.1f} %)")
+    write_timing(url, bench_run_id("orchestration"), rows)
+
+
+if __name__ == "__main__":
+    main()
