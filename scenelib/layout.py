@@ -98,6 +98,12 @@ class LayoutConfig:
         support still bounds it (metres).
     extent_margin : float
         Unbounded sides end this far beyond all observed points (metres).
+    extent_rule : {"half_spaces", "any"}
+        Which crossing planes may bound a side: ``"half_spaces"`` — the room
+        is the intersection of the planes' inner half-spaces, so a plane
+        facing +b (floor, left wall, front wall) bounds others only from
+        below along b and one facing −b (ceiling, right wall) only from
+        above; ``"any"`` — any perpendicular plane on either side.
     min_cutout_pixels : int
         Minimum connected component size (working pixels) of a cut-out.
     min_cutout_area : float
@@ -105,13 +111,20 @@ class LayoutConfig:
     match_dist : float
         Training: a candidate within this distance of a ground-truth plane of
         its class is a positive (metres).
+    max_open_fraction : float
+        A kept plane through which more than this fraction of the observed
+        pixels it covers are seen (≥ ``cutout_frac`` behind it) is dropped,
+        worst first, and the extents recomputed: a room boundary is mostly
+        solid, an object face in front of the wall is not.
     close_room : bool
-        Close the room where the SVMs kept no plane of a class (not in the
-        paper, whose later scene composition chooses among proposals; here the
-        layout is scored alone): the farthest candidate of that class with
-        f1 ≥ ``close_min_support`` and f6 ≤ ``close_max_behind`` (nothing
-        seen behind it, as for a room boundary) is added; a missing floor
-        falls back to the prior's most likely floor height below all points.
+        Close the room on every side (not in the paper, whose later scene
+        composition chooses among proposals; here the layout is scored
+        alone): the farthest candidate of each class with f1 ≥
+        ``close_min_support`` and f6 ≤ ``close_max_behind`` (nothing seen
+        behind it, as for a room boundary) is added unless a kept plane of
+        that class lies as far (beyond a kept plane it needs f1 ≥
+        ``close_min_support_beyond``); a missing floor falls back to the prior's most
+        likely floor height below all points.
     """
 
     sigma_p: float = 0.025
@@ -129,9 +142,12 @@ class LayoutConfig:
     min_cutout_pixels: int = 6
     min_cutout_area: float = 0.03
     match_dist: float = 0.10
+    max_open_fraction: float = 0.6
+    extent_rule: str = "half_spaces"
     close_room: bool = True
     close_min_support: float = 0.004
     close_max_behind: float = 0.02
+    close_min_support_beyond: float = 0.004
 
 
 #: standardised SVM inputs are clipped to ± this (robust to a test plane unlike any training plane)
@@ -451,6 +467,7 @@ def plane_extents(ps_or_pre, labels: np.ndarray, offsets: np.ndarray,
     ghi = np.maximum(allP.max(0), 0.0) + cfg.extent_margin
     bounds = np.zeros((len(labels), 3, 2))
     axes_of = np.array([FAMILIES[int(l)][0] for l in labels], int)
+    signs_of = np.array([FAMILIES[int(l)][1] for l in labels], int)
     for k, (label, o) in enumerate(zip(labels, offsets)):
         a = axes_of[k]
         bounds[k, a] = (o, o)
@@ -462,10 +479,16 @@ def plane_extents(ps_or_pre, labels: np.ndarray, offsets: np.ndarray,
                 s_lo, s_hi = np.percentile(ps.P[inl, b], [2, 98])
             else:
                 s_lo, s_hi = glo[b] + cfg.extent_margin, ghi[b] - cfg.extent_margin
-            cuts = np.sort(offsets[axes_of == b])
-            lo_c = cuts[cuts <= s_lo + cfg.extent_tol]
+            perp = axes_of == b
+            if cfg.extent_rule == "half_spaces":
+                # a plane facing +b bounds the room from below along b, one facing −b from above
+                lo_cuts = np.sort(offsets[perp & (signs_of < 0)])
+                hi_cuts = np.sort(offsets[perp & (signs_of > 0)])
+            else:
+                lo_cuts = hi_cuts = np.sort(offsets[perp])
+            lo_c = lo_cuts[lo_cuts <= s_lo + cfg.extent_tol]
             lo = float(lo_c.max()) if len(lo_c) else float(min(glo[b], s_lo))
-            hi_c = cuts[(cuts >= s_hi - cfg.extent_tol) & (cuts > lo + 1e-3)]
+            hi_c = hi_cuts[(hi_cuts >= s_hi - cfg.extent_tol) & (hi_cuts > lo + 1e-3)]
             hi = float(hi_c.min()) if len(hi_c) else float(max(ghi[b], s_hi))
             bounds[k, b] = (lo, hi)
     return bounds
@@ -483,7 +506,8 @@ def _rect_room(bounds: np.ndarray, axis: int) -> np.ndarray:
 
 
 def cut_outs(pre: Preprocessed, surfaces: list[LayoutSurface], bounds: np.ndarray,
-             labels: np.ndarray, cfg: LayoutConfig = LayoutConfig()) -> list[list[np.ndarray]]:
+             labels: np.ndarray, cfg: LayoutConfig = LayoutConfig(),
+             open_fraction: np.ndarray | None = None) -> list[list[np.ndarray]]:
     """Rectangular holes of each surface from points observed behind it.
 
     Renders the surfaces (without holes) at working resolution; on the pixels
@@ -493,6 +517,9 @@ def cut_outs(pre: Preprocessed, surfaces: list[LayoutSurface], bounds: np.ndarra
     their viewing rays (a perspective camera sees an opening's far side
     spread wider than the opening), give a bounding rectangle (clipped to
     the surface) that is cut out.
+
+    open_fraction : (P,) float array, optional, filled in place with the
+        fraction of each surface's first-hit pixels with depth that lie behind it
 
     Returns
     -------
@@ -513,6 +540,9 @@ def cut_outs(pre: Preprocessed, surfaces: list[LayoutSurface], bounds: np.ndarra
     for k, s in enumerate(surfaces):
         axis, _ = FAMILIES[int(labels[k])]
         m = (idx == k) & (obs > 0) & (ld > 0) & (obs > (1 + cfg.cutout_frac) * ld)
+        seen = (idx == k) & (obs > 0)
+        if open_fraction is not None:
+            open_fraction[k] = m.sum() / max(int(seen.sum()), 1)
         if m.sum() < cfg.min_cutout_pixels:
             continue
         comp, nc = ndimage.label(m, structure=np.ones((3, 3)))
@@ -581,8 +611,14 @@ class LayoutProposals:
 
 
 def surfaces_from_planes(pre: Preprocessed, labels: np.ndarray, offsets: np.ndarray, scores: np.ndarray,
-                         cfg: LayoutConfig = LayoutConfig()) -> list[LayoutSurface]:
-    """Layout surfaces (extents + cut-outs) of chosen room-axis planes."""
+                         cfg: LayoutConfig = LayoutConfig(), *, return_open_fraction: bool = False):
+    """Layout surfaces (extents + cut-outs) of chosen room-axis planes.
+
+    Returns
+    -------
+    surfaces : list of LayoutSurface (and, with ``return_open_fraction``, the
+    (P,) fraction of each surface's observed pixels that lie behind it)
+    """
     R = pre.R_room
     ps = _point_set(pre)
     bounds = plane_extents(ps, labels, offsets, cfg)
@@ -592,9 +628,12 @@ def surfaces_from_planes(pre: Preprocessed, labels: np.ndarray, offsets: np.ndar
         poly = _rect_room(bounds[k], axis) @ R       # room → camera: p_cam = Rᵀ p_room
         surfaces.append(LayoutSurface(int(label), room_plane_to_camera(R, axis, sign, float(o)), poly,
                                       id=k, score=float(scores[k])))
-    holes = cut_outs(pre, surfaces, bounds, labels, cfg)
+    frac = np.zeros(len(surfaces))
+    holes = cut_outs(pre, surfaces, bounds, labels, cfg, open_fraction=frac)
     for s, h in zip(surfaces, holes):
         s.holes = h
+    if return_open_fraction:
+        return surfaces, frac
     return surfaces
 
 
@@ -637,7 +676,18 @@ def propose_layout(frame: Frame, pre: Preprocessed, models: PlaneModels,
             message = "ok; closed with " + ", ".join(closed)
     if len(keep) == 0:
         return LayoutProposals([], R, cand, keep, pre.camera, "no layout plane scored above the threshold")
-    surfaces = surfaces_from_planes(pre, cand.labels[keep], cand.offsets[keep], cand.scores[keep], cfg)
+    dropped = []
+    while True:
+        surfaces, frac = surfaces_from_planes(pre, cand.labels[keep], cand.offsets[keep], cand.scores[keep], cfg,
+                                              return_open_fraction=True)
+        # a "layout surface" through which most of what it covers is seen is no room boundary
+        worst = int(np.argmax(frac))
+        if frac[worst] <= cfg.max_open_fraction or len(keep) == 1:
+            break
+        dropped.append(f"{surfaces[worst].name} at {cand.offsets[keep[worst]]:+.2f} m ({frac[worst]:.0%} seen behind)")
+        keep = np.delete(keep, worst)
+    if dropped:
+        message += "; dropped " + ", ".join(dropped)
     return LayoutProposals(surfaces, R, cand, keep, pre.camera, message)
 
 
@@ -650,15 +700,19 @@ def _close_room(pre: Preprocessed, cand: PlaneCandidates, keep: np.ndarray, mode
     keep = list(int(k) for k in keep)
     closed: list[str] = []
     for label in (1, 3, 4, 5, 2):
-        if label in kept_labels:
-            continue
         m = np.flatnonzero((cand.labels == label) & (cand.features[:, 0] >= cfg.close_min_support)
                            & (cand.features[:, 5] <= cfg.close_max_behind))
+        kept_far = max((abs(cand.offsets[k]) for k in keep if cand.labels[k] == label), default=-1.0)
+        if kept_far > 0:
+            # beyond a kept plane only a well-supported boundary (not a backdrop seen through a window)
+            m = m[cand.features[m, 0] >= cfg.close_min_support_beyond]
         if len(m):
             k = int(m[np.argmax(np.abs(cand.offsets[m]))])
+            if kept_far >= abs(cand.offsets[k]) - cfg.nms_dist:
+                continue                      # the room is already closed on this side
             keep.append(k)
             closed.append(f"{LAYOUT_NAMES[label]} candidate at {cand.offsets[k]:+.2f} m")
-        elif label == 1:
+        elif label == 1 and label not in kept_labels:
             ps = _point_set(pre)
             if len(ps.P) == 0:
                 continue
@@ -731,8 +785,10 @@ def _register_methods() -> None:
         """Layout proposals alone (paper §3.2), scored on layout labels / depth and the room frame."""
         tm = _trained(inputs.models)
         frame = inputs.frame
-        pre = preprocess(frame, tm.preprocess_models, tm.preprocess_cfg)
-        lp = propose_layout(frame, pre, tm.planes, tm.layout_cfg)
+        pre = preprocess(frame, tm.preprocess_models, tm.preprocess_cfg)   # the features the models know
+        # selection / extent settings are inference-time: the current defaults or the caller's options
+        lcfg = LayoutConfig(**inputs.options.get("layout", {}))
+        lp = propose_layout(frame, pre, tm.planes, lcfg)
         return Prediction.from_scene(lp.to_scene(), "ours_layout", layout=True, objects=False, frame=True,
                                      info={"message": lp.message, "surfaces": len(lp.surfaces),
                                            "frame_found": bool(pre.frame.found)})

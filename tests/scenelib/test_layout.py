@@ -51,15 +51,19 @@ def test_window_hole_is_cut_out(trained):
     window = (-0.8, 0.4, -0.3, 0.5)          # x0, x1, y0, y1 on the front wall (room frame)
     frame, _, _ = box_room(R, camera=CAM, front=-3.5, window=window, noise=0.002)
     pre, lp = run(frame, trained)
-    fronts = by_label(lp, LAYOUT_LABELS["front_wall"])
+    # the backdrop seen through the window may be proposed too (as a farther front wall)
+    fronts = [s for s in by_label(lp, LAYOUT_LABELS["front_wall"]) if abs(room_offset(lp, s) + 3.5) < 0.05]
     assert len(fronts) == 1 and len(fronts[0].holes) == 1
     hole_room = fronts[0].holes[0] @ lp.R_room.T
     assert np.allclose(hole_room[:, 0].min(), -0.8, atol=0.08) and np.allclose(hole_room[:, 0].max(), 0.4, atol=0.08)
     assert np.allclose(hole_room[:, 1].min(), -0.3, atol=0.08) and np.allclose(hole_room[:, 1].max(), 0.5, atol=0.08)
-    # rendering the proposal leaves the window open (label 0) and the wall around it front wall
+    # rendering the proposal leaves the wall open at the window (nothing, or what lies beyond)
+    # and the wall around it front wall
     rl = render(lp.to_scene(), what="layout")
-    u, v = CAM.project((R.T @ np.array([-0.2, 0.1, -3.5]))[None])[0]
-    assert rl.layout[int(round(v)), int(round(u))] == 0
+    p_win = R.T @ np.array([-0.2, 0.1, -3.5])
+    u, v = CAM.project(p_win[None])[0]
+    d = rl.depth[int(round(v)), int(round(u))]
+    assert d == 0 or d > 1.05 * p_win[2]
     u, v = CAM.project((R.T @ np.array([1.0, 0.1, -3.5]))[None])[0]
     assert rl.layout[int(round(v)), int(round(u))] == LAYOUT_LABELS["front_wall"]
 
