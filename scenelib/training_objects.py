@@ -58,7 +58,13 @@ class ObjectTrainConfig:
     codebook_k : int, visual words per codebook (RGB and depth)
     descriptor_step : int, pixels between dense descriptors
     max_descriptors : int, descriptors (per modality) k-means is fitted on
-    cca_reg : float, relative ridge of the CCA covariances
+    cca_reg : float, relative ridge of the CCA covariances (used when
+        ``cca_reg_grid`` is empty)
+    cca_reg_grid : tuple of float, ridges tried per feature set; the one with
+        the best image-grouped cross-validated top-1 accuracy (ties: top-k,
+        then the smaller ridge) is used. The paper does not say how its CCA
+        was regularised; with few training regions per feature dimension a
+        weak ridge overfits.
     feature_sets : tuple of str, sets a CCA metric is trained for (the first
         is the one retrieval uses by default)
     min_region_pixels : int, GT regions with fewer pixels are not used
@@ -73,6 +79,7 @@ class ObjectTrainConfig:
     descriptor_step: int = 8
     max_descriptors: int = 20000
     cca_reg: float = 1e-3
+    cca_reg_grid: tuple[float, ...] = (1e-3, 1e-2, 0.1, 1.0, 10.0, 100.0)
     feature_sets: tuple[str, ...] = FEATURE_SETS
     min_region_pixels: int = 20
     min_valid_depth: int = 10
@@ -255,8 +262,7 @@ class ObjectModels:
             a = {n: met_a[f"cca{i}_{n}"] for n in ("mean", "scale", "alpha", "correlations")}
             metrics[fs] = CCAMetric.from_store(a, {"categories": met_m["categories"][i]})
         tc = dict(cb_m.get("train_cfg") or {})
-        if "feature_sets" in tc:
-            tc["feature_sets"] = tuple(tc["feature_sets"])
+        tc = {k: tuple(v) if isinstance(v, list) else v for k, v in tc.items()}  # JSON lists -> tuples
         known = set(ObjectTrainConfig.__dataclass_fields__)
         cfg = ObjectTrainConfig(**{k: v for k, v in tc.items() if k in known})
         rep = {k: v for k, v in dict(rep).items() if k not in ("format", "_summary", "_code_version")}
@@ -306,7 +312,7 @@ def loo_retrieval_accuracy(X: np.ndarray, labels: np.ndarray, groups: np.ndarray
 
 
 def cv_retrieval_accuracy(features: np.ndarray, labels: np.ndarray, image_of: np.ndarray, method: str,
-                          groups: dict[str, slice], cfg: ObjectTrainConfig) -> dict:
+                          groups: dict[str, slice], cfg: ObjectTrainConfig, reg: float | None = None) -> dict:
     """Held-out retrieval accuracy of ``method`` by image-grouped cross-validation.
 
     For each of ``cfg.cv_folds`` folds of images, the metric (CCA or z-scored
@@ -331,7 +337,7 @@ def cv_retrieval_accuracy(features: np.ndarray, labels: np.ndarray, image_of: np
         if kind == "cca":
             if len(np.unique(labels[~test])) < 2 or (~test).sum() < 3:
                 continue
-            met = CCAMetric.fit(X[~test], labels[~test], reg=cfg.cca_reg)
+            met = CCAMetric.fit(X[~test], labels[~test], reg=cfg.cca_reg if reg is None else reg)
         else:
             met = EuclideanMetric.fit(X[~test])
         D = met.distances(X[test], X[~test])
@@ -438,15 +444,28 @@ def train_object_models(samples: Iterable, cfg: ObjectTrainConfig = ObjectTrainC
     if len(cats) < 2:
         raise ValueError(f"object training needs at least 2 object categories, found {list(cats)}")
     groups = feature_groups(codebook.size)
+    g = np.asarray(group_of)
     metrics: dict[str, CCAMetric] = {}
+    regs: dict[str, float] = {}
+    acc: dict[str, dict] = {}
     for fs in cfg.feature_sets:
         cols = feature_columns(groups, fs)
-        metrics[fs] = CCAMetric.fit(library.features[:, cols], labels, reg=cfg.cca_reg)
+        best = None
+        grid = tuple(cfg.cca_reg_grid) if len(np.unique(g)) >= 2 else ()
+        for reg in grid or (cfg.cca_reg,):
+            r = cv_retrieval_accuracy(library.features, labels, g, f"cca:{fs}", groups, cfg, reg=reg)
+            score = (np.nan_to_num(r["top1_acc"], nan=-1.0), np.nan_to_num(r["topk_acc"], nan=-1.0))
+            if best is None or score > best[0]:
+                best = (score, reg, r)
+        regs[fs] = float(best[1])
+        acc[f"cca:{fs}"] = best[2]
+        metrics[fs] = CCAMetric.fit(library.features[:, cols], labels, reg=regs[fs])
     models = ObjectModels(codebook, library, metrics, {}, cfg)
-    # figures: image-grouped cross-validation on the training regions
-    g = np.asarray(group_of)
-    acc = {m: cv_retrieval_accuracy(library.features, labels, g, m, groups, cfg) for m in
-           retrieval_methods(cfg.feature_sets)}
+    # figures: image-grouped cross-validation on the training regions (CCA: at the chosen ridge)
+    for m in retrieval_methods(cfg.feature_sets):
+        if m not in acc:
+            acc[m] = cv_retrieval_accuracy(library.features, labels, g, m, groups, cfg)
+    acc = {m: acc[m] for m in retrieval_methods(cfg.feature_sets)}
     top = cats[np.argsort(-counts, kind="stable")]
     models.report = {
         "images": n_used, "regions": len(library), "categories": {str(c): int(n) for c, n in zip(cats, counts)},
@@ -454,7 +473,7 @@ def train_object_models(samples: Iterable, cfg: ObjectTrainConfig = ObjectTrainC
         "majority_top1": float(counts.max() / counts.sum()), "most_frequent": [str(c) for c in top[:10]],
         "skipped_regions": int(skipped["small"]), "images_without_gt": int(skipped["images_without_gt"]),
         "feature_dim": int(library.features.shape[1]), "codebook_k": int(codebook.size),
-        "train_retrieval_cv": acc,
+        "train_retrieval_cv": acc, "cca_reg": regs,
         "note": f"{cfg.cv_folds}-fold image-grouped cross-validation on the training regions (metric and "
                 "database from the other folds). "
                 "CNN features are not available offline (not implemented).",
