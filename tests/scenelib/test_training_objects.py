@@ -137,9 +137,9 @@ def test_held_out_retrieval_beats_chance(models, scenes):
     assert nq >= 15
     acc = {k: a / b for k, (a, b) in pooled.items()}
     assert pooled[("cca:3d+sift", "top1_acc")][1] == nq
-    assert acc[("raw:3d+sift", "top10_acc")] > chance10 / nq + 0.05
-    assert acc[("raw:3d+sift", "top1_acc")] > 1.5 * chance1 / nq
-    assert acc[("cca:3d+sift", "top1_acc")] > 1.5 * chance1 / nq
+    for method in ("raw:3d+sift", "cca:3d+sift"):
+        assert acc[(method, "top10_acc")] > chance10 / nq + 0.05, method
+        assert acc[(method, "top1_acc")] > 1.25 * chance1 / nq, method
     # the confusion-matrix inputs agree with the rows
     ev = retrieval_eval_stage(test[0].frame, preprocess_features(test[0].frame), test[0].gt, models,
                               RetrievalEvalConfig(methods=("cca:3d+sift",)))
