@@ -33,14 +33,14 @@ Guo, Zou, Hoiem, "Predicting Complete 3D Models of Indoor Scenes", §3.2.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
 
 from .camera import Camera
 from .preprocess import Preprocessed
-from .scene import LAYOUT_LABELS, Frame, LayoutSurface, SceneModel
+from .scene import Frame, LayoutSurface, SceneModel
 
 __all__ = [
     "FAMILIES",
@@ -242,11 +242,9 @@ def camera_plane_to_room(R_room: np.ndarray, plane: np.ndarray) -> tuple[int, fl
     n = n / nn
     d = float(plane[3]) / nn
     axis = int(np.argmax(np.abs(n)))
-    s = np.sign(n[axis])
     # n·p + d = 0 with p = offset·e_axis  ->  offset = -d / n_axis
     offset = -d / n[axis]
     angle = float(np.degrees(np.arccos(min(1.0, abs(n[axis])))))
-    del s
     return axis, float(offset), angle
 
 

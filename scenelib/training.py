@@ -30,7 +30,7 @@ from .config import config_to_dict
 from .layout import STANDARD_CLIP as _CLIP
 from .layout import FAMILIES, LayoutConfig, PlaneModels, camera_plane_to_room, scan_planes, svm_input
 from .preprocess import (PAIR_FEATURE_NAMES, SP_FEATURE_NAMES, STRUCTURE_CLASSES, PreprocessConfig,
-                         Preprocessed, PreprocessModels, _boundary_pixels, preprocess_features)
+                         Preprocessed, PreprocessModels, preprocess_features)
 from .render import render
 from .scene import Frame, SceneModel
 
