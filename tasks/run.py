@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import os
 import resource
 import time
@@ -93,12 +94,34 @@ class StageOutcome:
     computed: bool = False
     seconds: float = 0.0
     message: str = ""
-    summary: dict = field(default_factory=dict)
+    summary_json: str = "{}"
     pid: int = 0
     peak_rss_mb: float = 0.0
 
+    @property
+    def summary(self) -> dict:
+        """The stage's small summary (stored as JSON text, so Prefect does not walk it)."""
+        return json.loads(self.summary_json)
+
+    @summary.setter
+    def summary(self, value: dict) -> None:
+        self.summary_json = json.dumps(value, default=_json_default)
+
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        """The outcome without its summary (which can hold many metric rows)."""
+        d = dataclasses.asdict(self)
+        d.pop("summary_json")
+        return d
+
+
+def _json_default(x):
+    import numpy as np
+
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)
 
 
 # --------------------------------------------------------------------- per-process caches
@@ -277,7 +300,8 @@ def valid_outcomes(spec: RunSpec, image_ids: list[str]) -> dict[tuple[str, str],
             m = st.marker()
             if m and m.get("status") == "ok" and m.get("key") == key:
                 keys[s.name] = key
-                out[(image_id, s.name)] = StageOutcome(
-                    image_id=image_id, stage=s.name, status="ok", key=key, computed=False,
-                    seconds=float(m.get("seconds") or 0.0), summary=_stored_summary(st))
+                o = StageOutcome(image_id=image_id, stage=s.name, status="ok", key=key, computed=False,
+                                 seconds=float(m.get("seconds") or 0.0))
+                o.summary = _stored_summary(st)
+                out[(image_id, s.name)] = o
     return out

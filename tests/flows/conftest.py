@@ -36,3 +36,27 @@ def prefect_harness():
     with prefect_test_harness(server_startup_timeout=120):
         yield
         close_local_cluster()
+
+
+@pytest.fixture(scope="session")
+def synth_base(tmp_path_factory):
+    """8 SynthRooms scenes at 160×120 (about half test) and models trained on the train half."""
+    from helpers import synth_workspace
+
+    from storage import Workspace
+
+    ws = Workspace(str(tmp_path_factory.mktemp("synth") / "ws"))
+    synth_workspace(ws, 8)
+    return ws
+
+
+@pytest.fixture()
+def synth_ws(synth_base, tmp_path):
+    """A private copy of the SynthRooms workspace (tests may damage it)."""
+    import shutil
+
+    from storage import Workspace
+
+    dst = tmp_path / "synth-ws"
+    shutil.copytree(synth_base.url, dst)
+    return Workspace(str(dst))

@@ -79,6 +79,22 @@ def test_evaluate_on_external_scheduler(cluster, tmp_path):
     assert len([r for r in ws.read_metrics("d1").to_pylist() if r["family"] == "toy"]) == 4
 
 
+def test_pipeline_on_external_scheduler(cluster, synth_ws):
+    """The real stages over SynthRooms images on the external workers."""
+    from helpers import FAST
+
+    address, workers, _, _ = cluster
+    res = evaluate_dataset(dataset="synthrooms", workspace=synth_ws.url, run_id="dreal", limit=2,
+                           scheduler=address, configs=FAST)
+    assert res["images_ok"] == 2 and res["images_failed"] == 0, res["outcomes"]
+    assert {o["pid"] for o in res["outcomes"]} <= {w.pid for w in workers}
+    ids = synth_ws.dataset("synthrooms").image_ids("test")[:2]
+    ms = markers(synth_ws, "dreal", ids, res["stages"])
+    assert all(m and m["status"] == "ok" for m in ms.values())
+    fams = {(r["image_id"], r["family"]) for r in synth_ws.read_metrics("dreal").to_pylist()}
+    assert all((i, f) in fams for i in ids for f in ("layout_label", "layout_depth", "occupancy", "segmentation"))
+
+
 def test_worker_killed_mid_run(cluster, tmp_path):
     """One worker process is SIGKILLed while a stage runs on it: every image still
     completes, on the surviving worker, with one metric row per (image, metric)."""

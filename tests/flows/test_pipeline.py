@@ -5,12 +5,11 @@ from __future__ import annotations
 
 import glob
 import os
-import shutil
 
 import numpy as np
 import pytest
 
-from helpers import FAST, markers, synth_workspace
+from helpers import FAST, markers
 
 from flows.evaluate import evaluate_dataset
 from storage import Workspace
@@ -26,20 +25,9 @@ def fast(**more):
     return out
 
 
-@pytest.fixture(scope="module")
-def base_ws(tmp_path_factory):
-    """8 SynthRooms scenes at 160×120 (about half test) and models trained on the train half."""
-    ws = Workspace(str(tmp_path_factory.mktemp("synth") / "ws"))
-    synth_workspace(ws, 8)
-    return ws
-
-
 @pytest.fixture()
-def ws(base_ws, tmp_path):
-    """A private copy of the base workspace (tests may damage it)."""
-    dst = tmp_path / "ws"
-    shutil.copytree(base_ws.url, dst)
-    return Workspace(str(dst))
+def ws(synth_ws):
+    return synth_ws
 
 
 def test_every_pipeline_stage_is_registered():
