@@ -28,11 +28,12 @@ __all__ = ["DIFFICULTIES", "SynthConfig", "SynthScene", "generate_scene", "split
 GENERATOR_VERSION = "synthrooms/1"
 
 #: Difficulty presets: clutter scales the number of objects, focus the share
-#: placed in view, near_clear (m) the depth in front of the camera kept free.
+#: placed in view, near_clear (m) the depth in front of the camera kept free,
+#: view_range (m) the distance to the wall straight ahead.
 #: "nyu" (the default) is calibrated to NYU v2 (DESIGN §5).
-DIFFICULTIES = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0},
-                "nyu": {"clutter": 1.0, "focus": 0.9, "near_clear": 0.7},
-                "hard": {"clutter": 1.7, "focus": 0.95, "near_clear": 0.5}}
+DIFFICULTIES = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_range": (1.8, 4.2)},
+                "nyu": {"clutter": 1.5, "focus": 0.9, "near_clear": 0.5, "view_range": (1.5, 3.4)},
+                "hard": {"clutter": 2.2, "focus": 0.95, "near_clear": 0.4, "view_range": (1.2, 2.8)}}
 
 _ROOM_SIZE = {"bedroom": ((3.0, 5.0), (3.2, 5.5)), "living_room": ((3.8, 7.0), (4.0, 7.0)),
               "kitchen": ((2.5, 4.8), (3.0, 5.5)), "office": ((3.0, 6.5), (3.2, 6.5)),
@@ -191,7 +192,7 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
                      shelves=int(rr.random() < 0.2), soffit_prob=0.3)
 
     # -- camera ----------------------------------------------------------------
-    R_wc, c, pose = sample_pose(room, rs["pose"])
+    R_wc, c, pose = sample_pose(room, rs["pose"], view_range=tuple(preset["view_range"]))
 
     def world_to_cam(p: np.ndarray) -> np.ndarray:
         return (np.asarray(p, float) - c) @ R_wc
@@ -217,7 +218,8 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
     obstacle = np.array([[[c[0] - 0.3, 0.0, c[2] - 0.3], [c[0] + 0.3, room_h, c[2] + 0.3]],
                          [near.min(0), near.max(0)]])
     placed = furnish(room, scene_type, rs["furniture"], clutter=cfg.clutter_level, visible=visible,
-                     focus=preset["focus"], obstacles=obstacle, floor_sampler=floor_sampler)
+                     focus=preset["focus"], obstacles=obstacle, floor_sampler=floor_sampler,
+                     camera_xz=c[[0, 2]])
 
     # -- camera-frame geometry ---------------------------------------------------
     T_cw = np.eye(4)

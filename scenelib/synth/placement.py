@@ -110,13 +110,17 @@ class Furnisher:
     focus : float
     obstacles : (Q, 2, 3) world boxes no object may overlap (camera space …)
     floor_sampler : callable (rng, n) -> (m, 2) floor points (x, z) seen by the camera, optional
+    camera_xz : (2,) camera position on the floor plan; big free-standing furniture keeps
+        ``big_clearance`` (1 m) from it
     """
 
     def __init__(self, room: Room, rng: np.random.Generator, *, visible=None, focus: float = 0.75,
-                 obstacles: np.ndarray | None = None, floor_sampler=None):
+                 obstacles: np.ndarray | None = None, floor_sampler=None, camera_xz=None):
         self.room = room
         self.floor_sampler = floor_sampler
         self.pending_pictures = 0
+        self.camera_xz = None if camera_xz is None else np.asarray(camera_xz, float)
+        self.big_clearance = 1.0
         self.rng = rng
         self.visible = visible
         self.focus = focus
@@ -223,9 +227,15 @@ class Furnisher:
         else:
             xz = np.asarray(centre)[None] + self.rng.normal(0, spread, (tries, 2))
         pts = np.column_stack([xz[:, 0], np.full(tries, 0.5), xz[:, 1]])
+        big = shape.size[0] * shape.size[2] > 0.3
         for i in self._pick_visible(pts):
             base = self.rng.integers(4) * np.pi / 2 if axis_aligned else self.rng.uniform(0, 2 * np.pi)
             yaw = base + self.rng.uniform(-yaw_jitter, yaw_jitter)
+            if big and self.camera_xz is not None:
+                # photographers keep a step away from big furniture standing in the room
+                r = np.linalg.norm(shape.size[[0, 2]]) / 2
+                if np.hypot(*(xz[i] - self.camera_xz)) - r < self.big_clearance:
+                    continue
             p = self.try_add(shape, yaw, np.array([xz[i, 0], 0.0, xz[i, 1]]), role=role)
             if p is not None:
                 return p
@@ -354,7 +364,7 @@ def _window_dressing(F: Furnisher, rng, prob: float) -> None:
                 s = build_object("curtain", rng, width=o.s1 - o.s0 + 0.1, height=o.y1 - o.y0 + 0.1)
                 y = o.y0 - 0.05
                 pos = w.point(0.5 * (o.s0 + o.s1), y, -s.lo[2] + 0.01)
-                F.try_add(s, np.arctan2(w.normal[0], w.normal[1]), pos, role="wall")
+                F.try_add(s, np.arctan2(w.normal[0], w.normal[1]), pos, role="on_wall", support=-2)
                 continue
             for side in (0, 1):
                 cw = rng.uniform(0.3, 0.7)
@@ -443,12 +453,18 @@ def _living_room(F, rng, c):
 
 
 def _kitchen(F, rng, c):
-    walls = sorted(range(len(F.room.walls)), key=lambda k: -F.room.walls[k].length)
     counters = []
-    for k in walls[: int(rng.integers(1, 3))]:
-        ct = F.against_wall(build_object("counter", rng), walls=[k], gap=(0.0, 0.01))
+    for _ in range(int(rng.integers(1, 4))):
+        ct = None
+        for attempt in range(4):  # a shorter run if the long one does not fit; any wall last
+            focus, F.focus = F.focus, (F.focus if attempt < 3 else 0.0)
+            ct = F.against_wall(build_object("counter", rng), gap=(0.0, 0.01))
+            F.focus = focus
+            if ct is not None:
+                break
         if ct is None:
             continue
+        k = ct.wall
         counters.append(F.objects.index(ct))
         for _ in range(int(rng.integers(1, 3))):
             cab = build_object("cabinet", rng, wall=True)
@@ -536,7 +552,7 @@ _WALL_FILL = {
     "living_room": ["cabinet", "bookshelf", "sofa", "dresser", "chair", "bookshelf", "night_stand"],
     "kitchen": ["counter", "cabinet", "cabinet", "refrigerator", "table", "box"],
     "office": ["cabinet", "bookshelf", "desk", "cabinet", "box", "table"],
-    "bathroom": ["cabinet", "sink", "cabinet", "box"],
+    "bathroom": ["cabinet", "sink", "cabinet", "box", "toilet", "bathtub"],
     "dining_room": ["cabinet", "dresser", "chair", "bookshelf", "counter"],
     "classroom": ["cabinet", "bookshelf", "desk", "table", "cabinet"],
 }
@@ -570,6 +586,16 @@ def fill_walls(F: Furnisher, rng, cats: list[str], fill: float) -> None:
                 F.against_wall(shape, walls=[k], s_range=(lo, hi), tries=6)
 
 
+_MIDDLE = {  # mostly solid pieces: open ones (chairs, tables) hide much free space
+    "bedroom": ["box", "bag", "dresser", "night_stand", "chair"],
+    "living_room": ["sofa", "box", "night_stand", "table"],
+    "kitchen": ["counter", "box", "table"],
+    "office": ["cabinet", "box", "desk", "chair"],
+    "bathroom": ["box", "bag", "clothes"],
+    "dining_room": ["box", "sofa", "chair", "cabinet"],
+    "classroom": ["desk", "cabinet", "box"],
+}
+
 _WALL_HANG = {
     "bedroom": ["shelf", "picture", "picture", "cabinet", "tv"],
     "living_room": ["shelf", "picture", "picture", "tv", "cabinet"],
@@ -581,6 +607,19 @@ _WALL_HANG = {
 }
 
 
+def _height_below(F: Furnisher, w, s: float, half: float, reach: float = 0.45) -> float:
+    """Top of the furniture standing against wall ``w`` around ``s`` (0 if none)."""
+    a, b = w.point(s - half, 0.0, 0.0), w.point(s + half, 0.0, reach)
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    top = 0.0
+    for o in F.objects:
+        bx = o.boxes
+        hit = (bx[:, 0, 0] < hi[0]) & (bx[:, 1, 0] > lo[0]) & (bx[:, 0, 2] < hi[2]) & (bx[:, 1, 2] > lo[2])
+        if hit.any() and o.role != "on_wall":
+            top = max(top, float(bx[hit, 1, 1].max()))
+    return top
+
+
 def hang_wall_items(F: Furnisher, rng, cats: list[str], fill: float) -> None:
     """Wall-hung shelves, cabinets, screens and pictures above the furniture in view."""
     if F.visible is None:
@@ -589,8 +628,10 @@ def hang_wall_items(F: Furnisher, rng, cats: list[str], fill: float) -> None:
         s_all = np.arange(0.3, w.length - 0.3, 0.3)
         if len(s_all) == 0:
             continue
-        pts = np.array([w.point(s, 1.6, 0.2) for s in s_all])
-        for s in rng.permutation(s_all[F.visible(pts)]):
+        vis = np.zeros(len(s_all), bool)
+        for hgt in (1.0, 1.3, 1.6):
+            vis |= F.visible(np.array([w.point(s, hgt, 0.2) for s in s_all]))
+        for s in rng.permutation(s_all[vis]):
             if rng.random() > fill:
                 continue
             cat = str(rng.choice(cats))
@@ -601,11 +642,12 @@ def hang_wall_items(F: Furnisher, rng, cats: list[str], fill: float) -> None:
             else:
                 shape = build_object(cat, rng)
             top = min(w.top, F.room.height) - 0.05
-            y0 = 1.3 if cat == "cabinet" else 0.85
-            y = float(rng.uniform(y0, max(y0 + 0.05, top - shape.size[1])))
+            half = shape.size[0] / 2
+            base = _height_below(F, w, s, half)
+            y0 = max(base + float(rng.uniform(0.05, 0.35)), 1.3 if cat == "cabinet" else 0.8)
+            y = float(rng.uniform(y0, max(y0, min(top - shape.size[1], y0 + 0.4))))
             if y + shape.size[1] > top:
                 continue
-            half = shape.size[0] / 2
             lo, hi = max(half + 0.01, s - 0.15), min(w.length - half - 0.01, s + 0.15)
             if lo <= hi:
                 F.against_wall(shape, walls=[k], s_range=(lo, hi), tries=5, y=y, gap=(0.0, 0.0),
@@ -617,22 +659,28 @@ _SMALL_MIX = ["books", "box", "bottle", "cup", "books", "box", "bottle", "bag", 
 
 def furnish(room: Room, scene_type: str, rng: np.random.Generator, *, clutter: float = 1.0,
             visible=None, focus: float = 0.75, obstacles: np.ndarray | None = None,
-            floor_sampler=None) -> list[Placed]:
+            floor_sampler=None, camera_xz=None) -> list[Placed]:
     """Furnish ``room`` as a ``scene_type``; returns the placed objects.
 
     Parameters
     ----------
     clutter : float
         The difficulty knob: scales the numbers of extra furniture, small
-        objects on surfaces and floor clutter (1.0 resembles NYU).
+        objects on surfaces and floor clutter, and how densely the walls in
+        view are lined (the "nyu" preset of ``generate.DIFFICULTIES`` uses 1.5).
     """
     if scene_type not in _RECIPES:
         raise ValueError(f"scene type must be one of {sorted(_RECIPES)}, got {scene_type!r}")
     rng = np.random.default_rng(rng)
     F = Furnisher(room, rng, visible=visible, focus=focus, obstacles=obstacles,
-                  floor_sampler=floor_sampler)
-    _window_dressing(F, rng, 0.8)
+                  floor_sampler=floor_sampler, camera_xz=camera_xz)
     _RECIPES[scene_type](F, rng, clutter)
+    _window_dressing(F, rng, 0.8)
+    # free-standing furniture in the middle ground, where the camera looks
+    for _ in range(_n(rng, 2.0, clutter)):
+        cat = str(rng.choice(_MIDDLE[scene_type]))
+        shape = build_object(cat, rng, coffee=bool(rng.random() < 0.4)) if cat == "table" else build_object(cat, rng)
+        F.free(shape, yaw_jitter=0.5 if cat in ("chair", "box") else 0.1, tries=60)
     # extra furniture grows with clutter: more storage against walls, chairs
     for _ in range(_n(rng, 5.0, clutter)):
         cat = str(rng.choice(["cabinet", "bookshelf", "chair", "dresser", "table", "night_stand", "box"],

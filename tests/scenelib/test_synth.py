@@ -222,11 +222,12 @@ def test_no_interpenetration_and_support(scenes):
                 sc = o3d.t.geometry.RaycastingScene()
                 sc.add_triangles(o3d.core.Tensor(pv.astype(np.float32)),
                                  o3d.core.Tensor(parent.faces.astype(np.uint32)))
-                below = v[v[:, 1] < bottom + 1e-6].mean(0) - [0, 0.004, 0]
-                hit = sc.cast_rays(o3d.core.Tensor(np.r_[below + [0, 0.5, 0], [0, -1, 0]][None].astype(np.float32)))
+                foot = v[v[:, 1] < bottom + 1e-6].mean(0)
+                start = foot + [0, 0.01, 0]  # 1 cm above the bottom (below any shelf above it)
+                hit = sc.cast_rays(o3d.core.Tensor(np.r_[start, [0, -1, 0]][None].astype(np.float32)))
                 t = float(hit["t_hit"].numpy()[0])
-                # the ray starts 0.496 m above the bottom and meets the support exactly there
-                assert t == pytest.approx(0.496, abs=1e-3), (o.category, parent.category, t)
+                # the downward ray meets the support's top exactly at the object's bottom
+                assert t == pytest.approx(0.01, abs=1e-4), (o.category, parent.category, t)
 
 
 def test_small_objects_rest_on_surfaces():
