@@ -22,7 +22,7 @@ from prefect.futures import as_completed
 
 from scenelib.config import config_to_dict, stable_hash
 from tasks.keys import run_code_version
-from tasks.registry import downstream, get_stage, missing_stages, order_stages, registered
+from tasks.registry import default_stages, downstream, get_stage, missing_stages, order_stages, registered
 from tasks.run import RunSpec, StageOutcome, run_stage, valid_outcomes
 
 from flows.progress import RunProgress
@@ -54,8 +54,7 @@ def build_spec(*, workspace: str, dataset: str, run_id: str, stages: list[str] |
     """
     if proposals not in ("auto", "annotated"):
         raise ValueError(f"--proposals must be 'auto' or 'annotated', got {proposals!r}")
-    reg = registered()
-    names = list(stages) if stages else list(reg)
+    names = list(stages) if stages else default_stages()
     chosen: dict[str, Any] = {}
     todo = list(names)
     while todo:
@@ -125,7 +124,7 @@ def resolve_model_id(ws, model_id: str | None, stages: list[str] | None = None) 
     if model_id:
         return model_id
     reg = registered()
-    names = list(stages) if stages else list(reg)
+    names = list(stages) if stages else default_stages()
     if not any(reg[n].load_models is not None for n in names if n in reg):
         return None
     models = ws.list_models()

@@ -22,6 +22,7 @@ from typing import Any, Callable, Iterable, Mapping
 __all__ = [
     "PIPELINE",
     "Stage",
+    "default_stages",
     "downstream",
     "get_stage",
     "load_builtin_stages",
@@ -76,6 +77,9 @@ class Stage:
     summarize : callable, optional
         ``summarize(result) -> dict`` of a few JSON scalars, stored with the
         output and returned to the flow (never large arrays).
+    default : bool
+        Part of a run when no stage list is given (False for stages that must
+        be asked for by name, e.g. test stages).
     """
 
     name: str
@@ -89,6 +93,7 @@ class Stage:
     code: tuple[str, ...] = ()
     version: str = "1"
     summarize: Callable[[Any], dict] | None = None
+    default: bool = True
 
     def __post_init__(self) -> None:
         if not self.name or "/" in self.name:
@@ -142,6 +147,11 @@ def registered() -> dict[str, Stage]:
     """All registered stages (built-in ones loaded first), by name."""
     load_builtin_stages()
     return dict(_REGISTRY)
+
+
+def default_stages() -> list[str]:
+    """Names of the stages a run has when no stage list is given."""
+    return [n for n, s in registered().items() if s.default]
 
 
 def get_stage(name: str) -> Stage:

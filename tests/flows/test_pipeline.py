@@ -33,7 +33,10 @@ def ws(synth_ws):
 def test_every_pipeline_stage_is_registered():
     from tasks.registry import missing_stages, order_stages
 
-    names = [s.name for s in order_stages(s for n, s in registered().items() if not n.startswith("toy_"))]
+    from tasks.registry import default_stages
+
+    names = [s.name for s in order_stages(registered()[n] for n in default_stages())]
+    assert not any(n.startswith("toy_") for n in names)
     assert missing_stages() == []
     assert [n for n in names if n in PIPELINE] == PIPELINE  # in pipeline order
 

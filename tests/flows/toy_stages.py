@@ -75,10 +75,10 @@ def _rows(result):
     return {"rows": result.attrs["rows"]}
 
 
-STAGES = [
-    Stage("toy_pre", PreConfig, (), pre, Arrays, summarize=lambda r: {"mean": r.attrs["mean"]}),
-    Stage("toy_post", PostConfig, ("toy_pre",), post, Arrays),
-    Stage("toy_score", ScoreConfig, ("toy_post",), score, Arrays, summarize=_rows),
+STAGES = [  # default=False: only runs that name them get them
+    Stage("toy_pre", PreConfig, (), pre, Arrays, summarize=lambda r: {"mean": r.attrs["mean"]}, default=False),
+    Stage("toy_post", PostConfig, ("toy_pre",), post, Arrays, default=False),
+    Stage("toy_score", ScoreConfig, ("toy_post",), score, Arrays, summarize=_rows, default=False),
 ]
 for _s in STAGES:
     register(_s, replace=True)
