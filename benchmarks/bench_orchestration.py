@@ -102,6 +102,8 @@ def flow_run(url: str, run_id: str, n: int, workers: int, configs: dict) -> tupl
 def peak_per_worker(res: dict) -> dict[int, float]:
     out: dict[int, float] = {}
     for o in res["outcomes"]:
+        if not o["computed"]:
+            continue
         out[o["pid"]] = max(out.get(o["pid"], 0.0), o["peak_rss_mb"])
     return out
 
@@ -138,14 +140,15 @@ def main() -> None:
     t = time.perf_counter()
     local_cluster(1)
     t_c1 = time.perf_counter() - t
-    flow_run(url, "warmup", 1, 1, configs)  # first flow run: imports and model loading on the worker
-    t1, r1 = flow_run(url, "w1", len(ids), 1, configs)
+    tag = time.strftime("%Y%m%d-%H%M%S")  # fresh run ids: nothing reused from an earlier benchmark
+    flow_run(url, f"warmup-{tag}", 1, 1, configs)  # first flow run: imports, model loading on the worker
+    t1, r1 = flow_run(url, f"w1-{tag}", len(ids), 1, configs)
     t = time.perf_counter()
     local_cluster(2)
     t_c2 = time.perf_counter() - t
-    flow_run(url, "warmup2", 2, 2, configs)
-    t2, r2 = flow_run(url, "w2", len(ids), 2, configs)
-    tr, rr = flow_run(url, "w2", len(ids), 2, configs)
+    flow_run(url, f"warmup2-{tag}", 2, 2, configs)
+    t2, r2 = flow_run(url, f"w2-{tag}", len(ids), 2, configs)
+    tr, rr = flow_run(url, f"w2-{tag}", len(ids), 2, configs)
     close_local_cluster()
     assert r1["stages_computed"] == r2["stages_computed"] == len(ids) * len(r1["stages"])
     assert rr["stages_computed"] == 0, rr["stages_computed"]
@@ -163,6 +166,7 @@ def main() -> None:
         ("flow_1worker_stage_s", "s", flow_stage_s),
     ]
     peaks = peak_per_worker(r2)
+    rows.append(("worker_processes", "", float(len(peaks))))
     for k, (pid, mb) in enumerate(sorted(peaks.items())):
         rows.append((f"peak_rss_worker{k}_mb", "MiB", mb))
     print(f"machine: {machine()} (shared: other jobs may run)  Prefect API {api}")

@@ -19,7 +19,8 @@ __all__ = ["nightly"]
 @flow(name="nightly")
 def nightly(dataset: str = "synthrooms", model_id: str | None = None, split: str | None = "test",
             limit: int | None = None, proposals: str = "auto", workers: int | None = None,
-            scheduler: str | None = None, run_id: str | None = None, workspace: str | None = None) -> dict:
+            scheduler: str | None = None, run_id: str | None = None, configs: dict[str, dict] | None = None,
+            workspace: str | None = None) -> dict:
     """Evaluate ``dataset`` (resumable) and write the report of that run.
 
     Returns
@@ -29,7 +30,8 @@ def nightly(dataset: str = "synthrooms", model_id: str | None = None, split: str
     """
     run_id = run_id or f"nightly-{dataset}-{datetime.now(timezone.utc):%Y%m%d}"
     res = evaluate_dataset(dataset=dataset, model_id=model_id, run_id=run_id, limit=limit, split=split,
-                           proposals=proposals, workers=workers, scheduler=scheduler, workspace=workspace)
+                           proposals=proposals, workers=workers, scheduler=scheduler, configs=configs,
+                           workspace=workspace)
     rep = report_flow(run_ids=[run_id], workspace=workspace)
     run = {k: v for k, v in res.items() if k not in ("outcomes",)}
     return {"run": run, "report": rep["paths"]}
