@@ -37,13 +37,15 @@ class EvalConfig:
     ----------
     voxel_size : float, metres (0.03)
     eps_rel : float, ε = eps_rel · depth for the tolerant voxel metrics (0.05)
-    frame_symmetries : {"manhattan", "vertical"}, see :func:`frame_error_deg`
+    frame_symmetries : {"manhattan", "vertical"}, see :func:`frame_error_deg`.
+        Default "vertical": the up axis must agree (an estimate that takes a wall
+        direction for gravity is wrong by 90°); the two wall axes may swap.
     families : tuple of str, the image families to compute when a prediction claims them
     """
 
     voxel_size: float = 0.03
     eps_rel: float = 0.05
-    frame_symmetries: str = "manhattan"
+    frame_symmetries: str = "vertical"
     families: tuple = IMAGE_FAMILIES
 
 
