@@ -54,6 +54,7 @@ __all__ = [
     "nms_planes",
     "plane_extents",
     "cut_outs",
+    "fill_gaps",
     "propose_layout",
     "room_plane_to_camera",
     "camera_plane_to_room",
@@ -125,6 +126,15 @@ class LayoutConfig:
         that class lies as far (beyond a kept plane it needs f1 ≥
         ``close_min_support_beyond``); a missing floor falls back to the prior's most
         likely floor height below all points.
+    fill_gaps : bool
+        Guarantee closure where depth is observed (not in the paper; see
+        :func:`fill_gaps`): every connected component (≥ ``fill_min_pixels``
+        working pixels) of observed pixels that no surface covers — mostly
+        what a cut-out reveals beyond the room box of the kept planes, e.g.
+        an alcove — gets a backing surface of the room-axis family its
+        normals agree with, at the median offset of its points, spanning the
+        component's points (projected onto it along the viewing rays)
+        ``fill_margin`` metres wider on every side.
     """
 
     sigma_p: float = 0.025
@@ -148,6 +158,9 @@ class LayoutConfig:
     close_min_support: float = 0.004
     close_max_behind: float = 0.02
     close_min_support_beyond: float = 0.004
+    fill_gaps: bool = True
+    fill_min_pixels: int = 6
+    fill_margin: float = 0.05
 
 
 #: standardised SVM inputs are clipped to ± this (robust to a test plane unlike any training plane)
@@ -686,7 +699,99 @@ def propose_layout(frame: Frame, pre: Preprocessed, models: PlaneModels,
         keep = np.delete(keep, worst)
     if dropped:
         message += "; dropped " + ", ".join(dropped)
+    if cfg.fill_gaps:
+        extra = fill_gaps(pre, surfaces, cfg)
+        if extra:
+            message += f"; filled {len(extra)} gap(s) with " + ", ".join(f"{e.name}" for e in extra)
+            surfaces = surfaces + extra
     return LayoutProposals(surfaces, R, cand, keep, pre.camera, message)
+
+
+def fill_gaps(pre: Preprocessed, surfaces: list[LayoutSurface],
+              cfg: LayoutConfig = LayoutConfig()) -> list[LayoutSurface]:
+    """Backing surfaces for observed pixels that no layout surface covers.
+
+    A pixel with observed depth whose ray hits no predicted surface (the
+    rectangle of a cut-out reveals what lies beyond the room box of the kept
+    planes, or the box is open on that side) would have no layout at all.
+    Each 8-connected component of such working pixels with at least
+    ``cfg.fill_min_pixels`` pixels gets one axis-aligned surface: the family
+    (label, i.e. room axis and side) that most of its points' normals face
+    (within 3 σn; by the largest |normal| component of the mean normal, or
+    the front wall, when no normal is defined), at the median room
+    coordinate of those points; its rectangle spans the component's points
+    projected onto it along their viewing rays, ``cfg.fill_margin`` metres
+    wider on each side.
+
+    Parameters
+    ----------
+    pre : Preprocessed (working-resolution depth, normals, room frame)
+    surfaces : list of LayoutSurface, camera frame, already with their holes
+    cfg : LayoutConfig
+
+    Returns
+    -------
+    list of new LayoutSurface (camera frame, ``score`` 0 — no SVM scored them — ids continuing
+    after ``surfaces``), possibly empty
+    """
+    from .render import MeshSet
+    from .scene import triangulate_surface
+
+    cam = pre.work_camera
+    R = pre.R_room
+    obs = pre.depth
+    if surfaces:
+        ld, _ = MeshSet([triangulate_surface(s) for s in surfaces]).cast(cam)
+    else:
+        ld = np.zeros(obs.shape, np.float32)
+    gap = (obs > 0) & ~(ld > 0)
+    if gap.sum() < cfg.fill_min_pixels:
+        return []
+    P = pre.points_room()
+    Nr = pre.normals_room()
+    comp, nc = ndimage.label(gap, structure=np.ones((3, 3)))
+    sizes = np.bincount(comp.ravel(), minlength=nc + 1)
+    thr = np.cos(3 * cfg.sigma_n)
+    out: list[LayoutSurface] = []
+    next_id = max((s.id for s in surfaces), default=-1) + 1
+    for j in np.flatnonzero(sizes >= cfg.fill_min_pixels):
+        if j == 0:
+            continue
+        m = comp == j
+        Q, Nq = P[m].astype(np.float64), Nr[m].astype(np.float64)
+        best, best_n = None, 0
+        for label, (axis, sign) in FAMILIES.items():
+            side = sign * Q[:, axis] > 0                  # the family's side of the camera
+            agree = side & (-sign * Nq[:, axis] > thr)
+            if agree.sum() > best_n:
+                best, best_n = (label, agree), int(agree.sum())
+        if best is None:
+            mn = Nq.mean(0)
+            axis = int(np.argmax(np.abs(mn))) if np.abs(mn).max() > 0 else 2
+            cands = [l for l, (a, sg) in FAMILIES.items() if a == axis and np.median(sg * Q[:, a]) > 0]
+            if not cands:
+                continue
+            best = (cands[0], np.ones(len(Q), bool))
+        label, sel = best
+        axis, sign = FAMILIES[label]
+        o = float(np.median(Q[sel, axis]))
+        if sign * o <= cfg.min_offset * 0.5:
+            continue
+        # every point of the component seen along its ray, where the ray meets the plane
+        t = o / np.where(np.abs(Q[:, axis]) > 1e-6, Q[:, axis], np.nan)
+        ok = np.isfinite(t) & (t > 0)
+        if ok.sum() < 3:
+            continue
+        Qp = Q[ok] * t[ok, None]
+        bnd = np.zeros((3, 2))
+        bnd[axis] = (o, o)
+        for b in range(3):
+            if b != axis:
+                bnd[b] = (Qp[:, b].min() - cfg.fill_margin, Qp[:, b].max() + cfg.fill_margin)
+        out.append(LayoutSurface(int(label), room_plane_to_camera(R, axis, sign, o), _rect_room(bnd, axis) @ R,
+                                 id=next_id, score=0.0))
+        next_id += 1
+    return out
 
 
 def _close_room(pre: Preprocessed, cand: PlaneCandidates, keep: np.ndarray, models: PlaneModels,

@@ -9,10 +9,10 @@ import pytest
 
 from scenelib.camera import NYU_CAMERA
 from scenelib.layout import (FAMILIES, LayoutConfig, LayoutProposals, PlaneModels, _point_set, camera_plane_to_room,
-                             nms_planes, plane_features, propose_layout, room_plane_to_camera)
+                             fill_gaps, nms_planes, plane_features, propose_layout, room_plane_to_camera)
 from scenelib.preprocess import preprocess
 from scenelib.render import render
-from scenelib.scene import LAYOUT_LABELS
+from scenelib.scene import LAYOUT_LABELS, SceneModel
 
 from .layout_rooms import box_room, rotation, trained  # noqa: F401 (fixture)
 
@@ -165,3 +165,23 @@ def test_plane_models_round_trip(trained):
     assert np.allclose(back.score(3, X), trained.planes.score(3, X))
     with pytest.raises(ValueError, match="format"):
         PlaneModels.from_store(arrays, {"format": "pickle"})
+
+
+def test_fill_gaps_backs_a_window_with_the_backdrop_seen_through_it(trained):
+    R = rotation(-6, 10, 0)
+    frame, gt, _ = box_room(R, camera=CAM, front=-3.5, window=(-0.8, 0.4, -0.3, 0.5), noise=0.002)
+    pre = preprocess(frame, trained.preprocess_models, trained.preprocess_cfg)
+    # the true room (window cut out): only the backdrop 1 m behind the window is observed and uncovered
+    extra = fill_gaps(pre, list(gt.layouts), LayoutConfig())
+    assert len(extra) == 1 and extra[0].label == LAYOUT_LABELS["front_wall"]
+    assert extra[0].id == max(s.id for s in gt.layouts) + 1
+    assert abs(camera_plane_to_room(R, extra[0].plane)[1] - (-4.5)) < 0.03
+    # it covers the window: a ray through the window centre now meets it at the backdrop depth
+    p = R.T @ np.array([-0.2, 0.1, -4.5])
+    u, v = CAM.project(p[None])[0]
+    rl = render(SceneModel(CAM, R, list(gt.layouts) + extra, []), what="layout")
+    assert abs(rl.depth[int(round(v)), int(round(u))] - p[2]) < 0.05
+    # a closed room has no gap
+    frame2, gt2, _ = box_room(R, camera=CAM, front=-3.5, noise=0.002)
+    pre2 = preprocess(frame2, trained.preprocess_models, trained.preprocess_cfg)
+    assert fill_gaps(pre2, list(gt2.layouts), LayoutConfig()) == []
