@@ -1,8 +1,10 @@
 """Task adapter of scoring (paper §4): ``scenelib.evaluation.evaluate_image``.
 
-Scores the pipeline's scene model — the composition's full model once that
-stage is in the pipeline, the layout-only model of the layout stage until then —
-and the baselines, against the image's ground truth.
+Scores, against the image's ground truth: the pipeline's full model (the
+composition stage's scene, ``ours_auto`` / ``ours_annotated``), the layout
+stage's proposals alone (``ours_layout``), the structure classifier's
+per-pixel labels of the pre-processing stage (``visible_labeler``) — all from
+the stored upstream results, nothing recomputed — and the baselines.
 """
 
 from __future__ import annotations
@@ -24,12 +26,15 @@ class ScoringConfig:
     Attributes
     ----------
     baselines : tuple of str, registered methods scored beside ours (DESIGN §6)
+    layout_methods : bool, also score ``ours_layout`` (layout stage alone) and
+        ``visible_labeler`` (pre-processing's structure classes), paper Fig. 5
     proposals : {"auto", "annotated"}, names our method ``ours_auto`` / ``ours_annotated``
     voxel_size, eps_rel : see :class:`scenelib.evaluation.scoring.EvalConfig`
     """
 
     baselines: tuple = ("sensor", "bbox", "box_layout", "gt_render")
     proposals: str = "auto"
+    layout_methods: bool = True
     voxel_size: float = 0.03
     eps_rel: float = 0.05
 
@@ -56,11 +61,21 @@ def compute(frame, upstream, models, cfg: ScoringConfig, rng) -> ScoreRows:
     method = "ours_annotated" if cfg.proposals == "annotated" else "ours_auto"
     comp = upstream.get("composition")  # the full model (layouts + objects) of the composition stage
     scene = comp.scene if comp is not None else upstream["layout"].to_scene()
-    pred = Prediction.from_scene(scene, method, layout=True, objects=True if comp is not None else None)
+    preds = {method: Prediction.from_scene(scene, method, layout=True,
+                                           objects=True if comp is not None else None)}
+    if cfg.layout_methods and "layout" in upstream:
+        preds["ours_layout"] = Prediction.from_scene(upstream["layout"].to_scene(), "ours_layout",
+                                                     layout=True, objects=False, frame=True)
+    if cfg.layout_methods and "preprocess" in upstream:
+        from scenelib.layout import visible_layout_labels
+
+        pre = upstream["preprocess"]
+        preds["visible_labeler"] = Prediction(method="visible_labeler", layout_labels=visible_layout_labels(pre),
+                                              room_from_camera=pre.R_room, families=frozenset({"layout_label"}))
     seed = int(rng.integers(2**31))
     rows, errors = evaluate_image(frame, gt, list(cfg.baselines),
                                   cfg=EvalConfig(voxel_size=cfg.voxel_size, eps_rel=cfg.eps_rel),
-                                  seed=seed, predictions={method: pred})
+                                  seed=seed, predictions=preds)
     keep = ("method", "family", "metric", "value", "num", "den")
     return ScoreRows([{k: r.get(k) for k in keep} for r in rows],
                      [{"stage": e["stage"], "message": e["message"]} for e in errors])
@@ -71,6 +86,6 @@ def summarize(s: ScoreRows) -> dict:
 
 
 STAGE = register(Stage(
-    name="scoring", config_cls=ScoringConfig, inputs=("layout", "composition"), compute=compute, result_cls=ScoreRows,
+    name="scoring", config_cls=ScoringConfig, inputs=("preprocess", "layout", "composition"), compute=compute, result_cls=ScoreRows,
     needs_gt=True, code=("scenelib.evaluation", "scenelib.baselines", "scenelib.render", "scenelib.voxel"),
     summarize=summarize))

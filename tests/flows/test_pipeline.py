@@ -67,10 +67,12 @@ def test_end_to_end_writes_every_stage_output_and_metric_row(ws):
     got = {(r["image_id"], r["method"], r["family"], r["metric"]) for r in rows}
     assert len(got) == len(rows)  # no duplicates
     for i in ids:
-        for m in ("ours_auto", "box_layout"):
+        for m in ("ours_auto", "ours_layout", "box_layout"):
             for metric in ("err_overall", "err_occluded", "err_visible"):
                 assert (i, m, "layout_label", metric) in got and (i, m, "layout_depth", metric) in got
-        assert (i, "ours_auto", "frame", "err_deg") in got
+        assert (i, "visible_labeler", "layout_label", "err_overall") in got
+        assert (i, "visible_labeler", "layout_depth", "err_overall") not in got  # labels only
+        assert (i, "ours_auto", "frame", "err_deg") in got and (i, "ours_layout", "frame", "err_deg") in got
         assert (i, "sensor", "freespace", "recall") in got and (i, "bbox", "occupancy", "recall") in got
         for s in STAGES:
             assert (i, "ours_auto", "timing", s) in got
