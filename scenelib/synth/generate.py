@@ -25,15 +25,19 @@ from .sensor import KinectModel, cast, fill_depth, kinect_depth, occluded, shade
 __all__ = ["DIFFICULTIES", "SynthConfig", "SynthScene", "generate_scene", "split_of", "image_id_of",
            "GENERATOR_VERSION"]
 
-GENERATOR_VERSION = "synthrooms/1"
+GENERATOR_VERSION = "synthrooms/2"  # 2: NYU-fitted camera pitch, re-tuned "nyu" preset
 
 #: Difficulty presets: clutter scales the number of objects, focus the share
 #: placed in view, near_clear (m) the depth in front of the camera kept free,
-#: view_range (m) the distance to the wall straight ahead.
+#: view_range (m) the distance to the wall straight ahead, middle the mean
+#: number of free-standing middle-ground pieces per unit of clutter. The "nyu"
+#: preset was re-tuned (clutter 1.5 -> 2.0, view 1.5-3.4 -> 1.9-3.9 m, middle
+#: 2 -> 3.5) when the camera pitch moved to NYU's real, near-level
+#: distribution (see ``pose.sample_pose``).
 #: "nyu" (the default) is calibrated to NYU v2 (DESIGN §5).
 DIFFICULTIES = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_range": (1.8, 4.2)},
-                "nyu": {"clutter": 1.5, "focus": 0.9, "near_clear": 0.5, "view_range": (1.5, 3.4)},
-                "hard": {"clutter": 2.2, "focus": 0.95, "near_clear": 0.4, "view_range": (1.2, 2.8)}}
+                "nyu": {"clutter": 2.0, "focus": 0.9, "near_clear": 0.5, "view_range": (1.9, 3.9), "middle": 3.5},
+                "hard": {"clutter": 2.8, "focus": 0.95, "near_clear": 0.4, "view_range": (1.2, 2.8), "middle": 4.0}}
 
 _ROOM_SIZE = {"bedroom": ((3.0, 5.0), (3.2, 5.5)), "living_room": ((3.8, 7.0), (4.0, 7.0)),
               "kitchen": ((2.5, 4.8), (3.0, 5.5)), "office": ((3.0, 6.5), (3.2, 6.5)),
@@ -219,7 +223,7 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
                          [near.min(0), near.max(0)]])
     placed = furnish(room, scene_type, rs["furniture"], clutter=cfg.clutter_level, visible=visible,
                      focus=preset["focus"], obstacles=obstacle, floor_sampler=floor_sampler,
-                     camera_xz=c[[0, 2]])
+                     camera_xz=c[[0, 2]], middle=preset.get("middle", 2.0))
 
     # -- camera-frame geometry ---------------------------------------------------
     T_cw = np.eye(4)

@@ -659,7 +659,7 @@ _SMALL_MIX = ["books", "box", "bottle", "cup", "books", "box", "bottle", "bag", 
 
 def furnish(room: Room, scene_type: str, rng: np.random.Generator, *, clutter: float = 1.0,
             visible=None, focus: float = 0.75, obstacles: np.ndarray | None = None,
-            floor_sampler=None, camera_xz=None) -> list[Placed]:
+            floor_sampler=None, camera_xz=None, middle: float = 2.0) -> list[Placed]:
     """Furnish ``room`` as a ``scene_type``; returns the placed objects.
 
     Parameters
@@ -668,6 +668,10 @@ def furnish(room: Room, scene_type: str, rng: np.random.Generator, *, clutter: f
         The difficulty knob: scales the numbers of extra furniture, small
         objects on surfaces and floor clutter, and how densely the walls in
         view are lined (the "nyu" preset of ``generate.DIFFICULTIES`` uses 1.5).
+    middle : float
+        Mean number of free-standing middle-ground pieces (chairs, tables,
+        boxes, ...) per unit of clutter; they set the depth gap between the
+        observed surface and the layout behind it.
     """
     if scene_type not in _RECIPES:
         raise ValueError(f"scene type must be one of {sorted(_RECIPES)}, got {scene_type!r}")
@@ -677,7 +681,7 @@ def furnish(room: Room, scene_type: str, rng: np.random.Generator, *, clutter: f
     _RECIPES[scene_type](F, rng, clutter)
     _window_dressing(F, rng, 0.8)
     # free-standing furniture in the middle ground, where the camera looks
-    for _ in range(_n(rng, 2.0, clutter)):
+    for _ in range(_n(rng, middle, clutter)):
         cat = str(rng.choice(_MIDDLE[scene_type]))
         shape = build_object(cat, rng, coffee=bool(rng.random() < 0.4)) if cat == "table" else build_object(cat, rng)
         F.free(shape, yaw_jitter=0.5 if cat in ("chair", "box") else 0.1, tries=60)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,8 @@ from scenelib.camera import NYU_CAMERA
 from scenelib.render import render
 from scenelib.synth import (CATEGORIES, CATEGORY_ID, FURNITURE, ROOM_SHAPES, SMALL, SynthConfig,
                             build_object, generate_scene, split_of)
-from scenelib.synth.pose import camera_rotation, wall_label
+from scenelib.synth.pose import (NYU_PITCH_RANGE_DEG, NYU_PITCH_SKEWNORM, camera_rotation, sample_pitch_deg,
+                                  wall_label)
 from scenelib.synth.sensor import KinectModel, kinect_depth
 from scenelib.voxel import VoxelGrid, voxelize_mesh
 
@@ -136,12 +139,58 @@ def test_dropout_concentrates_at_depth_edges(scenes):
     assert np.mean(rates_edge) > 3 * np.mean(rates_flat)
 
 
+NYU_ROTATIONS = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "nyu" / "camera_rotations_NYU.txt"
+
+
+def _nyu_pitches_deg(path: Path) -> np.ndarray:
+    """Pitch (degrees, negative = looking down) of NYU's real gravity-alignment rotations."""
+    blocks = [b for b in path.read_text().split("\n\n") if b.strip()]
+    R = np.array([np.loadtxt(b.splitlines()) for b in blocks])
+    assert R.shape == (1449, 3, 3)
+    # the optical axis (camera z) expressed in the aligned frame, elevation against its y axis;
+    # the sign is chosen so that most cameras look down (a hand-held Kinect shooting rooms)
+    return np.degrees(np.arcsin(R[:, 2, 1]))
+
+
+def test_pitch_distribution_percentiles():
+    """The pitch draw reproduces NYU's |pitch| percentiles (5/25/50/75/95 % = 1.0/4.1/8.0/11.9/18.7°)."""
+    rng = np.random.default_rng(0)
+    p = np.array([sample_pitch_deg(rng) for _ in range(20000)])
+    assert p.min() >= NYU_PITCH_RANGE_DEG[0] and p.max() <= NYU_PITCH_RANGE_DEG[1]
+    # signed percentiles of the real file: -18.7 / -11.9 / -8.0 / -4.1 / +1.0 degrees
+    expected = np.array([-18.7, -11.9, -8.0, -4.1, 1.0])
+    assert np.allclose(np.percentile(p, [5, 25, 50, 75, 95]), expected, atol=0.8)
+    assert 0.04 < np.mean(p > 0) < 0.10  # a few cameras look slightly up
+    # the issue's old range (-35..-5) would put the median at -18.5: clearly not this
+    assert np.median(p) > -10
+
+
+def test_pitch_distribution_matches_real_nyu_file():
+    if not NYU_ROTATIONS.exists():
+        pytest.skip(f"{NYU_ROTATIONS} not present")
+    from scipy import stats
+
+    real = _nyu_pitches_deg(NYU_ROTATIONS)
+    assert np.median(real) < 0  # cameras look down
+    rng = np.random.default_rng(1)
+    ours = np.array([sample_pitch_deg(rng) for _ in range(5000)])
+    assert np.allclose(np.percentile(ours, [5, 25, 50, 75, 95]), np.percentile(real, [5, 25, 50, 75, 95]),
+                       atol=0.8)
+    assert stats.ks_2samp(real, ours).statistic < 0.05
+    # the embedded constants are the maximum-likelihood skew-normal fit of the file
+    a, loc, scale = stats.skewnorm.fit(real)
+    assert np.allclose((a, loc, scale), NYU_PITCH_SKEWNORM, atol=0.05)
+
+
 def test_camera_pose_ranges():
+    pitches = []
     for i in range(12):
         s = generate_scene(3, i, SynthConfig(width=80, height=60))
         pose = s.attrs["pose"]
+        pitches.append(pose["pitch_deg"])
         assert 1.0 <= pose["height"] <= 1.8
-        assert -35.0 <= pose["pitch_deg"] <= -5.0 and abs(pose["roll_deg"]) <= 3.0
+        assert NYU_PITCH_RANGE_DEG[0] <= pose["pitch_deg"] <= NYU_PITCH_RANGE_DEG[1]
+        assert abs(pose["roll_deg"]) <= 2.5
         R = s.gt.room_from_camera
         fwd = R[:, 2]
         assert np.isclose(np.degrees(np.arcsin(fwd[1])), pose["pitch_deg"], atol=1e-6)
@@ -149,6 +198,8 @@ def test_camera_pose_ranges():
         floor = [l for l in s.gt.layouts if l.label == 1][0]
         assert np.isclose(floor.plane[3], pose["height"], atol=1e-9)
         assert np.allclose(floor.plane[:3], R.T @ [0, 1, 0])
+    # nearly level, mostly looking down (NYU median -8 deg), never the old -18.5 deg median
+    assert -14.0 < np.median(pitches) < -2.0, pitches
 
 
 def test_wall_label_rule():
@@ -303,3 +354,23 @@ def test_calibrated_to_nyu():
     assert 0.55 <= sm["occluded_frac"] <= 0.75, sm
     assert 0.55 <= sm["gap_m"] <= 0.95, sm
     assert 0.70 <= sm["freespace_recall"] <= 0.90, sm
+
+
+@pytest.mark.slow
+def test_ceiling_visible_in_a_share_of_images():
+    """The near-level NYU pitch shows the ceiling in a good share of images (the old pitch range: 0 of 30)."""
+    cfg = SynthConfig(width=80, height=60)
+    seen, nsurf = [], []
+    for i in range(40):
+        s = generate_scene(5, i, cfg)
+        r = render(s.gt, what="layout")
+        seen.append(bool((r.layout == 2).any()))
+        nsurf.append(len(np.unique(r.surface[r.surface >= 0])))
+        # the camera sees the ceiling only if some image corner's ray points upwards (room y up)
+        cam = cfg.camera
+        corners = np.array([[(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1.0]
+                            for u in (0, cam.width) for v in (0, cam.height)])
+        if seen[-1]:
+            assert (corners @ s.gt.room_from_camera.T)[:, 1].max() > 0
+    assert 0.25 < np.mean(seen) < 0.9, np.mean(seen)
+    assert np.mean(nsurf) >= 3.0, nsurf
