@@ -134,7 +134,12 @@ class LayoutConfig:
         an alcove — gets a backing surface of the room-axis family its
         normals agree with, at the median offset of its points, spanning the
         component's points (projected onto it along the viewing rays)
-        ``fill_margin`` metres wider on every side.
+        ``fill_margin`` metres wider on every side. With
+        ``fill_split_families`` the gap pixels facing one family (within 3 σn)
+        first get one surface per connected set (an alcove seen through a
+        cut-out shows a floor and two walls; sets are opened with a 3×3
+        square and must be planar, so the thin lines of normals along depth
+        jumps are not taken for surfaces), the rest as above.
     """
 
     sigma_p: float = 0.025
@@ -161,6 +166,7 @@ class LayoutConfig:
     fill_gaps: bool = True
     fill_min_pixels: int = 6
     fill_margin: float = 0.05
+    fill_split_families: bool = True
 
 
 #: standardised SVM inputs are clipped to ± this (robust to a test plane unlike any training plane)
@@ -715,13 +721,18 @@ def fill_gaps(pre: Preprocessed, surfaces: list[LayoutSurface],
     rectangle of a cut-out reveals what lies beyond the room box of the kept
     planes, or the box is open on that side) would have no layout at all.
     Each 8-connected component of such working pixels with at least
-    ``cfg.fill_min_pixels`` pixels gets one axis-aligned surface: the family
-    (label, i.e. room axis and side) that most of its points' normals face
-    (within 3 σn; by the largest |normal| component of the mean normal, or
-    the front wall, when no normal is defined), at the median room
-    coordinate of those points; its rectangle spans the component's points
-    projected onto it along their viewing rays, ``cfg.fill_margin`` metres
-    wider on each side.
+    ``cfg.fill_min_pixels`` pixels gets one axis-aligned surface of the
+    family (label, i.e. room axis and side) on whose plane most of its
+    points lie (ties: the one most normals face within 3 σn), at the median
+    room coordinate of the points facing it (of all points when fewer than 3
+    do); its rectangle spans the component's points projected onto it along
+    their viewing rays (those within a factor 1.5 of the plane along the
+    ray), ``cfg.fill_margin`` metres wider on each side. With
+    ``cfg.fill_split_families`` the gap pixels that face one family first get
+    one planar surface per connected set (opened with a 3×3 square), the
+    remaining gaps as above. Known artefact: a depth jump wide enough to
+    survive the opening (e.g. the edge of a window without a jamb) can give
+    a thin surface along the jump.
 
     Parameters
     ----------
@@ -747,51 +758,94 @@ def fill_gaps(pre: Preprocessed, surfaces: list[LayoutSurface],
     gap = (obs > 0) & ~(ld > 0)
     if gap.sum() < cfg.fill_min_pixels:
         return []
-    P = pre.points_room()
-    Nr = pre.normals_room()
-    comp, nc = ndimage.label(gap, structure=np.ones((3, 3)))
-    sizes = np.bincount(comp.ravel(), minlength=nc + 1)
+    P = pre.points_room().astype(np.float64)
+    Nr = pre.normals_room().astype(np.float64)
     thr = np.cos(3 * cfg.sigma_n)
     out: list[LayoutSurface] = []
     next_id = max((s.id for s in surfaces), default=-1) + 1
-    for j in np.flatnonzero(sizes >= cfg.fill_min_pixels):
-        if j == 0:
-            continue
-        m = comp == j
-        Q, Nq = P[m].astype(np.float64), Nr[m].astype(np.float64)
-        best, best_n = None, 0
+
+    def add(m: np.ndarray, label: int | None) -> None:
+        nonlocal next_id
+        sf = _backing_surface(P[m], Nr[m], label, R, thr, cfg, next_id)
+        if sf is not None:
+            out.append(sf)
+            next_id += 1
+
+    if cfg.fill_split_families:
+        # first one surface per connected set of gap pixels facing one family ...
         for label, (axis, sign) in FAMILIES.items():
-            side = sign * Q[:, axis] > 0                  # the family's side of the camera
-            agree = side & (-sign * Nq[:, axis] > thr)
-            if agree.sum() > best_n:
-                best, best_n = (label, agree), int(agree.sum())
-        if best is None:
-            mn = Nq.mean(0)
-            axis = int(np.argmax(np.abs(mn))) if np.abs(mn).max() > 0 else 2
-            cands = [l for l, (a, sg) in FAMILIES.items() if a == axis and np.median(sg * Q[:, a]) > 0]
-            if not cands:
-                continue
-            best = (cands[0], np.ones(len(Q), bool))
-        label, sel = best
-        axis, sign = FAMILIES[label]
-        o = float(np.median(Q[sel, axis]))
-        if sign * o <= cfg.min_offset * 0.5:
-            continue
-        # every point of the component seen along its ray, where the ray meets the plane
-        t = o / np.where(np.abs(Q[:, axis]) > 1e-6, Q[:, axis], np.nan)
-        ok = np.isfinite(t) & (t > 0)
-        if ok.sum() < 3:
-            continue
-        Qp = Q[ok] * t[ok, None]
-        bnd = np.zeros((3, 2))
-        bnd[axis] = (o, o)
-        for b in range(3):
-            if b != axis:
-                bnd[b] = (Qp[:, b].min() - cfg.fill_margin, Qp[:, b].max() + cfg.fill_margin)
-        out.append(LayoutSurface(int(label), room_plane_to_camera(R, axis, sign, o), _rect_room(bnd, axis) @ R,
-                                 id=next_id, score=0.0))
-        next_id += 1
+            fam = gap & (sign * P[..., axis] > 0) & (-sign * Nr[..., axis] > thr)
+            fam = ndimage.binary_opening(fam, structure=np.ones((3, 3)))   # no 1–2 px lines along depth jumps
+            comp, nc = ndimage.label(fam, structure=np.ones((3, 3)))
+            sizes = np.bincount(comp.ravel(), minlength=nc + 1)
+            for j in np.flatnonzero(sizes >= cfg.fill_min_pixels):
+                if j:
+                    add(comp == j, label)
+        if out:
+            ld, _ = MeshSet([triangulate_surface(s) for s in list(surfaces) + out]).cast(cam)
+            gap = (obs > 0) & ~(ld > 0)
+    # ... then one per remaining connected gap, of the family most of its normals face
+    comp, nc = ndimage.label(gap, structure=np.ones((3, 3)))
+    sizes = np.bincount(comp.ravel(), minlength=nc + 1)
+    for j in np.flatnonzero(sizes >= cfg.fill_min_pixels):
+        if j:
+            add(comp == j, None)
     return out
+
+
+def _backing_surface(Q: np.ndarray, Nq: np.ndarray, label: int | None, R: np.ndarray, thr: float,
+                     cfg: LayoutConfig, sid: int) -> LayoutSurface | None:
+    """One axis-aligned surface behind the room-frame points ``Q`` (normals ``Nq``) of a gap (see :func:`fill_gaps`).
+
+    With a given ``label`` the points must be planar along its axis (half of
+    them within 2 σp of the distance of their median), else None: normals
+    across a depth jump face a family without lying on one of its planes.
+    """
+    sel = np.ones(len(Q), bool)
+    r = np.maximum(np.linalg.norm(Q, axis=1), 1e-3)
+
+    def planar(axis: int) -> float:
+        return float(np.mean(np.abs(Q[:, axis] - np.median(Q[:, axis])) < 2 * cfg.sigma_p * r))
+
+    if label is not None and planar(FAMILIES[label][0]) < 0.5:
+        return None
+    if label is None:
+        # the family whose plane most points lie on (ties: the one most normals face)
+        best = (0.0, 0)
+        for lab, (axis, sign) in FAMILIES.items():
+            if np.median(sign * Q[:, axis]) <= 0:
+                continue
+            agree = (sign * Q[:, axis] > 0) & (-sign * Nq[:, axis] > thr)
+            key = (round(planar(axis), 2), int(agree.sum()))
+            if key > best:
+                label, best = lab, key
+                sel = agree if agree.sum() >= 3 else np.ones(len(Q), bool)
+    if label is None:
+        mn = Nq.mean(0)
+        axis = int(np.argmax(np.abs(mn))) if np.abs(mn).max() > 0 else 2
+        cands = [lab for lab, (a, sg) in FAMILIES.items() if a == axis and np.median(sg * Q[:, a]) > 0]
+        if not cands:
+            return None
+        label = cands[0]
+    axis, sign = FAMILIES[label]
+    o = float(np.median(Q[sel, axis]))
+    if sign * o <= cfg.min_offset * 0.5:
+        return None
+    # every point of the gap seen along its ray, where the ray meets the plane
+    # (only points within a factor 1.5 of it along their ray: a ray grazing the plane would
+    # stretch the rectangle without bound)
+    t = o / np.where(np.abs(Q[:, axis]) > 1e-6, Q[:, axis], np.nan)
+    ok = np.isfinite(t) & (t > 1 / 1.5) & (t < 1.5)
+    if ok.sum() < 3:
+        return None
+    Qp = Q[ok] * t[ok, None]
+    bnd = np.zeros((3, 2))
+    bnd[axis] = (o, o)
+    for b in range(3):
+        if b != axis:
+            bnd[b] = (Qp[:, b].min() - cfg.fill_margin, Qp[:, b].max() + cfg.fill_margin)
+    return LayoutSurface(int(label), room_plane_to_camera(R, axis, sign, o), _rect_room(bnd, axis) @ R,
+                         id=sid, score=0.0)
 
 
 def _close_room(pre: Preprocessed, cand: PlaneCandidates, keep: np.ndarray, models: PlaneModels,

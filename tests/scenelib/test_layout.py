@@ -173,9 +173,15 @@ def test_fill_gaps_backs_a_window_with_the_backdrop_seen_through_it(trained):
     pre = preprocess(frame, trained.preprocess_models, trained.preprocess_cfg)
     # the true room (window cut out): only the backdrop 1 m behind the window is observed and uncovered
     extra = fill_gaps(pre, list(gt.layouts), LayoutConfig())
-    assert len(extra) == 1 and extra[0].label == LAYOUT_LABELS["front_wall"]
-    assert extra[0].id == max(s.id for s in gt.layouts) + 1
-    assert abs(camera_plane_to_room(R, extra[0].plane)[1] - (-4.5)) < 0.03
+    # (the part away from the window edges first, then the ring along them; the normals along the
+    # jamb-less left window edge may add a thin wall there)
+    assert 1 <= len(extra) <= 3
+    assert [e.id for e in extra] == list(range(max(s.id for s in gt.layouts) + 1, len(gt.layouts) + len(extra)))
+    fronts = [e for e in extra if e.label == LAYOUT_LABELS["front_wall"]]
+    assert fronts and all(abs(camera_plane_to_room(R, e.plane)[1] - (-4.5)) < 0.03 for e in fronts)
+    for e in extra:                          # nothing beyond the window's neighbourhood
+        xy = (e.polygon @ R.T)[:, :2]
+        assert xy[:, 0].min() > -1.2 and xy[:, 0].max() < 0.8 and xy[:, 1].min() > -0.7 and xy[:, 1].max() < 0.9
     # it covers the window: a ray through the window centre now meets it at the backdrop depth
     p = R.T @ np.array([-0.2, 0.1, -4.5])
     u, v = CAM.project(p[None])[0]
