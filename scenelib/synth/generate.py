@@ -25,7 +25,7 @@ from .sensor import KinectModel, cast, fill_depth, kinect_depth, occluded, shade
 __all__ = ["DIFFICULTIES", "SynthConfig", "SynthScene", "generate_scene", "split_of", "image_id_of",
            "GENERATOR_VERSION"]
 
-GENERATOR_VERSION = "synthrooms/2"  # 2: NYU-fitted camera pitch, re-tuned "nyu" preset
+GENERATOR_VERSION = "synthrooms/3"  # 2: NYU-fitted camera pitch, re-tuned "nyu" preset; 3: lower camera, farther view
 
 #: Difficulty presets: clutter scales the number of objects, focus the share
 #: placed in view, near_clear (m) the depth in front of the camera kept free,
@@ -34,10 +34,16 @@ GENERATOR_VERSION = "synthrooms/2"  # 2: NYU-fitted camera pitch, re-tuned "nyu"
 #: preset was re-tuned (clutter 1.5 -> 2.0, view 1.5-3.4 -> 1.9-3.9 m, middle
 #: 2 -> 3.5) when the camera pitch moved to NYU's real, near-level
 #: distribution (see ``pose.sample_pose``).
-#: "nyu" (the default) is calibrated to NYU v2 (DESIGN §5).
+#: "nyu" (the default) is calibrated to NYU v2 (DESIGN §5); with the near-level
+#: pitch its camera is held at 1.0-1.55 m (a subset of the issue's 1.0-1.8 m) and
+#: the wall ahead is 2.5-4.8 m away: a higher camera or a nearer wall leaves the
+#: upper walls bare and the occluded fraction / gap fall below NYU's
+#: (measured, 40 test scenes at 160x120: 0.545 / 0.537 m at 1.0-1.8 m).
 DIFFICULTIES = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_range": (1.8, 4.2)},
-                "nyu": {"clutter": 2.0, "focus": 0.9, "near_clear": 0.5, "view_range": (1.9, 3.9), "middle": 3.5},
-                "hard": {"clutter": 2.8, "focus": 0.95, "near_clear": 0.4, "view_range": (1.2, 2.8), "middle": 4.0}}
+                "nyu": {"clutter": 2.0, "focus": 0.9, "near_clear": 0.5, "view_range": (2.5, 4.8), "middle": 3.5,
+                        "height": (1.0, 1.55)},
+                "hard": {"clutter": 2.8, "focus": 0.95, "near_clear": 0.4, "view_range": (1.2, 2.8), "middle": 4.0,
+                         "height": (1.0, 1.55)}}
 
 _ROOM_SIZE = {"bedroom": ((3.0, 5.0), (3.2, 5.5)), "living_room": ((3.8, 7.0), (4.0, 7.0)),
               "kitchen": ((2.5, 4.8), (3.0, 5.5)), "office": ((3.0, 6.5), (3.2, 6.5)),
@@ -196,7 +202,8 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
                      shelves=int(rr.random() < 0.2), soffit_prob=0.3)
 
     # -- camera ----------------------------------------------------------------
-    R_wc, c, pose = sample_pose(room, rs["pose"], view_range=tuple(preset["view_range"]))
+    R_wc, c, pose = sample_pose(room, rs["pose"], view_range=tuple(preset["view_range"]),
+                                height=tuple(preset.get("height", (1.0, 1.8))))
 
     def world_to_cam(p: np.ndarray) -> np.ndarray:
         return (np.asarray(p, float) - c) @ R_wc
