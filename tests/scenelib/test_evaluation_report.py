@@ -87,7 +87,7 @@ def test_evaluate_and_report_commands(workspace, tmp_path, capsys):
     from flows.cli import main
 
     url = workspace.url
-    rc = main(["evaluate", "--dataset", "tiny", "--split", "test", "--run-id", "t1", "--workspace", url])
+    rc = main(["evaluate", "--plain", "--dataset", "tiny", "--split", "test", "--run-id", "t1", "--workspace", url])
     assert rc == 0
     rows = workspace.read_metrics(["t1"]).to_pylist()
     assert {r["method"] for r in rows} == {"sensor", "bbox", "box_layout", "gt_render"}
@@ -96,7 +96,7 @@ def test_evaluate_and_report_commands(workspace, tmp_path, capsys):
     ok = [r["value"] for r in rows if r["family"] == "status"]
     assert ok == [1.0] * 8
     # re-running the same run id writes no duplicate rows (idempotent key)
-    assert main(["evaluate", "--dataset", "tiny", "--run-id", "t1", "--workspace", url, "--limit", "1"]) == 0
+    assert main(["evaluate", "--plain", "--dataset", "tiny", "--run-id", "t1", "--workspace", url, "--limit", "1"]) == 0
     assert workspace.read_metrics(["t1"]).num_rows == len(rows)
     out = tmp_path / "rep.html"
     capsys.readouterr()
@@ -114,9 +114,9 @@ def test_commands_reject_bad_input(workspace, capsys):
     from flows.cli import main
 
     url = workspace.url
-    assert main(["evaluate", "--dataset", "nope", "--workspace", url]) == 2
-    assert main(["evaluate", "--dataset", "tiny", "--methods", "sensor,magic", "--workspace", url]) == 2
-    assert main(["evaluate", "--dataset", "tiny", "--split", "train", "--workspace", url]) == 2
+    assert main(["evaluate", "--plain", "--dataset", "nope", "--workspace", url]) == 2
+    assert main(["evaluate", "--plain", "--dataset", "tiny", "--methods", "sensor,magic", "--workspace", url]) == 2
+    assert main(["evaluate", "--plain", "--dataset", "tiny", "--split", "train", "--workspace", url]) == 2
     assert main(["report", "--run-id", "none", "--workspace", url]) == 2
     err = capsys.readouterr().err
     assert "nope" in err and "unknown method 'magic'" in err and "split 'train'" in err
