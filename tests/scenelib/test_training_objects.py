@@ -22,8 +22,8 @@ def scenes():
     from scenelib.synth import SynthConfig, generate_scene
 
     cfg = SynthConfig(width=160, height=120)
-    out = [generate_scene(3, i, cfg) for i in range(9)]
-    train = [s for s in out if s.split == "train"][:4]
+    out = [generate_scene(3, i, cfg) for i in range(14)]
+    train = [s for s in out if s.split == "train"][:7]
     test = [s for s in out if s.split == "test"][:4]
     assert len(train) >= 3 and len(test) >= 3
     return train, test
