@@ -14,6 +14,16 @@ CAM = Camera(80, 60, 60.0, 60.0, 39.5, 29.5)
 R_LEVEL = np.diag([1.0, -1.0, -1.0])
 
 
+def axis_rotation(axis: int, deg: float) -> np.ndarray:
+    """(3, 3) rotation by ``deg`` about camera/room axis ``axis`` (0 x, 1 y, 2 z)."""
+    a = np.radians(deg)
+    c, s = np.cos(a), np.sin(a)
+    i, j = [k for k in range(3) if k != axis]
+    R = np.eye(3)
+    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
+    return R
+
+
 def rect(p0, du, dv):
     p0, du, dv = (np.asarray(a, float) for a in (p0, du, dv))
     return np.array([p0, p0 + du, p0 + du + dv, p0 + dv])

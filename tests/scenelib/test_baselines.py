@@ -10,18 +10,11 @@ from scenelib.camera import Camera, backproject
 from scenelib.evaluation import evaluate_image, frame_error_deg, predict
 from scenelib.scene import LayoutSurface, SceneModel
 
-from ._evaluation_scenes import CAM, box_object, box_room, frame_of
+from ._evaluation_scenes import CAM, axis_rotation, box_object, box_room, frame_of
 
 
 def _rot_xyz(ax, ay, az):
-    def r(axis, deg):
-        a = np.radians(deg)
-        c, s = np.cos(a), np.sin(a)
-        i, j = [k for k in range(3) if k != axis]
-        R = np.eye(3)
-        R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
-        return R
-    return r(2, az) @ r(1, ay) @ r(0, ax)
+    return axis_rotation(2, az) @ axis_rotation(1, ay) @ axis_rotation(0, ax)
 
 
 def _transformed(scene: SceneModel, M: np.ndarray) -> SceneModel:

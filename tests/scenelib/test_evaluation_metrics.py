@@ -12,6 +12,8 @@ from scenelib.evaluation import (
 )
 from scenelib.voxel import VoxelGrid
 
+from ._evaluation_scenes import axis_rotation
+
 
 # -- counts --------------------------------------------------------------------------
 
@@ -179,22 +181,13 @@ def test_retrieval_rejects_dimension_mismatch():
 
 # -- frame -----------------------------------------------------------------------------
 
-def _rot(axis, deg):
-    a = np.radians(deg)
-    c, s = np.cos(a), np.sin(a)
-    i, j = [k for k in range(3) if k != axis]
-    R = np.eye(3)
-    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s, s, c
-    return R
-
-
 def test_frame_error_modulo_symmetries():
     assert len(manhattan_symmetries()) == 24 and len(manhattan_symmetries("vertical")) == 4
     I = np.eye(3)
-    assert frame_error_deg(_rot(2, 10) @ I, I) == pytest.approx(10.0)
-    assert frame_error_deg(_rot(1, 93) @ I, I) == pytest.approx(3.0)  # 90° about up is a symmetry
-    assert frame_error_deg(_rot(0, 90), I) == pytest.approx(0.0, abs=1e-6)
-    assert frame_error_deg(_rot(0, 90), I, symmetries="vertical") == pytest.approx(90.0)
+    assert frame_error_deg(axis_rotation(2, 10) @ I, I) == pytest.approx(10.0)
+    assert frame_error_deg(axis_rotation(1, 93) @ I, I) == pytest.approx(3.0)  # 90° about up is a symmetry
+    assert frame_error_deg(axis_rotation(0, 90), I) == pytest.approx(0.0, abs=1e-6)
+    assert frame_error_deg(axis_rotation(0, 90), I, symmetries="vertical") == pytest.approx(90.0)
     with pytest.raises(ValueError, match="orthonormal"):
         frame_error_deg(2 * I, I)
 
