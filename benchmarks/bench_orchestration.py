@@ -64,7 +64,7 @@ def plain_loop(url: str, ids: list[str], configs: dict, model_id: str = "default
     """The stages called one after another per image, results kept in memory."""
     from flows.evaluate import build_spec
     from storage import Workspace
-    from tasks.keys import stage_rng
+    from scenelib.config import stage_rng
 
     ws = Workspace(url)
     ds = ws.dataset("synthrooms")

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["config_hash", "config_to_dict", "stable_hash"]
+__all__ = ["config_hash", "config_to_dict", "stable_hash", "stage_rng"]
 
 
 def _jsonable(x: Any) -> Any:
@@ -42,3 +42,16 @@ def stable_hash(obj: Any, n: int = 16) -> str:
 def config_hash(cfg: Any) -> str:
     """Stable hash of a config dataclass, including its class name."""
     return stable_hash({"class": type(cfg).__qualname__, "fields": config_to_dict(cfg)})
+
+
+def _u32(text: str) -> int:
+    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")
+
+
+def stage_rng(seed: int, image_id: str, stage: str) -> np.random.Generator:
+    """The generator of one (run seed, image, stage): same inputs, same draws (DESIGN §3).
+
+    The one derivation used everywhere — the orchestrated tasks, ``scene3d parse``
+    and :func:`scenelib.pipeline.run_pipeline` — so all give identical results.
+    """
+    return np.random.default_rng([int(seed), _u32(image_id), _u32(stage)])

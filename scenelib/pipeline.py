@@ -11,10 +11,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 
 from .composition import Composition, CompositionConfig
-from .config import stable_hash
+from .config import stage_rng
 from .fitting import FitConfig
 from .objects_pipeline import (RegionsStageConfig, RetrievalStageConfig, composition_stage, fitting_stage,
                                regions_stage, retrieval_stage)
@@ -33,10 +32,6 @@ class PipelineResult:
     retrievals: object
     fits: object
     composition: Composition
-
-
-def _rng(seed: int, image_id: str, stage: str) -> np.random.Generator:
-    return np.random.default_rng([int(seed), int(stable_hash([image_id, stage], 8), 16)])
 
 
 def run_pipeline(frame: Frame, trained, objects, *, proposals: str = "auto", seed: int = 0,
@@ -62,7 +57,7 @@ def run_pipeline(frame: Frame, trained, objects, *, proposals: str = "auto", see
         raise ValueError(f"regions_cfg.proposals is {rcfg.proposals!r} but proposals={proposals!r}")
     pre = preprocess(frame, trained.preprocess_models, trained.preprocess_cfg)
     lay = propose_layout(frame, pre, trained.planes, trained.layout_cfg)
-    reg = regions_stage(frame, pre, rcfg, _rng(seed, frame.image_id, "regions"))
+    reg = regions_stage(frame, pre, rcfg, stage_rng(seed, frame.image_id, "regions"))
     ret = retrieval_stage(frame, pre, reg, objects, retrieval_cfg)
     fits = fitting_stage(frame, pre, reg, ret, objects, fit_cfg)
     comp = composition_stage(frame, pre, lay.surfaces, reg, fits, objects, composition_cfg)

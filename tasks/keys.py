@@ -17,9 +17,8 @@ import subprocess
 from pathlib import Path
 from typing import Any, Mapping
 
-import numpy as np
 
-from scenelib.config import config_hash, stable_hash
+from scenelib.config import config_hash, stable_hash, stage_rng  # noqa: F401 (stage_rng re-exported)
 
 __all__ = ["code_version", "data_key", "run_code_version", "stage_key", "stage_rng"]
 
@@ -102,11 +101,3 @@ def stage_key(stage, cfg: Any, input_keys: Mapping[str, str], data: str,
                         "inputs": {k: input_keys[k] for k in sorted(stage.inputs)},
                         "code": code_version(stage), "data": data, "models": models}, n=24)
 
-
-def _u32(text: str) -> int:
-    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")
-
-
-def stage_rng(seed: int, image_id: str, stage: str) -> np.random.Generator:
-    """The generator of one (run seed, image, stage): same inputs, same draws (DESIGN §3)."""
-    return np.random.default_rng([int(seed), _u32(image_id), _u32(stage)])

@@ -81,7 +81,7 @@ def parse_frame(frame, workspace: str, model_id: str = "default", *, seed: int =
                 progress=None):
     """Run the model-producing stages on ``frame`` in memory; returns (SceneModel, seconds per stage)."""
     from storage import Workspace
-    from tasks.keys import stage_rng
+    from scenelib.config import stage_rng
     from tasks.registry import get_stage, load_builtin_stages, registered
 
     load_builtin_stages()
