@@ -123,12 +123,12 @@ def parse(
         raise UserError(f"--out {out}: must end in .glb, .json or .ply")
     from storage import Workspace
 
+    frame = load_frame(rgb, depth, intrinsics)  # the user's files first: name what is wrong with them
     ws_url = workspace_url(workspace)
     ws = Workspace(ws_url)
     if not ws.has_model(model_id, "structure"):
         raise UserError(f"no trained models {model_id!r} in workspace {ws_url}: run `scene3d train` "
                         f"(or `scene3d demo`) first")
-    frame = load_frame(rgb, depth, intrinsics)
     scene, secs = parse_frame(frame, ws_url, model_id,
                               progress=lambda n, s: typer.echo(f"  {n:12s} {s:6.2f} s"))
     Path(out).parent.mkdir(parents=True, exist_ok=True)
