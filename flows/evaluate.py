@@ -1,8 +1,9 @@
 """The ``evaluate`` flow: every stage of every image of a dataset, then records.
 
     evaluate_dataset  (reads the dataset, resolves stages and configs)
-      └─ evaluate_images  (Dask task runner: one task per image and stage)
-           preprocess/img ─► layout/img ─► … ─► scoring/img
+      └─ evaluate_images  (Dask task runner: one task per image, ``image/{id}``)
+           └─ its stage tasks, nested: preprocess/img ─► layout/img ─► … ─► scoring/img
+              (or one Dask task per (image, stage) with ``granularity="stage"``)
       └─ metric rows, errors, the runs row, a Prefect artifact
 
 Re-running with the same ``run_id`` loads every (image, stage) whose stored
@@ -23,7 +24,7 @@ from prefect.futures import as_completed
 from scenelib.config import config_to_dict, stable_hash
 from tasks.keys import run_code_version
 from tasks.registry import default_stages, downstream, get_stage, missing_stages, order_stages, registered
-from tasks.run import RunSpec, StageOutcome, run_stage, valid_outcomes
+from tasks.run import RunSpec, StageOutcome, run_image, run_stage, valid_outcomes
 
 from flows.progress import RunProgress
 from flows.records import headline_metrics, image_status, metric_rows, run_record, runs_row, utc_now
@@ -144,51 +145,105 @@ def _failed(image_id: str, stage: str, e: BaseException) -> StageOutcome:
 
 
 @flow(name="evaluate-images", validate_parameters=False, log_prints=False)
-def evaluate_images(spec: RunSpec, image_ids: list[str]) -> list[StageOutcome]:
-    """Submit one task per (image, stage), chained through their inputs; collect outcomes.
+def evaluate_images(spec: RunSpec, image_ids: list[str], granularity: str = "image") -> list[StageOutcome]:
+    """Run every (image, stage) pair of the run over the flow's task runner; collect outcomes.
 
     Pairs whose stored output is already valid (:func:`tasks.run.valid_outcomes`)
-    are taken as they are, without a task.
+    are taken as they are, without a task; an image with nothing left to do gets
+    no task at all.
+
+    Parameters
+    ----------
+    granularity : {"image", "stage"}
+        What one Dask task is. ``"image"`` (default): one :data:`tasks.run.run_image`
+        task per image, whose stages run as nested Prefect stage tasks on the same
+        worker — a Prefect task shipped to a Dask worker costs ≈0.13 s here
+        (DESIGN §9), so this keeps orchestration near 2 % of stage time.
+        ``"stage"``: one :data:`tasks.run.run_stage` task per (image, stage),
+        chained through their inputs, so the independent stages of one image can
+        run on different workers (worth it only with fewer images than workers).
 
     A task that still fails after its retries (a transient fault that did not go
-    away) fails only its image: it is recorded as ``failed`` and the image's
-    downstream stages as ``skipped``; the run goes on.
+    away) fails only its image: the stage is recorded as ``failed`` and the
+    image's downstream stages as ``skipped``; the run goes on.
     """
+    if granularity not in ("image", "stage"):
+        raise ValueError(f"granularity must be 'image' or 'stage', got {granularity!r}")
     logger = get_run_logger()
     progress = RunProgress(spec.run_id, [s.name for s in spec.stages], len(image_ids))
     outcomes: dict[tuple[str, str], StageOutcome] = valid_outcomes(spec, image_ids)
     for (_, stage), out in outcomes.items():
         progress.update(stage, out.status, out.computed)
-    futures: dict[Any, tuple[str, str]] = {}
-    by_key: dict[tuple[str, str], Any] = dict(outcomes)
-    for image_id in image_ids:
-        for s in spec.stages:
-            if (image_id, s.name) in outcomes:
-                continue  # already valid: no task
-            up = {n: by_key[(image_id, n)] for n in s.inputs}
-            fut = run_stage.submit(spec, image_id, s.name, up)
-            by_key[(image_id, s.name)] = fut
-            futures[fut] = (image_id, s.name)
-    for fut in as_completed(list(futures)):
-        image_id, stage = futures[fut]
-        try:
-            out = fut.result()
-            if not isinstance(out, StageOutcome):
-                raise RuntimeError(f"task returned {type(out).__name__}")
-        except Exception as e:  # noqa: BLE001 - retries exhausted or an upstream task crashed
-            failed_up = [n for n in spec.stage(stage).inputs
-                         if (image_id, n) in outcomes and outcomes[(image_id, n)].status != "ok"]
-            out = (StageOutcome(image_id=image_id, stage=stage, status="skipped",
-                                message=f"{stage}: skipped, input stage {failed_up[0]!r} failed")
-                   if failed_up else _failed(image_id, stage, e))
+
+    def record(image_id: str, stage: str, out: StageOutcome) -> None:
         outcomes[(image_id, stage)] = out
         progress.update(stage, out.status, out.computed)
         if out.status == "failed":
             logger.warning("image %s failed: %s", image_id, out.message)
+
+    if granularity == "image":
+        futures: dict[Any, str] = {}
+        for image_id in image_ids:
+            done = {s.name: outcomes[(image_id, s.name)] for s in spec.stages if (image_id, s.name) in outcomes}
+            if len(done) < len(spec.stages):
+                futures[run_image.submit(spec, image_id, done)] = image_id
+        for fut in as_completed(list(futures)):
+            image_id = futures[fut]
+            try:
+                outs = fut.result()
+                if not (isinstance(outs, list) and all(isinstance(o, StageOutcome) for o in outs)):
+                    raise RuntimeError(f"task returned {type(outs).__name__}")
+                by_stage = {o.stage: o for o in outs}
+            except Exception as e:  # noqa: BLE001 - retries exhausted or the worker kept dying
+                by_stage = _image_failed(spec, image_id, outcomes, e)
+            for s in spec.stages:
+                if (image_id, s.name) not in outcomes:  # valid ones were counted up front
+                    record(image_id, s.name, by_stage[s.name])
+    else:
+        sfutures: dict[Any, tuple[str, str]] = {}
+        by_key: dict[tuple[str, str], Any] = dict(outcomes)
+        for image_id in image_ids:
+            for s in spec.stages:
+                if (image_id, s.name) in outcomes:
+                    continue  # already valid: no task
+                up = {n: by_key[(image_id, n)] for n in s.inputs}
+                fut = run_stage.submit(spec, image_id, s.name, up)
+                by_key[(image_id, s.name)] = fut
+                sfutures[fut] = (image_id, s.name)
+        for fut in as_completed(list(sfutures)):
+            image_id, stage = sfutures[fut]
+            try:
+                out = fut.result()
+                if not isinstance(out, StageOutcome):
+                    raise RuntimeError(f"task returned {type(out).__name__}")
+            except Exception as e:  # noqa: BLE001 - retries exhausted or an upstream task crashed
+                failed_up = [n for n in spec.stage(stage).inputs
+                             if (image_id, n) in outcomes and outcomes[(image_id, n)].status != "ok"]
+                out = (StageOutcome(image_id=image_id, stage=stage, status="skipped",
+                                    message=f"{stage}: skipped, input stage {failed_up[0]!r} failed")
+                       if failed_up else _failed(image_id, stage, e))
+            record(image_id, stage, out)
     progress.finish()
     logger.info("run %s: %s", spec.run_id, progress.line())
     order = {s.name: i for i, s in enumerate(spec.stages)}
     return sorted(outcomes.values(), key=lambda o: (o.image_id, order[o.stage]))
+
+
+def _image_failed(spec: RunSpec, image_id: str, known: dict, e: BaseException) -> dict[str, StageOutcome]:
+    """Outcomes of an image whose task failed for good: its valid stages kept, the first
+    other stage ``failed`` with the error, the rest ``skipped``."""
+    out: dict[str, StageOutcome] = {}
+    failed = None
+    for s in spec.stages:
+        if (image_id, s.name) in known:
+            out[s.name] = known[(image_id, s.name)]
+        elif failed is None:
+            out[s.name] = _failed(image_id, s.name, e)
+            failed = s.name
+        else:
+            out[s.name] = StageOutcome(image_id=image_id, stage=s.name, status="skipped",
+                                       message=f"{s.name}: skipped, the image's task failed at {failed!r}")
+    return out
 
 
 def _artifact(run_id: str, record: dict, headline: list[dict]) -> None:
@@ -212,7 +267,8 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
                      workers: int | None = None, scheduler: str | None = None,
                      force: list[str] | None = None, configs: dict[str, dict] | None = None,
                      stages: list[str] | None = None, seed: int = 0,
-                     workspace: str | None = None, image_ids: list[str] | None = None) -> dict:
+                     workspace: str | None = None, image_ids: list[str] | None = None,
+                     granularity: str = "image") -> dict:
     """Run the pipeline over a dataset split and record metrics, errors and the run.
 
     Parameters
@@ -239,6 +295,9 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
         Subset of registered stages (plus their inputs).
     image_ids : list of str, optional
         Explicit images instead of the split.
+    granularity : {"image", "stage"}
+        One Dask task per image (default) or per (image, stage); see
+        :func:`evaluate_images`.
 
     Returns
     -------
@@ -262,7 +321,7 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
     started = utc_now()
 
     runner = task_runner(workers=workers, scheduler=scheduler)
-    outcomes = evaluate_images.with_options(task_runner=runner)(spec, ids)
+    outcomes = evaluate_images.with_options(task_runner=runner)(spec, ids, granularity)
 
     method = "ours_annotated" if proposals == "annotated" else "ours_auto"
     rows = metric_rows(outcomes, run_id=run_id, dataset=dataset, split=split or "all",
@@ -329,7 +388,7 @@ def run_from_cli(workspace: str, *, dataset: str, split: str | None, baselines: 
                  run_id: str | None, limit: int | None, model_id: str | None, seed: int,
                  workers: int | None, scheduler: str | None, force: list[str] | None,
                  proposals: str, settings: list[str] | None = None, config_file: str | None = None,
-                 echo=print) -> dict:
+                 echo=print, granularity: str = "image") -> dict:
     """What ``scene3d evaluate`` does: the flow with a live progress display.
 
     ``baselines`` sets the scoring stage's ``baselines`` (the plain loop's ``--methods``).
@@ -344,6 +403,8 @@ def run_from_cli(workspace: str, *, dataset: str, split: str | None, baselines: 
         raise ValueError("give either --workers or --scheduler, not both")
     if workers is not None and workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
+    if granularity not in ("image", "stage"):
+        raise ValueError(f"--granularity must be 'image' or 'stage', got {granularity!r}")
     # bad input -> one clear error before Prefect starts (no flow-failure traceback)
     *_, run_id, model_id, _ = prepare_run(
         workspace=workspace, dataset=dataset, split=split, limit=limit, image_ids=None, run_id=run_id,
@@ -353,7 +414,8 @@ def run_from_cli(workspace: str, *, dataset: str, split: str | None, baselines: 
         with live_progress(echo):
             return evaluate_dataset(dataset=dataset, model_id=model_id, run_id=run_id, limit=limit,
                                     proposals=proposals, split=split, workers=workers, scheduler=scheduler,
-                                    force=force, configs=configs or None, seed=seed, workspace=workspace)
+                                    force=force, configs=configs or None, seed=seed, workspace=workspace,
+                                    granularity=granularity)
     finally:
         close_local_cluster()
 

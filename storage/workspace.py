@@ -365,6 +365,11 @@ class Dataset:
         attrs.pop(_MARKER, None)
         return attrs
 
+    def image_version(self, image_id: str) -> str:
+        """When the complete image was (last) written: changes whenever it is rewritten,
+        even with identical attributes."""
+        return str(self._complete_attrs(image_id)[_MARKER].get("written_at", ""))
+
     def array_names(self, image_id: str) -> list[str]:
         """Names of the per-image arrays (frame arrays and extras; not the GT)."""
         return sorted(self._complete_attrs(image_id)[_MARKER].get("arrays", []))

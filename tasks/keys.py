@@ -77,9 +77,12 @@ def run_code_version(stages) -> str:
     return f"{scenelib.__version__}+{h}" + (f".g{rev}" if rev else "")
 
 
-def data_key(dataset: str, image_id: str, image_attrs: Mapping[str, Any]) -> str:
-    """Key of a dataset image as a stage input: its dataset, id and stored attrs."""
-    return stable_hash({"dataset": dataset, "image": image_id, "attrs": dict(image_attrs)})
+def data_key(dataset: str, image_id: str, image_attrs: Mapping[str, Any], version: str = "") -> str:
+    """Key of a dataset image as a stage input: its dataset, id, stored attrs and
+    ``version`` (when it was written, so that rewriting an image with the same
+    attrs still invalidates what was computed from the old one)."""
+    return stable_hash({"dataset": dataset, "image": image_id, "attrs": dict(image_attrs),
+                        "version": version})
 
 
 def stage_key(stage, cfg: Any, input_keys: Mapping[str, str], data: str,

@@ -22,10 +22,12 @@ from typing import Any, Mapping
 from prefect import task
 from prefect.cache_policies import NO_CACHE
 
+from .cache import stored_form, worker_cache
 from .keys import code_version, data_key, stage_key, stage_rng
 from .registry import Stage, order_stages
 
-__all__ = ["DETERMINISTIC_ERRORS", "RunSpec", "StageOutcome", "execute_stage", "run_stage"]
+__all__ = ["DETERMINISTIC_ERRORS", "RunSpec", "StageOutcome", "execute_stage", "run_image", "run_stage",
+           "valid_outcomes"]
 
 #: Exceptions that mean "this input cannot be processed" — recorded, never retried.
 #: Anything else escaping a stage (OSError, a lost worker, a timeout) is transient.
@@ -162,6 +164,11 @@ def _stored_summary(st) -> dict:
     return dict((attrs or {}).get("_summary") or {})
 
 
+def _output_key(spec: RunSpec, image_id: str, stage: str, key: str) -> tuple:
+    """Cache key of a stored stage output: valid exactly as long as its marker key."""
+    return ("stage", spec.workspace, spec.run_id, image_id, stage, key)
+
+
 def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
 
@@ -207,7 +214,7 @@ def execute_stage(spec: RunSpec, image_id: str, stage_name: str,
     cfg = spec.configs[stage_name]
     try:
         ds = _dataset(spec.workspace, spec.dataset)
-        dkey = data_key(spec.dataset, image_id, ds.image_attrs(image_id))
+        dkey = data_key(spec.dataset, image_id, ds.image_attrs(image_id), ds.image_version(image_id))
         key = stage_key(stage, cfg, {n: upstream[n].key for n in stage.inputs}, dkey,
                         _model_fingerprint(spec, stage))
     except DETERMINISTIC_ERRORS as e:
@@ -226,14 +233,18 @@ def execute_stage(spec: RunSpec, image_id: str, stage_name: str,
             return out
 
     t0 = time.perf_counter()
+    cache = worker_cache()
     try:
-        frame = ds.read_frame(image_id)
+        frame = cache.get(("frame", spec.workspace, spec.dataset, image_id, dkey),
+                          lambda: ds.read_frame(image_id))
         inputs: dict[str, Any] = {}
         for name in stage.inputs:
-            arrays, attrs = ws.stage(spec.run_id, image_id, name).read()
+            arrays, attrs = cache.get(_output_key(spec, image_id, name, upstream[name].key),
+                                      ws.stage(spec.run_id, image_id, name).read)
             inputs[name] = spec.stage(name).result_cls.from_store(arrays, attrs)
         if stage.needs_gt:
-            inputs["gt"] = ds.read_gt(image_id)
+            inputs["gt"] = cache.get(("gt", spec.workspace, spec.dataset, image_id, dkey),
+                                     lambda: ds.read_gt(image_id))
         models = _models(spec, stage)
         result = stage.compute(frame, inputs, models, cfg, stage_rng(spec.seed, image_id, stage_name))
         arrays, attrs = result.to_store()
@@ -249,6 +260,7 @@ def execute_stage(spec: RunSpec, image_id: str, stage_name: str,
     attrs["_summary"] = summary
     attrs["_code_version"] = code_version(stage)
     st.write(arrays, attrs, key=key, seconds=seconds)
+    cache.put(_output_key(spec, image_id, stage_name, key), stored_form(arrays, attrs))
     out.computed, out.seconds, out.summary = True, seconds, summary
     out.peak_rss_mb = _peak_rss_mb()
     return out
@@ -264,6 +276,39 @@ def run_stage(spec: RunSpec, image_id: str, stage_name: str,
     twice; deterministic failures come back as a ``failed`` outcome.
     """
     return execute_stage(spec, image_id, stage_name, upstream)
+
+
+@task(name="image", task_run_name="image/{image_id}", retries=2, retry_delay_seconds=1,
+      cache_policy=NO_CACHE, log_prints=False)
+def run_image(spec: RunSpec, image_id: str,
+              done: Mapping[str, StageOutcome] | None = None) -> list[StageOutcome]:
+    """Prefect task: every stage of one image, in order, each as its own (nested) stage task.
+
+    The unit the flow hands to Dask. Each stage still is one Prefect task run
+    (:data:`run_stage`: its own state, retries and marker), but they run in
+    this task's process and thread, so an image pays the cost of shipping a
+    task to a worker once instead of once per stage (≈0.13 s per Dask-submitted
+    Prefect task here, against ≈0.02 s per nested one — DESIGN §9), and the
+    worker cache (:mod:`tasks.cache`) serves every input from memory.
+
+    Parameters
+    ----------
+    done : dict stage -> StageOutcome, optional
+        Stages already known valid (:func:`valid_outcomes`); not run again.
+
+    Returns
+    -------
+    list of StageOutcome, one per stage of the run, in stage order. A
+    deterministic failure comes back as a ``failed`` outcome and its downstream
+    stages as ``skipped``; a transient fault that outlives the stage's retries
+    raises, and this task is retried (its finished stages are then loaded from
+    their markers).
+    """
+    outs: dict[str, StageOutcome] = dict(done or {})
+    for s in spec.stages:
+        if s.name not in outs:
+            outs[s.name] = run_stage(spec, image_id, s.name, {n: outs[n] for n in s.inputs})
+    return [outs[s.name] for s in spec.stages]
 
 
 def valid_outcomes(spec: RunSpec, image_ids: list[str]) -> dict[tuple[str, str], StageOutcome]:
@@ -288,7 +333,7 @@ def valid_outcomes(spec: RunSpec, image_ids: list[str]) -> dict[tuple[str, str],
         return out
     for image_id in image_ids:
         try:
-            dkey = data_key(spec.dataset, image_id, ds.image_attrs(image_id))
+            dkey = data_key(spec.dataset, image_id, ds.image_attrs(image_id), ds.image_version(image_id))
         except DETERMINISTIC_ERRORS:
             continue
         keys: dict[str, str] = {}

@@ -97,6 +97,8 @@ def evaluate(dataset: str = typer.Option("synthrooms", "--dataset", "-d", help="
              proposals: str = typer.Option("auto", "--proposals", help="Object proposals: auto | annotated."),
              settings: list[str] = typer.Option(None, "--set", help="Stage config override STAGE.FIELD=VALUE (repeatable)."),
              config: str = typer.Option(None, "--config", help="JSON file {stage: {field: value}} of config overrides."),
+             granularity: str = typer.Option("image", "--granularity",
+                                             help="One Dask task per image (default) or per image and stage: image | stage."),
              plain: bool = typer.Option(False, "--plain", help="Plain loop over the methods only (no pipeline, no Prefect/Dask)."),
              workspace: str = WorkspaceOpt) -> None:
     """Run the pipeline (Prefect flow over Dask workers) and score it with the baselines on a dataset split.
@@ -117,7 +119,8 @@ def evaluate(dataset: str = typer.Option("synthrooms", "--dataset", "-d", help="
 
         res = run_from_cli(ws.url, dataset=dataset, split=split, baselines=names, run_id=run_id, limit=limit,
                            model_id=model_id, seed=seed, workers=workers, scheduler=scheduler, force=force,
-                           proposals=proposals, settings=settings, config_file=config, echo=typer.echo)
+                           proposals=proposals, settings=settings, config_file=config, echo=typer.echo,
+                           granularity=granularity)
         print_run_summary(res, echo=typer.echo)
         typer.echo(to_text(summarize(ws.read_metrics([res["run_id"]]).to_pylist())))
         return

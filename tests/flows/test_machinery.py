@@ -23,9 +23,10 @@ def run(ws, **kw):
     return evaluate_dataset(dataset="toy", workspace=ws.url, **kw)
 
 
-def test_evaluate_writes_every_output_and_metric_row(ws):
+@pytest.mark.parametrize("granularity", ["image", "stage"])
+def test_evaluate_writes_every_output_and_metric_row(ws, granularity):
     toy_dataset(ws, "toy", 4)
-    res = run(ws, run_id="r1")
+    res = run(ws, run_id="r1", granularity=granularity)
     ids = [f"img{i:03d}" for i in range(4)]
     assert res["images_ok"] == 4 and res["images_failed"] == 0
     assert res["stages_computed"] == 12 and res["stages_reused"] == 0
@@ -88,6 +89,23 @@ def test_config_change_recomputes_that_stage_and_downstream_only(ws):
     np.testing.assert_allclose(m["img000"], frame.depth.mean() + 2.0, rtol=1e-5)
 
 
+def test_rewritten_image_is_recomputed_even_with_the_same_attrs(ws):
+    ds = toy_dataset(ws, "toy", 2)
+    run(ws, run_id="r6")
+    from helpers import toy_frame
+
+    f = toy_frame(1)
+    f.depth[:] = f.depth * 2.0  # new content, same attrs (split, camera, shape)
+    before = ds.image_attrs("img001")
+    ds.write_image("img001", f, split="test")
+    assert ds.image_attrs("img001") == before
+    res = run(ws, run_id="r6")
+    computed = sorted((o["image_id"], o["stage"]) for o in res["outcomes"] if o["computed"])
+    assert computed == [("img001", s) for s in sorted(toy_stages.NAMES)]
+    arrays, _ = ws.stage("r6", "img001", "toy_post").read()
+    np.testing.assert_allclose(arrays["shifted"], f.depth, rtol=1e-6)
+
+
 def test_new_images_and_force(ws):
     ds = toy_dataset(ws, "toy", 2)
     run(ws, run_id="r4")
@@ -102,7 +120,8 @@ def test_new_images_and_force(ws):
     assert computed == {(f"img{i:03d}", s) for i in range(3) for s in ("toy_post", "toy_score")}
 
 
-def test_bad_input_fails_alone_with_its_message(ws):
+@pytest.mark.parametrize("granularity", ["image", "stage"])
+def test_bad_input_fails_alone_with_its_message(ws, granularity):
     ds = toy_dataset(ws, "toy", 4, zero_depth={1})
     # corrupt one chunk of img002's depth
     import glob
@@ -113,7 +132,7 @@ def test_bad_input_fails_alone_with_its_message(ws):
     assert chunks, "no depth chunk file found"
     with open(chunks[0], "wb") as f:
         f.write(b"\x00garbage-not-zstd" * 7)
-    res = run(ws, run_id="r5")
+    res = run(ws, run_id="r5", granularity=granularity)
     assert res["images_failed"] == 2 and res["images_ok"] == 2
     st = res["statuses"]
     assert st["img000"] == "ok" and st["img003"] == "ok"

@@ -179,3 +179,49 @@ def test_report_writes_the_retrieval_confusion(ws, tmp_path):
     ev = RetrievalEval.from_store(*ws.stage("auto", image, "retrieval_eval").read())
     n_cats = min(15, len(set(ev.true)))
     assert len(lines) == 1 + 2 * n_cats and lines[0].startswith("which,true,")
+
+
+def test_worker_cache_gives_the_same_outputs_as_reading_the_store(ws):
+    """Every stage's stored output is identical whether its inputs came from the
+    worker's memory (the default) or from Zarr (the cache emptied before each stage)."""
+    from flows.evaluate import build_spec
+    from tasks.cache import worker_cache
+    from tasks.run import execute_stage
+
+    cache = worker_cache()
+    results = {}
+    for run_id, clear in (("cached", False), ("uncached", True)):
+        spec = build_spec(workspace=ws.url, dataset="synthrooms", run_id=run_id, model_id="default",
+                          configs={"scoring": {"baselines": ["sensor"]}, "regions": {"num_proposals": 6},
+                                   "retrieval": {"k": 3}})
+        image = ws.dataset("synthrooms").image_ids("test")[1]
+        cache.clear()
+        outs = {}
+        for s in spec.stages:
+            if clear:
+                cache.clear()
+            outs[s.name] = execute_stage(spec, image, s.name, {n: outs[n] for n in s.inputs})
+            assert outs[s.name].status == "ok", outs[s.name].message
+        hits = cache.hits
+        results[run_id] = {s.name: ws.stage(run_id, image, s.name).read() for s in spec.stages}
+        if clear:
+            assert hits == 0
+        else:
+            assert hits >= len(spec.stages)  # the frame and preprocess at least were served from memory
+    for stage, (arrays, attrs) in results["cached"].items():
+        arrays2, attrs2 = results["uncached"][stage]
+        assert sorted(arrays) == sorted(arrays2), stage
+        for name in arrays:
+            np.testing.assert_array_equal(arrays[name], arrays2[name], err_msg=f"{stage}/{name}")
+        assert _untimed(attrs) == _untimed(attrs2), stage
+
+
+def _untimed(attrs):
+    """Attrs without wall-clock measurements (``timing`` rows), which differ run to run."""
+    out = dict(attrs)
+    for k in ("rows",):
+        if k in out:
+            out[k] = [r for r in out[k] if r.get("family") != "timing"]
+    if "_summary" in out:
+        out["_summary"] = _untimed(out["_summary"])
+    return out
