@@ -1,31 +1,37 @@
 """Cost and speed-up of the orchestration (issue: orchestrated dataset service).
 
-On the same N SynthRooms test images (default 20, 160×120):
+On the same N SynthRooms test images (default 20, 640×480, the paper's stage configs):
 
 * the plain sequential loop over the registered scenelib stages (in memory,
-  no storage, no Prefect, no Dask) — the stage time;
+  no storage, no Prefect, no Dask), run twice in a child process: with one
+  BLAS/OpenMP thread — what each Dask worker gets (``threads_per_worker=1``;
+  the nanny sets ``OMP_NUM_THREADS=1`` etc.) — and with the machine's default;
 * the orchestrated ``evaluate`` flow on a LocalCluster with 1 and with 2
   workers (Zarr outputs + markers, Parquet rows, Prefect task runs);
 * a re-run of the finished 2-worker run (every marker valid);
 * peak RSS per worker process.
 
-Figures: per-image orchestration overhead ((T_1worker − T_plain) / N and as a
-fraction of the stage time), speed-up of 2 workers over 1, re-run time as a
-fraction of the original. Targets: overhead < 5 %, speed-up ≥ 1.8× on 2 cores,
-re-run < 5 %.
+Figures: per-image orchestration overhead, ``(T_1worker − T_plain_1thread) / N``
+and as a fraction of the single-thread stage time (the same CPU budget on both
+sides); speed-up of 2 workers over 1 and over the default-thread loop; re-run
+time as a fraction of the original. Targets: overhead < 5 %, speed-up ≥ 1.8×
+on 2 cores, re-run < 5 %.
 
-    python benchmarks/bench_orchestration.py [--images 20] [--size 160] [--full] [--workspace WS]
+    python benchmarks/bench_orchestration.py [--images 20] [--size 640] [--fast]
+        [--granularity image|stage] [--workspace WS]
 
-``--full`` uses the paper's stage configs (fitting ~1 min per image here);
-the default uses the tests' fast config (fewer proposals / exemplars / poses).
-The Prefect API server and the cluster are started before timing (their
-start-up is reported separately). Writes ``timing`` rows to the workspace.
+``--fast`` uses the tests' fast config (fewer proposals / exemplars / poses;
+about 5 s of stages per image instead of 23 s). The Prefect API server and the
+cluster are started before timing (their start-up is reported separately).
+Writes ``timing`` rows to the workspace.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -90,12 +96,31 @@ def plain_loop(url: str, ids: list[str], configs: dict, model_id: str = "default
     return time.perf_counter() - t0, dict(per_stage)
 
 
-def flow_run(url: str, run_id: str, n: int, workers: int, configs: dict) -> tuple[float, dict]:
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VECLIB_MAXIMUM_THREADS",
+               "NUMEXPR_NUM_THREADS")
+
+
+def plain_loop_child(url: str, ids: list[str], configs: dict, threads: int | None) -> tuple[float, dict]:
+    """:func:`plain_loop` in a fresh process, with ``threads`` BLAS/OpenMP threads (None: default)."""
+    env = dict(os.environ)
+    for v in THREAD_VARS:
+        env.pop(v, None)
+        if threads is not None:
+            env[v] = str(threads)
+    arg = json.dumps({"url": url, "ids": ids, "configs": configs})
+    out = subprocess.run([sys.executable, __file__, "--plain-child", arg], env=env, check=True,
+                         stdout=subprocess.PIPE, text=True).stdout
+    res = json.loads(out.strip().splitlines()[-1])
+    return res["seconds"], res["per_stage"]
+
+
+def flow_run(url: str, run_id: str, n: int, workers: int, configs: dict,
+             granularity: str = "image") -> tuple[float, dict]:
     from flows.evaluate import evaluate_dataset
 
     t0 = time.perf_counter()
     res = evaluate_dataset(dataset="synthrooms", workspace=url, run_id=run_id, limit=n, workers=workers,
-                           configs=configs)
+                           configs=configs, granularity=granularity)
     return time.perf_counter() - t0, res
 
 
@@ -109,10 +134,17 @@ def peak_per_worker(res: dict) -> dict[int, float]:
 
 
 def main() -> None:
+    if len(sys.argv) == 3 and sys.argv[1] == "--plain-child":
+        a = json.loads(sys.argv[2])
+        t, per = plain_loop(a["url"], a["ids"], a["configs"])
+        print(json.dumps({"seconds": t, "per_stage": per}))
+        return
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--images", type=int, default=20)
-    ap.add_argument("--size", type=int, default=160, help="image width (4:3)")
-    ap.add_argument("--full", action="store_true", help="the paper's stage configs (slow)")
+    ap.add_argument("--size", type=int, default=640, help="image width (4:3)")
+    ap.add_argument("--fast", action="store_true", help="the tests' fast stage configs")
+    ap.add_argument("--granularity", default="image", choices=["image", "stage"],
+                    help="one Dask task per image (default) or per (image, stage)")
     ap.add_argument("--workspace", default=None, help="default: a new temporary folder")
     args = ap.parse_args()
     os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
@@ -122,17 +154,20 @@ def main() -> None:
     from flows.runtime import close_local_cluster, ensure_prefect_api, local_cluster
 
     url = args.workspace or tempfile.mkdtemp(prefix="bench-orch-")
-    configs = {} if args.full else FAST
+    configs = FAST if args.fast else {}
     t = time.perf_counter()
     make_workspace(url, args.images, args.size)
     print(f"workspace {url}: {args.images} test images at {args.size}x{args.size * 3 // 4} "
-          f"(set-up {time.perf_counter() - t:.0f} s); configs: {'paper' if args.full else 'fast'}")
+          f"(set-up {time.perf_counter() - t:.0f} s); configs: {'fast' if args.fast else 'paper'}; "
+          f"granularity {args.granularity}", flush=True)
     from storage import Workspace
 
     ids = Workspace(url).dataset("synthrooms").image_ids("test")[: args.images]
+    n = len(ids)
 
-    t_plain, per_stage = plain_loop(url, ids, configs)
-    stage_total = sum(per_stage.values())
+    t_plain1, per_stage = plain_loop_child(url, ids, configs, threads=1)
+    t_plain, per_stage_default = plain_loop_child(url, ids, configs, threads=None)
+    print(f"plain loop: {t_plain1:.1f} s with 1 thread, {t_plain:.1f} s with the default threads", flush=True)
 
     t = time.perf_counter()
     api = ensure_prefect_api()
@@ -141,26 +176,29 @@ def main() -> None:
     local_cluster(1)
     t_c1 = time.perf_counter() - t
     tag = time.strftime("%Y%m%d-%H%M%S")  # fresh run ids: nothing reused from an earlier benchmark
-    flow_run(url, f"warmup-{tag}", 1, 1, configs)  # first flow run: imports, model loading on the worker
-    t1, r1 = flow_run(url, f"w1-{tag}", len(ids), 1, configs)
+    g = args.granularity
+    flow_run(url, f"warmup-{tag}", 1, 1, configs, g)  # first flow run: imports, model loading on the worker
+    t1, r1 = flow_run(url, f"w1-{tag}", n, 1, configs, g)
+    print(f"flow, 1 worker: {t1:.1f} s", flush=True)
     t = time.perf_counter()
     local_cluster(2)
     t_c2 = time.perf_counter() - t
-    flow_run(url, f"warmup2-{tag}", 2, 2, configs)
-    t2, r2 = flow_run(url, f"w2-{tag}", len(ids), 2, configs)
-    tr, rr = flow_run(url, f"w2-{tag}", len(ids), 2, configs)
+    flow_run(url, f"warmup2-{tag}", 2, 2, configs, g)
+    t2, r2 = flow_run(url, f"w2-{tag}", n, 2, configs, g)
+    tr, rr = flow_run(url, f"w2-{tag}", n, 2, configs, g)
     close_local_cluster()
-    assert r1["stages_computed"] == r2["stages_computed"] == len(ids) * len(r1["stages"])
+    assert r1["stages_computed"] == r2["stages_computed"] == n * len(r1["stages"])
     assert rr["stages_computed"] == 0, rr["stages_computed"]
 
-    n = len(ids)
     flow_stage_s = sum(o["seconds"] for o in r1["outcomes"])
-    overhead = (t1 - t_plain) / n
+    overhead = (t1 - t_plain1) / n
     rows = [
-        ("plain_loop_s", "s", t_plain), ("plain_stage_s", "s", stage_total),
+        ("plain_loop_1thread_s", "s", t_plain1), ("plain_loop_s", "s", t_plain),
+        ("plain_stage_1thread_s", "s", sum(per_stage.values())),
         ("flow_1worker_s", "s", t1), ("flow_2workers_s", "s", t2), ("rerun_finished_s", "s", tr),
-        ("overhead_per_image_s", "s", overhead), ("overhead_frac", "", (t1 - t_plain) / t_plain),
+        ("overhead_per_image_s", "s", overhead), ("overhead_frac", "", (t1 - t_plain1) / t_plain1),
         ("speedup_2_workers", "x", t1 / t2), ("speedup_2_workers_vs_plain", "x", t_plain / t2),
+        ("speedup_2_workers_vs_plain_1thread", "x", t_plain1 / t2),
         ("rerun_frac", "", tr / t2), ("prefect_api_start_s", "s", t_api),
         ("cluster_start_1_s", "s", t_c1), ("cluster_start_2_s", "s", t_c2),
         ("flow_1worker_stage_s", "s", flow_stage_s),
@@ -172,12 +210,13 @@ def main() -> None:
     print(f"machine: {machine()} (shared: other jobs may run)  Prefect API {api}")
     print(f"stages: {', '.join(r1['stages'])}")
     for s, v in per_stage.items():
-        print(f"  plain {s:15s} {v / n:8.3f} s/image")
+        print(f"  plain {s:15s} {v / n:8.3f} s/image (1 thread)  {per_stage_default[s] / n:8.3f} (default)")
     for m, unit, v in rows:
-        print(f"  {m:28s} {v:10.3f} {unit}")
-    print(f"targets: overhead < 5 % ({100 * (t1 - t_plain) / t_plain:.1f} %), speed-up >= 1.8x "
-          f"({t1 / t2:.2f}x), re-run < 5 % ({100 * tr / t2:.1f} %)")
-    write_timing(url, bench_run_id("orchestration"), rows)
+        print(f"  {m:36s} {v:10.3f} {unit}")
+    print(f"targets: overhead < 5 % ({100 * (t1 - t_plain1) / t_plain1:.1f} %), speed-up >= 1.8x "
+          f"({t1 / t2:.2f}x over 1 worker, {t_plain / t2:.2f}x over the default-thread loop), "
+          f"re-run < 5 % ({100 * tr / t2:.1f} %)")
+    write_timing(url, bench_run_id(f"orchestration-{g}" + ("-fast" if args.fast else "")), rows)
 
 
 if __name__ == "__main__":

@@ -24,12 +24,17 @@ def _ensure_storage_importable() -> None:
         return
     spec = importlib.util.find_spec("storage") if mod is None else None
     if mod is None and spec is not None and spec.origin not in (None, "namespace"):
+        importlib.import_module("storage")
         return
     root = Path(__file__).resolve().parent.parent
     if (root / "storage" / "__init__.py").is_file():
         sys.modules.pop("storage", None)
         if str(root) not in sys.path:
             sys.path.insert(0, str(root))
+    # Bind it now: the worker may put its spill folder on sys.path only later
+    # (seen with a worker started outside the checkout), and ``tasks`` imports
+    # ``storage`` lazily.
+    importlib.import_module("storage")
 
 
 _ensure_storage_importable()

@@ -7,6 +7,7 @@ import os
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -28,9 +29,12 @@ def _free_port() -> int:
 
 
 def _worker(address: str, env: dict, log) -> subprocess.Popen:
+    # started outside the checkout, as a worker on another host would be: its spill
+    # folder ("storage/") then sits on sys.path and must not shadow our package
+    cwd = tempfile.mkdtemp(prefix="dask-worker-cwd-")
     return subprocess.Popen([str(BIN / "dask"), "worker", address, "--nthreads", "1", "--no-nanny",
                              "--no-dashboard", "--memory-limit", "1GiB", "--host", "127.0.0.1",
-                             "--death-timeout", "30"], env=env, stdout=log, stderr=subprocess.STDOUT)
+                             "--death-timeout", "30"], env=env, stdout=log, stderr=subprocess.STDOUT, cwd=cwd)
 
 
 @pytest.fixture(scope="module")
