@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import psutil
 
-__all__ = ["RuntimeSettings", "close_local_cluster", "ensure_prefect_api", "local_cluster",
-           "quiet_prefect_env", "task_runner"]
+__all__ = ["RuntimeSettings", "WORKER_ENVIRON", "close_local_cluster", "ensure_prefect_api", "local_cluster",
+           "quiet_prefect_env", "task_runner", "worker_environ_config"]
 
 _LOCK = threading.Lock()
 _CLUSTER = None
@@ -99,6 +99,23 @@ def _default_memory_limit(n_workers: int) -> str:
     return f"{per // 2**20}MiB"
 
 
+#: Environment of spawned worker processes: one thread for each numeric library (one
+#: task thread per worker), and *no* ``MALLOC_TRIM_THRESHOLD_``. Dask's default sets it to
+#: 65536, which also fixes glibc's mmap threshold, so every numpy temporary over 128 KiB
+#: is mapped and unmapped afresh: the pipeline's stages ran 1.6-1.8x slower inside a
+#: worker than in a plain process (20 images at paper settings: 700 s against 431 s of
+#: stage time; DESIGN §9 addendum in the README).
+WORKER_ENVIRON = {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1}
+
+
+def worker_environ_config() -> None:
+    """Make Dask nannies started by this process spawn workers with :data:`WORKER_ENVIRON`
+    (process-wide, so workers a nanny restarts after a loss get it too)."""
+    import dask
+
+    dask.config.set({"distributed.nanny.pre-spawn-environ": dict(WORKER_ENVIRON)})
+
+
 def local_cluster(workers: int | None = None, memory_limit: str | None = None):
     """The process's Dask ``LocalCluster``, created on first use.
 
@@ -120,6 +137,7 @@ def local_cluster(workers: int | None = None, memory_limit: str | None = None):
             return _CLUSTER
         if _CLUSTER is not None:
             _close_locked()
+        worker_environ_config()
         _CLUSTER = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, memory_limit=mem,
                                 host="127.0.0.1", dashboard_address="127.0.0.1:0", silence_logs=40)
         _CLUSTER_ARGS = (n, mem)

@@ -6,7 +6,9 @@
 #                            dashboard_address=None)
 #
 # One thread per worker: the stages are numpy/Open3D heavy and hold the GIL in places;
-# processes give real parallelism and a per-worker memory limit.
+# processes give real parallelism and a per-worker memory limit. Workers are spawned
+# with OMP/MKL/OpenBLAS at one thread and WITHOUT Dask's MALLOC_TRIM_THRESHOLD_=65536
+# (distributed.nanny.pre-spawn-environ; it made every stage ~1.7x slower in a worker).
 cluster:
   class: distributed.LocalCluster
   n_workers: null            # null = one per core (SCENE3D_WORKERS overrides)

@@ -14,7 +14,10 @@ case "${1:-}" in
     exec dask scheduler --host 0.0.0.0 --port "$PORT" --dashboard-address :8787
     ;;
   worker)
-    # on each worker host: one process per core, one thread each, a memory limit
+    # on each worker host: one process per core, one thread each, a memory limit.
+    # The nanny must not set MALLOC_TRIM_THRESHOLD_ (Dask's default 65536 makes the
+    # stages ~1.7x slower: see flows/runtime.py WORKER_ENVIRON); this config drops it.
+    export DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON='{"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1}'
     NPROC=${NPROC:-$(nproc)}
     exec dask worker "tcp://$SCHED_HOST:$PORT" --nworkers "$NPROC" --nthreads 1 \
       --memory-limit "${MEMORY_LIMIT:-4GiB}" --local-directory "${LOCAL_DIR:-/tmp/dask-scene3d}"

@@ -11,6 +11,7 @@ s3:// URL), and PREFECT_API_URL must point at a Prefect server the nodes reach.
 from __future__ import annotations
 
 import argparse
+import json
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -25,8 +26,14 @@ if __name__ == "__main__":
 
     from flows.cli import main
 
+    from flows.runtime import WORKER_ENVIRON
+
+    # the nannies on the nodes must spawn workers without Dask's MALLOC_TRIM_THRESHOLD_
+    # (flows/runtime.py WORKER_ENVIRON: it made every stage ~1.7x slower)
+    environ = json.dumps(WORKER_ENVIRON)
     cluster = SLURMCluster(queue=args.queue, cores=1, processes=1, memory=args.memory,
-                           walltime=args.walltime, job_extra_directives=["--cpus-per-task=1"])
+                           walltime=args.walltime, job_extra_directives=["--cpus-per-task=1"],
+                           job_script_prologue=[f"export DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON='{environ}'"])
     cluster.scale(jobs=args.jobs)
     try:
         rest = [a for a in args.rest if a != "--"]

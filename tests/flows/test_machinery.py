@@ -148,3 +148,23 @@ def test_bad_input_fails_alone_with_its_message(ws, granularity):
     status = {r["image_id"]: r["value"] for r in ws.read_metrics("r5").to_pylist() if r["family"] == "status"}
     assert status == {"img000": 1.0, "img001": 0.0, "img002": 0.0, "img003": 1.0}
     assert ws.stage("r5", "img003", "toy_score").marker()["status"] == "ok"
+
+
+def _worker_env() -> dict:
+    import os
+
+    return {k: os.environ.get(k) for k in ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+
+
+def test_local_workers_get_one_thread_per_library_and_no_malloc_trim_threshold():
+    """Dask's default MALLOC_TRIM_THRESHOLD_=65536 made the stages ~1.7x slower in a worker."""
+    from distributed import Client
+
+    from flows.runtime import local_cluster
+
+    cluster = local_cluster(2)
+    with Client(cluster) as c:
+        envs = c.run(_worker_env)
+    assert len(envs) == 2
+    for env in envs.values():
+        assert env == {"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
