@@ -39,7 +39,7 @@ import numpy as np
 from scipy import ndimage
 
 from .camera import Camera
-from .preprocess import Preprocessed
+from .preprocess import STRUCTURE_CLASSES, Preprocessed
 from .scene import Frame, LayoutSurface, SceneModel
 
 __all__ = [
@@ -112,11 +112,25 @@ class LayoutConfig:
     match_dist : float
         Training: a candidate within this distance of a ground-truth plane of
         its class is a positive (metres).
+    drop_rule : {"consistency", "open_fraction"}
+        How kept planes that are no room boundary (object faces, planes that
+        would hide the true wall) are removed after NMS and the threshold (not
+        in the paper, whose scene composition chooses among proposals later;
+        here the layout is also scored alone). ``"consistency"`` (default):
+        drop planes, the one whose removal helps most first, while the whole
+        layout's :func:`layout_consistency_cost` against the observed depth
+        falls by more than ``consistency_min_gain``; ``"open_fraction"``: drop
+        the plane through which the largest fraction of the observed pixels it
+        covers are seen (≥ ``cutout_frac`` behind it) while that fraction
+        exceeds ``max_open_fraction``.
     max_open_fraction : float
-        A kept plane through which more than this fraction of the observed
-        pixels it covers are seen (≥ ``cutout_frac`` behind it) is dropped,
-        worst first, and the extents recomputed: a room boundary is mostly
-        solid, an object face in front of the wall is not.
+        Threshold of the ``"open_fraction"`` rule.
+    consistency_tau : float
+        Truncation of the relative depth disagreement in
+        :func:`layout_consistency_cost` (and the cost of a seen-through or
+        uncovered pixel).
+    consistency_min_gain : float
+        Smallest decrease of the cost for which a plane is dropped.
     close_room : bool
         Close the room on every side (not in the paper, whose later scene
         composition chooses among proposals; here the layout is scored
@@ -158,6 +172,9 @@ class LayoutConfig:
     min_cutout_area: float = 0.03
     match_dist: float = 0.10
     max_open_fraction: float = 0.6
+    drop_rule: str = "consistency"
+    consistency_tau: float = 0.1
+    consistency_min_gain: float = 1e-4
     extent_rule: str = "half_spaces"
     close_room: bool = True
     close_min_support: float = 0.004
@@ -694,15 +711,19 @@ def propose_layout(frame: Frame, pre: Preprocessed, models: PlaneModels,
     if len(keep) == 0:
         return LayoutProposals([], R, cand, keep, pre.camera, "no layout plane scored above the threshold")
     dropped = []
-    while True:
-        surfaces, frac = surfaces_from_planes(pre, cand.labels[keep], cand.offsets[keep], cand.scores[keep], cfg,
-                                              return_open_fraction=True)
-        # a "layout surface" through which most of what it covers is seen is no room boundary
-        worst = int(np.argmax(frac))
-        if frac[worst] <= cfg.max_open_fraction or len(keep) == 1:
-            break
-        dropped.append(f"{surfaces[worst].name} at {cand.offsets[keep[worst]]:+.2f} m ({frac[worst]:.0%} seen behind)")
-        keep = np.delete(keep, worst)
+    if cfg.drop_rule == "consistency":
+        keep, surfaces, dropped = _select_consistent(pre, cand, keep, cfg)
+    else:
+        while True:
+            surfaces, frac = surfaces_from_planes(pre, cand.labels[keep], cand.offsets[keep], cand.scores[keep],
+                                                  cfg, return_open_fraction=True)
+            # a "layout surface" through which most of what it covers is seen is no room boundary
+            worst = int(np.argmax(frac))
+            if frac[worst] <= cfg.max_open_fraction or len(keep) == 1:
+                break
+            dropped.append(f"{surfaces[worst].name} at {cand.offsets[keep[worst]]:+.2f} m "
+                           f"({frac[worst]:.0%} seen behind)")
+            keep = np.delete(keep, worst)
     if dropped:
         message += "; dropped " + ", ".join(dropped)
     if cfg.fill_gaps:
@@ -711,6 +732,71 @@ def propose_layout(frame: Frame, pre: Preprocessed, models: PlaneModels,
             message += f"; filled {len(extra)} gap(s) with " + ", ".join(f"{e.name}" for e in extra)
             surfaces = surfaces + extra
     return LayoutProposals(surfaces, R, cand, keep, pre.camera, message)
+
+
+def layout_consistency_cost(pre: Preprocessed, surfaces: list[LayoutSurface],
+                            cfg: LayoutConfig = LayoutConfig()) -> float:
+    """How badly a layout explains the observed depth (mean over observed working pixels).
+
+    With L the layout's depth (holes included) and D the observed depth at a
+    pixel, r = (L − D) / D:
+
+    * r < −``cutout_frac`` (the layout is seen through) or no layout: cost
+      ``consistency_tau`` — a room boundary cannot be in front of what is seen;
+    * otherwise (1 − P(object)) · min(|r|, ``consistency_tau``): a pixel the
+      structure classifier calls floor / wall / ceiling should lie on the
+      layout; one it calls object may be in front of it at no cost.
+    """
+    from .render import MeshSet
+    from .scene import triangulate_surface
+
+    D = pre.depth.astype(np.float64)
+    obs = D > 0
+    if not obs.any():
+        return 0.0
+    tau = cfg.consistency_tau
+    if surfaces:
+        L, _ = MeshSet([triangulate_surface(s) for s in surfaces]).cast(pre.work_camera)
+        L = L.astype(np.float64)
+    else:
+        L = np.zeros_like(D)
+    probs = pre.class_probs()
+    p_obj = probs[..., STRUCTURE_CLASSES.index("object")].astype(np.float64)
+    p_obj = np.where(np.isfinite(p_obj), p_obj, 0.5)
+    r = np.where(L > 0, (L - D) / np.maximum(D, 1e-6), -np.inf)
+    cost = np.where(r < -cfg.cutout_frac, tau, (1.0 - p_obj) * np.minimum(np.abs(r), tau))
+    return float(cost[obs].mean())
+
+
+def _select_consistent(pre: Preprocessed, cand: "PlaneCandidates", keep: np.ndarray, cfg: LayoutConfig):
+    """Drop kept planes, best first, while that lowers :func:`layout_consistency_cost`.
+
+    Each trial recomputes every surface's extent and cut-outs without the
+    plane: a false plane (an object face taken for a wall) also truncates the
+    true walls it crosses, which only the whole layout shows.
+
+    Returns
+    -------
+    keep, surfaces, dropped (descriptions)
+    """
+    def build(k):
+        return surfaces_from_planes(pre, cand.labels[k], cand.offsets[k], cand.scores[k], cfg)
+
+    surfaces = build(keep)
+    cost = layout_consistency_cost(pre, surfaces, cfg)
+    dropped = []
+    while len(keep) > 1:
+        trials = []
+        for j in range(len(keep)):
+            k2 = np.delete(keep, j)
+            s2 = build(k2)
+            trials.append((layout_consistency_cost(pre, s2, cfg), j, k2, s2))
+        c2, j, k2, s2 = min(trials, key=lambda t: t[0])
+        if c2 >= cost - cfg.consistency_min_gain:
+            break
+        dropped.append(f"{surfaces[j].name} at {cand.offsets[keep[j]]:+.2f} m (cost {cost:.4f} -> {c2:.4f})")
+        keep, surfaces, cost = k2, s2, c2
+    return keep, surfaces, dropped
 
 
 def fill_gaps(pre: Preprocessed, surfaces: list[LayoutSurface],

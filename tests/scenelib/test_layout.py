@@ -191,3 +191,36 @@ def test_fill_gaps_backs_a_window_with_the_backdrop_seen_through_it(trained):
     frame2, gt2, _ = box_room(R, camera=CAM, front=-3.5, noise=0.002)
     pre2 = preprocess(frame2, trained.preprocess_models, trained.preprocess_cfg)
     assert fill_gaps(pre2, list(gt2.layouts), LayoutConfig()) == []
+
+
+def _candidates(planes):
+    from scenelib.layout import PlaneCandidates
+
+    labels = np.array([LAYOUT_LABELS[n] for n, _ in planes])
+    offsets = np.array([o for _, o in planes], float)
+    return PlaneCandidates(labels, offsets, np.zeros((len(planes), 12)), np.ones(len(planes)))
+
+
+def test_consistency_drops_an_object_face_taken_for_a_wall_and_keeps_the_room(trained):
+    """The side of a wardrobe standing by the left wall, proposed as a second left wall 1 m
+    inside the room, cuts the floor and the front wall off at its plane: the consistency
+    rule drops it, and only it."""
+    from scenelib.layout import _select_consistent, layout_consistency_cost, surfaces_from_planes
+
+    R = rotation(-5, 12, 0)
+    frame, _, _ = box_room(R, camera=CAM, front=-4.0, noise=0.002,
+                           boxes=[([-2.0, -1.3, -3.0], [-1.0, 0.8, -2.2], "wardrobe")])
+    pre = preprocess(frame, trained.preprocess_models, trained.preprocess_cfg)
+    true = [("floor", -1.3), ("left_wall", -2.0), ("right_wall", 2.2), ("front_wall", -4.0)]
+    cand = _candidates(true + [("left_wall", -1.0)])  # room-frame offsets: x of the walls, y of the floor
+    cfg = LayoutConfig()
+    keep, surfaces, dropped = _select_consistent(pre, cand, np.arange(5), cfg)
+    assert sorted(keep.tolist()) == [0, 1, 2, 3], dropped
+    assert len(dropped) == 1 and "left_wall at -1.00" in dropped[0]
+    # a correct layout is left as it is
+    keep2, _, dropped2 = _select_consistent(pre, _candidates(true), np.arange(4), cfg)
+    assert sorted(keep2.tolist()) == [0, 1, 2, 3] and dropped2 == []
+    # the true layout explains the observed depth better than with the wardrobe's side
+    with_face = surfaces_from_planes(pre, cand.labels, cand.offsets, cand.scores, cfg)
+    assert layout_consistency_cost(pre, surfaces, cfg) < layout_consistency_cost(pre, with_face, cfg) - 5e-4
+    assert layout_consistency_cost(pre, [], cfg) == pytest.approx(cfg.consistency_tau)  # nothing covered
