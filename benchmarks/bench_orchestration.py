@@ -8,6 +8,8 @@ On the same N SynthRooms test images (default 20, 640×480, the paper's stage co
   the nanny sets ``OMP_NUM_THREADS=1`` etc.) — and with the machine's default;
 * the orchestrated ``evaluate`` flow on a LocalCluster with 1 and with 2
   workers (Zarr outputs + markers, Parquet rows, Prefect task runs);
+* two single-thread plain loops at once on alternate halves of the images — the
+  most two cores give two independent processes on this machine;
 * a re-run of the finished 2-worker run (every marker valid);
 * peak RSS per worker process.
 
@@ -114,6 +116,25 @@ def plain_loop_child(url: str, ids: list[str], configs: dict, threads: int | Non
     return res["seconds"], res["per_stage"]
 
 
+def plain_two_processes(url: str, ids: list[str], configs: dict) -> tuple[float, list[float]]:
+    """Two single-thread plain loops at once, on alternate halves of ``ids``: what two
+    cores give two independent processes here (no orchestration at all)."""
+    env = dict(os.environ)
+    for v in THREAD_VARS:
+        env[v] = "1"
+    procs = [subprocess.Popen([sys.executable, __file__, "--plain-child",
+                               json.dumps({"url": url, "ids": half, "configs": configs})],
+                              env=env, stdout=subprocess.PIPE, text=True) for half in (ids[0::2], ids[1::2])]
+    each = []
+    for p in procs:
+        out, _ = p.communicate()
+        if p.returncode:
+            raise RuntimeError(f"plain loop child failed with exit code {p.returncode}")
+        each.append(json.loads(out.strip().splitlines()[-1])["seconds"])
+    # each child times its own loop (not its start-up and model loading), as plain_loop_child does
+    return max(each), each
+
+
 def flow_run(url: str, run_id: str, n: int, workers: int, configs: dict,
              granularity: str = "image") -> tuple[float, dict]:
     from flows.evaluate import evaluate_dataset
@@ -167,7 +188,9 @@ def main() -> None:
 
     t_plain1, per_stage = plain_loop_child(url, ids, configs, threads=1)
     t_plain, per_stage_default = plain_loop_child(url, ids, configs, threads=None)
-    print(f"plain loop: {t_plain1:.1f} s with 1 thread, {t_plain:.1f} s with the default threads", flush=True)
+    t_pair, pair_each = plain_two_processes(url, ids, configs)
+    print(f"plain loop: {t_plain1:.1f} s with 1 thread, {t_plain:.1f} s with the default threads; "
+          f"two at once on halves: {t_pair:.1f} s ({t_plain1 / t_pair:.2f}x)", flush=True)
 
     t = time.perf_counter()
     api = ensure_prefect_api()
@@ -199,6 +222,7 @@ def main() -> None:
         ("overhead_per_image_s", "s", overhead), ("overhead_frac", "", (t1 - t_plain1) / t_plain1),
         ("speedup_2_workers", "x", t1 / t2), ("speedup_2_workers_vs_plain", "x", t_plain / t2),
         ("speedup_2_workers_vs_plain_1thread", "x", t_plain1 / t2),
+        ("plain_two_processes_s", "s", t_pair), ("hardware_scaling_2_processes", "x", t_plain1 / t_pair),
         ("rerun_frac", "", tr / t2), ("prefect_api_start_s", "s", t_api),
         ("cluster_start_1_s", "s", t_c1), ("cluster_start_2_s", "s", t_c2),
         ("flow_1worker_stage_s", "s", flow_stage_s),
@@ -214,7 +238,8 @@ def main() -> None:
     for m, unit, v in rows:
         print(f"  {m:36s} {v:10.3f} {unit}")
     print(f"targets: overhead < 5 % ({100 * (t1 - t_plain1) / t_plain1:.1f} %), speed-up >= 1.8x "
-          f"({t1 / t2:.2f}x over 1 worker, {t_plain / t2:.2f}x over the default-thread loop), "
+          f"({t1 / t2:.2f}x over 1 worker, {t_plain / t2:.2f}x over the default-thread loop; two plain "
+          f"processes get {t_plain1 / t_pair:.2f}x here), "
           f"re-run < 5 % ({100 * tr / t2:.1f} %)")
     write_timing(url, bench_run_id(f"orchestration-{g}" + ("-fast" if args.fast else "")), rows)
 
