@@ -104,7 +104,7 @@ def _default_memory_limit(n_workers: int) -> str:
 #: 65536, which also fixes glibc's mmap threshold, so every numpy temporary over 128 KiB
 #: is mapped and unmapped afresh: the pipeline's stages ran 1.6-1.8x slower inside a
 #: worker than in a plain process (20 images at paper settings: 700 s against 431 s of
-#: stage time; DESIGN §9 addendum in the README).
+#: stage time; README, Speed).
 WORKER_ENVIRON = {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1}
 
 

@@ -288,7 +288,7 @@ def run_image(spec: RunSpec, image_id: str,
     (:data:`run_stage`: its own state, retries and marker), but they run in
     this task's process and thread, so an image pays the cost of shipping a
     task to a worker once instead of once per stage (≈0.13 s per Dask-submitted
-    Prefect task here, against ≈0.02 s per nested one — DESIGN §9), and the
+    Prefect task here, against ≈0.02 s per nested one — README, Speed), and the
     worker cache (:mod:`tasks.cache`) serves every input from memory.
 
     Parameters
