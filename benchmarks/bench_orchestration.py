@@ -20,7 +20,7 @@ time as a fraction of the original. Targets: overhead < 5 %, speed-up ≥ 1.8×
 on 2 cores, re-run < 5 %.
 
     python benchmarks/bench_orchestration.py [--images 20] [--size 640] [--fast]
-        [--granularity image|stage] [--workspace WS]
+        [--granularity image|stage] [--workspace WS] [--repeats 2]
 
 ``--fast`` uses the tests' fast config (fewer proposals / exemplars / poses;
 about 5 s of stages per image instead of 23 s). The Prefect API server and the
@@ -154,6 +154,15 @@ def peak_per_worker(res: dict) -> dict[int, float]:
     return out
 
 
+def busy_per_worker(res: dict) -> dict[int, float]:
+    """Stage seconds computed by each worker process of a run."""
+    out: dict[int, float] = defaultdict(float)
+    for o in res["outcomes"]:
+        if o["computed"]:
+            out[o["pid"]] += o["seconds"]
+    return dict(out)
+
+
 def main() -> None:
     if len(sys.argv) == 3 and sys.argv[1] == "--plain-child":
         a = json.loads(sys.argv[2])
@@ -167,6 +176,8 @@ def main() -> None:
     ap.add_argument("--granularity", default="image", choices=["image", "stage"],
                     help="one Dask task per image (default) or per (image, stage)")
     ap.add_argument("--workspace", default=None, help="default: a new temporary folder")
+    ap.add_argument("--repeats", type=int, default=2,
+                    help="alternate the plain loop and the 1-worker flow this many times; best of each")
     args = ap.parse_args()
     os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
 
@@ -186,12 +197,6 @@ def main() -> None:
     ids = Workspace(url).dataset("synthrooms").image_ids("test")[: args.images]
     n = len(ids)
 
-    t_plain1, per_stage = plain_loop_child(url, ids, configs, threads=1)
-    t_plain, per_stage_default = plain_loop_child(url, ids, configs, threads=None)
-    t_pair, pair_each = plain_two_processes(url, ids, configs)
-    print(f"plain loop: {t_plain1:.1f} s with 1 thread, {t_plain:.1f} s with the default threads; "
-          f"two at once on halves: {t_pair:.1f} s ({t_plain1 / t_pair:.2f}x)", flush=True)
-
     t = time.perf_counter()
     api = ensure_prefect_api()
     t_api = time.perf_counter() - t
@@ -201,8 +206,27 @@ def main() -> None:
     tag = time.strftime("%Y%m%d-%H%M%S")  # fresh run ids: nothing reused from an earlier benchmark
     g = args.granularity
     flow_run(url, f"warmup-{tag}", 1, 1, configs, g)  # first flow run: imports, model loading on the worker
-    t1, r1 = flow_run(url, f"w1-{tag}", n, 1, configs, g)
-    print(f"flow, 1 worker: {t1:.1f} s", flush=True)
+
+    # The plain loop and the 1-worker flow alternate, --repeats times each, and the best of each
+    # is compared: identical runs on a shared VM differ by 5-12 %, and alternating keeps a slow
+    # spell of the machine from landing on one side only.
+    plain1_all, flow1_all, per_stage, r1 = [], [], {}, None
+    for k in range(args.repeats):
+        t_p, per = plain_loop_child(url, ids, configs, threads=1)
+        if not plain1_all or t_p < min(plain1_all):
+            per_stage = per
+        plain1_all.append(t_p)
+        t_f, r = flow_run(url, f"w1-{tag}-{k}", n, 1, configs, g)
+        if r1 is None or t_f < min(flow1_all):
+            r1 = r
+        flow1_all.append(t_f)
+        print(f"repeat {k + 1}/{args.repeats}: plain loop 1 thread {t_p:.1f} s, flow 1 worker {t_f:.1f} s",
+              flush=True)
+    t_plain1, t1 = min(plain1_all), min(flow1_all)
+    t_plain, per_stage_default = plain_loop_child(url, ids, configs, threads=None)
+    t_pair, pair_each = plain_two_processes(url, ids, configs)
+    print(f"plain loop: {t_plain1:.1f} s with 1 thread, {t_plain:.1f} s with the default threads; "
+          f"two at once on halves: {t_pair:.1f} s ({t_plain1 / t_pair:.2f}x)", flush=True)
     t = time.perf_counter()
     local_cluster(2)
     t_c2 = time.perf_counter() - t
@@ -227,14 +251,25 @@ def main() -> None:
         ("cluster_start_1_s", "s", t_c1), ("cluster_start_2_s", "s", t_c2),
         ("flow_1worker_stage_s", "s", flow_stage_s),
     ]
+    for k, (tp, tf) in enumerate(zip(plain1_all, flow1_all)):
+        rows += [(f"plain_loop_1thread_s_repeat{k}", "s", tp), (f"flow_1worker_s_repeat{k}", "s", tf)]
+    busy = busy_per_worker(r2)
+    for k, (pid, sec) in enumerate(sorted(busy.items())):
+        rows.append((f"stage_s_worker{k}", "s", sec))
+    if len(busy) == 2:  # the idle tail: the first worker to finish waits for the other
+        rows.append(("worker_balance", "", min(busy.values()) / max(busy.values())))
     peaks = peak_per_worker(r2)
     rows.append(("worker_processes", "", float(len(peaks))))
     for k, (pid, mb) in enumerate(sorted(peaks.items())):
         rows.append((f"peak_rss_worker{k}_mb", "MiB", mb))
     print(f"machine: {machine()} (shared: other jobs may run)  Prefect API {api}")
     print(f"stages: {', '.join(r1['stages'])}")
+    in_worker = defaultdict(float)
+    for o in r1["outcomes"]:
+        in_worker[o["stage"]] += o["seconds"]
     for s, v in per_stage.items():
-        print(f"  plain {s:15s} {v / n:8.3f} s/image (1 thread)  {per_stage_default[s] / n:8.3f} (default)")
+        print(f"  plain {s:15s} {v / n:8.3f} s/image (1 thread)  {per_stage_default[s] / n:8.3f} (default)"
+              f"  {in_worker[s] / n:8.3f} (1 worker, with its input/output conversion)")
     for m, unit, v in rows:
         print(f"  {m:36s} {v:10.3f} {unit}")
     print(f"targets: overhead < 5 % ({100 * (t1 - t_plain1) / t_plain1:.1f} %), speed-up >= 1.8x "

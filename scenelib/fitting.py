@@ -25,6 +25,7 @@ from scipy.spatial import cKDTree
 
 from .camera import Camera
 from .scene import SceneObject
+from .threads import native_threads, raycasting_scene
 
 __all__ = ["FitConfig", "FitCandidate", "FitResults", "ObjectCaster", "fitting_cost",
            "fit_models", "rotation_y", "pose_to_camera", "subsample", "subsample_camera"]
@@ -131,7 +132,7 @@ class ObjectCaster:
 
         self.vertices = np.asarray(vertices, np.float64).reshape(-1, 3)
         self.faces = np.asarray(faces, np.int64).reshape(-1, 3)
-        self._scene = o3d.t.geometry.RaycastingScene()
+        self._scene = raycasting_scene()
         self.empty = len(self.faces) == 0
         if not self.empty:
             self._scene.add_triangles(o3d.core.Tensor(self.vertices.astype(np.float32)),
@@ -186,7 +187,7 @@ class ObjectCaster:
         else:
             o_obj = np.broadcast_to(-(Ainv @ t), d.shape)
             rays = np.concatenate([o_obj, d_obj], 1)
-        ans = self._scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))
+        ans = self._scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)), nthreads=native_threads())
         th = ans["t_hit"].numpy().reshape(h, w)
         hit = np.isfinite(th) & (ans["geometry_ids"].numpy().reshape(h, w) != _MISS)
         if back:
@@ -228,7 +229,7 @@ class ObjectCaster:
             chunks.append(ray)
         if self.empty or not chunks:
             return [np.zeros(sh, np.float32) for sh in shapes]
-        ans = self._scene.cast_rays(o3d.core.Tensor(np.concatenate(chunks)))
+        ans = self._scene.cast_rays(o3d.core.Tensor(np.concatenate(chunks)), nthreads=native_threads())
         th = ans["t_hit"].numpy()
         hit = np.isfinite(th) & (ans["geometry_ids"].numpy() != _MISS)
         flat = np.where(hit, th, 0).astype(np.float32)

@@ -13,6 +13,7 @@ import numpy as np
 
 from .camera import Camera
 from .scene import SceneModel, SceneObject, triangulate_surface
+from .threads import native_threads, raycasting_scene
 
 __all__ = ["Rendering", "MeshSet", "render", "render_meshes"]
 
@@ -53,7 +54,7 @@ class MeshSet:
     def __init__(self, meshes: Sequence[tuple[np.ndarray, np.ndarray]]):
         import open3d as o3d
 
-        self._scene = o3d.t.geometry.RaycastingScene()
+        self._scene = raycasting_scene()
         self._geom_to_mesh: dict[int, int] = {}
         for k, (v, f) in enumerate(meshes):
             v = np.ascontiguousarray(v, dtype=np.float32).reshape(-1, 3)
@@ -82,7 +83,7 @@ class MeshSet:
         if not self._geom_to_mesh:
             return np.zeros((h, w), np.float32), np.full((h, w), -1, np.int64)
         rays = np.concatenate([np.zeros_like(dirs), dirs], axis=-1).reshape(-1, 6)
-        ans = self._scene.cast_rays(o3d.core.Tensor(rays))
+        ans = self._scene.cast_rays(o3d.core.Tensor(rays), nthreads=native_threads())
         t = ans["t_hit"].numpy().reshape(h, w)
         gid = ans["geometry_ids"].numpy().reshape(h, w)
         hit = np.isfinite(t) & (gid != _MISS)

@@ -13,6 +13,7 @@ from scipy import sparse
 from scipy.sparse.csgraph import connected_components
 
 from .scene import SceneModel, SceneObject
+from .threads import native_threads, raycasting_scene
 
 __all__ = ["VoxelGrid", "voxelize_mesh", "voxelize_objects", "mesh_components"]
 
@@ -103,11 +104,11 @@ def voxelize_mesh(vertices: np.ndarray, faces: np.ndarray, grid: VoxelGrid,
             continue
         remap = np.full(len(vertices), -1, np.int64)
         remap[used] = np.arange(len(used))
-        rs = o3d.t.geometry.RaycastingScene()
+        rs = raycasting_scene()
         rs.add_triangles(o3d.core.Tensor(v.astype(np.float32)),
                          o3d.core.Tensor(remap[f].astype(np.uint32)))
         c = grid.centres(lo, hi).astype(np.float32)
-        inside = rs.compute_occupancy(o3d.core.Tensor(c.reshape(-1, 3))).numpy().reshape(c.shape[:3]) > 0.5
+        inside = rs.compute_occupancy(o3d.core.Tensor(c.reshape(-1, 3)), nthreads=native_threads()).numpy().reshape(c.shape[:3]) > 0.5
         occ[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] |= inside
     return occ
 

@@ -28,6 +28,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..camera import Camera
+from ..threads import native_threads, raycasting_scene
 
 __all__ = ["KinectModel", "RayHits", "cast", "occluded", "kinect_depth", "fill_depth",
            "value_noise", "texture", "shade_rgb"]
@@ -70,7 +71,7 @@ class _Scene:
         import open3d as o3d
 
         self.o3d = o3d
-        self.scene = o3d.t.geometry.RaycastingScene()
+        self.scene = raycasting_scene()
         self.lut = {}
         for k, (v, f) in enumerate(meshes):
             if len(f) == 0:
@@ -81,7 +82,7 @@ class _Scene:
 
     def cast(self, origins: np.ndarray, dirs: np.ndarray):
         rays = np.concatenate([origins, dirs], -1).reshape(-1, 6).astype(np.float32)
-        ans = self.scene.cast_rays(self.o3d.core.Tensor(rays))
+        ans = self.scene.cast_rays(self.o3d.core.Tensor(rays), nthreads=native_threads())
         return {k: ans[k].numpy() for k in ("t_hit", "geometry_ids", "primitive_ids", "primitive_normals")}
 
 
