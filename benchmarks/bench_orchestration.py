@@ -20,7 +20,7 @@ time as a fraction of the original. Targets: overhead < 5 %, speed-up ≥ 1.8×
 on 2 cores, re-run < 5 %.
 
     python benchmarks/bench_orchestration.py [--images 20] [--size 640] [--fast]
-        [--granularity image|stage] [--workspace WS] [--repeats 2]
+        [--granularity image|stage] [--workspace WS] [--blocks 4]
 
 ``--fast`` uses the tests' fast config (fewer proposals / exemplars / poses;
 about 5 s of stages per image instead of 23 s). The Prefect API server and the
@@ -68,8 +68,13 @@ def make_workspace(url: str, n_test: int, size: int) -> None:
         ws.save_model("default", name, a, m)
 
 
-def plain_loop(url: str, ids: list[str], configs: dict, model_id: str = "default") -> tuple[float, dict]:
-    """The stages called one after another per image, results kept in memory."""
+def plain_loop(url: str, ids: list[str], configs: dict, model_id: str = "default",
+               warmup: bool = False) -> tuple[float, dict]:
+    """The stages called one after another per image, results kept in memory.
+
+    ``warmup`` runs the first image once, untimed, before the timed loop (first calls pay
+    for lazy imports and caches; the flow's workers are warmed the same way).
+    """
     from flows.evaluate import build_spec
     from storage import Workspace
     from scenelib.config import stage_rng
@@ -81,9 +86,8 @@ def plain_loop(url: str, ids: list[str], configs: dict, model_id: str = "default
     for s in spec.stages:  # loading models is per worker in the flow too: not timed
         if s.load_models is not None:
             models[s.name] = s.load_models(ws, model_id)
-    per_stage = defaultdict(float)
-    t0 = time.perf_counter()
-    for image_id in ids:
+
+    def run(image_id, per_stage):
         frame = ds.read_frame(image_id)
         gt = ds.read_gt(image_id)
         results = {}
@@ -95,6 +99,13 @@ def plain_loop(url: str, ids: list[str], configs: dict, model_id: str = "default
             results[s.name] = s.compute(frame, up, models.get(s.name), spec.configs[s.name],
                                         stage_rng(0, image_id, s.name))
             per_stage[s.name] += time.perf_counter() - t
+
+    if warmup and ids:
+        run(ids[0], defaultdict(float))
+    per_stage = defaultdict(float)
+    t0 = time.perf_counter()
+    for image_id in ids:
+        run(image_id, per_stage)
     return time.perf_counter() - t0, dict(per_stage)
 
 
@@ -102,14 +113,16 @@ THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "VE
                "NUMEXPR_NUM_THREADS")
 
 
-def plain_loop_child(url: str, ids: list[str], configs: dict, threads: int | None) -> tuple[float, dict]:
-    """:func:`plain_loop` in a fresh process, with ``threads`` BLAS/OpenMP threads (None: default)."""
+def plain_loop_child(url: str, ids: list[str], configs: dict, threads: int | None,
+                     warmup: bool = False) -> tuple[float, dict]:
+    """:func:`plain_loop` in a fresh process, with ``threads`` BLAS/OpenMP/ray-casting threads
+    (None: each library's default)."""
     env = dict(os.environ)
     for v in THREAD_VARS:
         env.pop(v, None)
         if threads is not None:
             env[v] = str(threads)
-    arg = json.dumps({"url": url, "ids": ids, "configs": configs})
+    arg = json.dumps({"url": url, "ids": ids, "configs": configs, "warmup": warmup})
     out = subprocess.run([sys.executable, __file__, "--plain-child", arg], env=env, check=True,
                          stdout=subprocess.PIPE, text=True).stdout
     res = json.loads(out.strip().splitlines()[-1])
@@ -123,7 +136,7 @@ def plain_two_processes(url: str, ids: list[str], configs: dict) -> tuple[float,
     for v in THREAD_VARS:
         env[v] = "1"
     procs = [subprocess.Popen([sys.executable, __file__, "--plain-child",
-                               json.dumps({"url": url, "ids": half, "configs": configs})],
+                               json.dumps({"url": url, "ids": half, "configs": configs, "warmup": True})],
                               env=env, stdout=subprocess.PIPE, text=True) for half in (ids[0::2], ids[1::2])]
     each = []
     for p in procs:
@@ -166,7 +179,7 @@ def busy_per_worker(res: dict) -> dict[int, float]:
 def main() -> None:
     if len(sys.argv) == 3 and sys.argv[1] == "--plain-child":
         a = json.loads(sys.argv[2])
-        t, per = plain_loop(a["url"], a["ids"], a["configs"])
+        t, per = plain_loop(a["url"], a["ids"], a["configs"], warmup=a.get("warmup", False))
         print(json.dumps({"seconds": t, "per_stage": per}))
         return
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -176,8 +189,8 @@ def main() -> None:
     ap.add_argument("--granularity", default="image", choices=["image", "stage"],
                     help="one Dask task per image (default) or per (image, stage)")
     ap.add_argument("--workspace", default=None, help="default: a new temporary folder")
-    ap.add_argument("--repeats", type=int, default=2,
-                    help="alternate the plain loop and the 1-worker flow this many times; best of each")
+    ap.add_argument("--blocks", type=int, default=4,
+                    help="alternate the plain loop and the 1-worker flow over this many blocks of images")
     args = ap.parse_args()
     os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
 
@@ -207,23 +220,27 @@ def main() -> None:
     g = args.granularity
     flow_run(url, f"warmup-{tag}", 1, 1, configs, g)  # first flow run: imports, model loading on the worker
 
-    # The plain loop and the 1-worker flow alternate, --repeats times each, and the best of each
-    # is compared: identical runs on a shared VM differ by 5-12 %, and alternating keeps a slow
-    # spell of the machine from landing on one side only.
-    plain1_all, flow1_all, per_stage, r1 = [], [], {}, None
-    for k in range(args.repeats):
-        t_p, per = plain_loop_child(url, ids, configs, threads=1)
-        if not plain1_all or t_p < min(plain1_all):
-            per_stage = per
-        plain1_all.append(t_p)
-        t_f, r = flow_run(url, f"w1-{tag}-{k}", n, 1, configs, g)
-        if r1 is None or t_f < min(flow1_all):
-            r1 = r
-        flow1_all.append(t_f)
-        print(f"repeat {k + 1}/{args.repeats}: plain loop 1 thread {t_p:.1f} s, flow 1 worker {t_f:.1f} s",
-              flush=True)
-    t_plain1, t1 = min(plain1_all), min(flow1_all)
-    t_plain, per_stage_default = plain_loop_child(url, ids, configs, threads=None)
+    # The plain loop and the 1-worker flow alternate over --blocks consecutive blocks of the
+    # images: identical runs on this shared VM differ by 5-12 % over minutes, and alternating
+    # every block keeps a slow spell from landing on one side only. The flow resumes one run
+    # (limit = images so far: earlier blocks are valid and skipped), so its total also pays
+    # one flow start-up and the marker checks per block: an upper bound on a single run.
+    bounds = [round(k * n / args.blocks) for k in range(args.blocks + 1)]
+    t_plain1 = t1 = 0.0
+    per_stage: dict[str, float] = defaultdict(float)
+    outcomes: list[dict] = []
+    for k in range(args.blocks):
+        block = ids[bounds[k]:bounds[k + 1]]
+        t_p, per = plain_loop_child(url, block, configs, threads=1, warmup=True)
+        t_f, r = flow_run(url, f"w1-{tag}", bounds[k + 1], 1, configs, g)
+        t_plain1, t1 = t_plain1 + t_p, t1 + t_f
+        for st, v in per.items():
+            per_stage[st] += v
+        outcomes += [o for o in r["outcomes"] if o["computed"]]
+        print(f"block {k + 1}/{args.blocks} ({len(block)} images): plain loop 1 thread {t_p:.1f} s, "
+              f"flow 1 worker {t_f:.1f} s", flush=True)
+    r1 = dict(r, outcomes=outcomes, stages_computed=len(outcomes))
+    t_plain, per_stage_default = plain_loop_child(url, ids, configs, threads=None, warmup=True)
     t_pair, pair_each = plain_two_processes(url, ids, configs)
     print(f"plain loop: {t_plain1:.1f} s with 1 thread, {t_plain:.1f} s with the default threads; "
           f"two at once on halves: {t_pair:.1f} s ({t_plain1 / t_pair:.2f}x)", flush=True)
@@ -251,8 +268,6 @@ def main() -> None:
         ("cluster_start_1_s", "s", t_c1), ("cluster_start_2_s", "s", t_c2),
         ("flow_1worker_stage_s", "s", flow_stage_s),
     ]
-    for k, (tp, tf) in enumerate(zip(plain1_all, flow1_all)):
-        rows += [(f"plain_loop_1thread_s_repeat{k}", "s", tp), (f"flow_1worker_s_repeat{k}", "s", tf)]
     busy = busy_per_worker(r2)
     for k, (pid, sec) in enumerate(sorted(busy.items())):
         rows.append((f"stage_s_worker{k}", "s", sec))

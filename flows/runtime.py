@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import psutil
 
-__all__ = ["RuntimeSettings", "WORKER_ENVIRON", "close_local_cluster", "ensure_prefect_api", "local_cluster",
+__all__ = ["RuntimeSettings", "WORKER_DASK_CONFIG", "WORKER_ENVIRON", "close_local_cluster", "ensure_prefect_api", "local_cluster",
            "quiet_prefect_env", "task_runner", "worker_environ_config"]
 
 _LOCK = threading.Lock()
@@ -108,12 +108,21 @@ def _default_memory_limit(n_workers: int) -> str:
 WORKER_ENVIRON = {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1}
 
 
+#: Dask settings of workers started from this process. The statistical profiler is off: it
+#: samples the task thread's stack every 10 ms from the worker's event loop, taking the GIL
+#: from the stages each time; with it the worker's main thread used 2.2-2.7 s of CPU per 45 s
+#: of stages instead of 0.9-1.1 s, and 2-image flows ran 5-9 % longer (README, Speed). The
+#: dashboard's Profile page stays empty; turn it back on to use it.
+WORKER_DASK_CONFIG = {"distributed.worker.profile.enabled": False}
+
+
 def worker_environ_config() -> None:
     """Make Dask nannies started by this process spawn workers with :data:`WORKER_ENVIRON`
-    (process-wide, so workers a nanny restarts after a loss get it too)."""
+    and :data:`WORKER_DASK_CONFIG` (process-wide, so workers a nanny restarts after a loss
+    get them too: a nanny hands its configuration to the worker it spawns)."""
     import dask
 
-    dask.config.set({"distributed.nanny.pre-spawn-environ": dict(WORKER_ENVIRON)})
+    dask.config.set({"distributed.nanny.pre-spawn-environ": dict(WORKER_ENVIRON), **WORKER_DASK_CONFIG})
 
 
 def local_cluster(workers: int | None = None, memory_limit: str | None = None):

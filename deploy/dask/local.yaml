@@ -8,7 +8,10 @@
 # One thread per worker: the stages are numpy/Open3D heavy and hold the GIL in places;
 # processes give real parallelism and a per-worker memory limit. Workers are spawned
 # with OMP/MKL/OpenBLAS at one thread and WITHOUT Dask's MALLOC_TRIM_THRESHOLD_=65536
-# (distributed.nanny.pre-spawn-environ; it made every stage ~1.7x slower in a worker).
+# (distributed.nanny.pre-spawn-environ; it made every stage ~1.7x slower in a worker), and
+# with the 10 ms stack profiler off (distributed.worker.profile.enabled: false; it took the
+# GIL from the stages 100 times a second). OMP_NUM_THREADS=1 also bounds Open3D's ray casting
+# (scenelib/threads.py), whose TBB pool otherwise runs a second thread in every worker.
 cluster:
   class: distributed.LocalCluster
   n_workers: null            # null = one per core (SCENE3D_WORKERS overrides)

@@ -33,7 +33,9 @@ if __name__ == "__main__":
     environ = json.dumps(WORKER_ENVIRON)
     cluster = SLURMCluster(queue=args.queue, cores=1, processes=1, memory=args.memory,
                            walltime=args.walltime, job_extra_directives=["--cpus-per-task=1"],
-                           job_script_prologue=[f"export DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON='{environ}'"])
+                           job_script_prologue=[f"export DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON='{environ}'",
+                                                # WORKER_DASK_CONFIG: no 10 ms stack profiler
+                                                "export DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False"])
     cluster.scale(jobs=args.jobs)
     try:
         rest = [a for a in args.rest if a != "--"]

@@ -150,14 +150,20 @@ def test_bad_input_fails_alone_with_its_message(ws, granularity):
     assert ws.stage("r5", "img003", "toy_score").marker()["status"] == "ok"
 
 
-def _worker_env() -> dict:
+def _worker_env(dask_worker=None) -> dict:
     import os
 
-    return {k: os.environ.get(k) for k in ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+    from scenelib.threads import native_threads
+
+    env = {k: os.environ.get(k) for k in ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+    env["native_threads"] = native_threads()
+    env["profile_callback"] = "profile" in dask_worker.periodic_callbacks
+    return env
 
 
-def test_local_workers_get_one_thread_per_library_and_no_malloc_trim_threshold():
-    """Dask's default MALLOC_TRIM_THRESHOLD_=65536 made the stages ~1.7x slower in a worker."""
+def test_local_workers_get_one_thread_per_library_no_malloc_trim_threshold_and_no_profiler():
+    """Dask's default MALLOC_TRIM_THRESHOLD_=65536 made the stages ~1.7x slower in a worker;
+    Open3D's ray casting follows OMP_NUM_THREADS; the 10 ms stack sampler is off."""
     from distributed import Client
 
     from flows.runtime import local_cluster
@@ -167,4 +173,5 @@ def test_local_workers_get_one_thread_per_library_and_no_malloc_trim_threshold()
         envs = c.run(_worker_env)
     assert len(envs) == 2
     for env in envs.values():
-        assert env == {"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+        assert env == {"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+                       "native_threads": 1, "profile_callback": False}
