@@ -22,7 +22,9 @@ def _load_commands() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     from .app import UserError
+    from .runtime import exit_on_sigterm
 
+    exit_on_sigterm()  # `kill PID` stops the command's Dask cluster and Prefect server too
     _load_commands()
     try:
         rv = app(args=argv, standalone_mode=False, prog_name="scene3d")

@@ -22,14 +22,16 @@ from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.futures import as_completed
 
 from scenelib.config import config_to_dict, stable_hash
+from storage import Workspace
 from tasks.keys import run_code_version
 from tasks.registry import default_stages, downstream, get_stage, missing_stages, order_stages, registered
 from tasks.run import RunSpec, StageOutcome, run_image, run_stage, valid_outcomes
 
 from flows.progress import RunProgress
-from flows.records import headline_metrics, image_status, metric_rows, run_record, runs_row, utc_now
+from flows.records import (headline_metrics, image_status, metric_rows, run_record, runs_row,
+                           stage_seconds_history, utc_now)
 
-__all__ = ["build_spec", "default_run_id", "evaluate_dataset", "evaluate_images", "parse_settings",
+__all__ = ["build_spec", "default_run_id", "evaluate_dataset", "evaluate_images", "longest_first", "parse_settings",
            "resolve_model_id", "run_from_cli"]
 
 
@@ -94,8 +96,6 @@ def prepare_run(*, workspace: str | None, dataset: str, split: str | None, limit
     -------
     (workspace, url, image ids, run id, model id, RunSpec)
     """
-    from storage import Workspace
-
     from flows.app import workspace_url
 
     url = workspace_url(workspace)
@@ -136,6 +136,31 @@ def resolve_model_id(ws, model_id: str | None, stages: list[str] | None = None) 
     raise ValueError("no --model-id given and the workspace has "
                      + (f"several models ({', '.join(models)}): pick one" if models
                         else "no trained models: run `scene3d train` first"))
+
+
+def longest_first(pending: dict[str, list[str]], history: dict[tuple[str, str], float]) -> list[str]:
+    """Images in the order to hand them out: the longest expected work first.
+
+    Greedy list scheduling (each free worker takes the next image) ends with one worker
+    idle while the other finishes its last image; handing out the longest first (LPT)
+    leaves the short ones for the end and shrinks that tail. An image's expected work is
+    the sum of the last measured seconds of its stages still to compute
+    (:func:`flows.records.stage_seconds_history`). An image with a stage never measured
+    counts as the longest known (new images go early); ties keep the given order.
+
+    Parameters
+    ----------
+    pending : dict image_id -> stage names still to compute, in the dataset's order
+    history : dict (image_id, stage) -> seconds
+    """
+    est: dict[str, float | None] = {}
+    for image_id, stages in pending.items():
+        sec = [history.get((image_id, s)) for s in stages]
+        est[image_id] = None if any(x is None for x in sec) else float(sum(sec))
+    known = [v for v in est.values() if v is not None]
+    top = max(known) if known else 0.0
+    order = {image_id: k for k, image_id in enumerate(pending)}
+    return sorted(pending, key=lambda i: (-(top if est[i] is None else est[i]), order[i]))
 
 
 def _failed(image_id: str, stage: str, e: BaseException) -> StageOutcome:
@@ -181,12 +206,20 @@ def evaluate_images(spec: RunSpec, image_ids: list[str], granularity: str = "ima
         if out.status == "failed":
             logger.warning("image %s failed: %s", image_id, out.message)
 
+    pending = {i: [s.name for s in spec.stages if (i, s.name) not in outcomes] for i in image_ids}
+    pending = {i: p for i, p in pending.items() if p}
+    try:
+        history = stage_seconds_history(Workspace(spec.workspace), spec.dataset, [s.name for s in spec.stages])
+    except Exception as e:  # noqa: BLE001 - an ordering hint must never fail the run
+        logger.warning("no stage timings to order the images by (%s: %s)", type(e).__name__, e)
+        history = {}
+    image_ids = longest_first(pending, history)
+
     if granularity == "image":
         futures: dict[Any, str] = {}
         for image_id in image_ids:
             done = {s.name: outcomes[(image_id, s.name)] for s in spec.stages if (image_id, s.name) in outcomes}
-            if len(done) < len(spec.stages):
-                futures[run_image.submit(spec, image_id, done)] = image_id
+            futures[run_image.submit(spec, image_id, done)] = image_id
         for fut in as_completed(list(futures)):
             image_id = futures[fut]
             try:

@@ -134,3 +134,24 @@ def runs_row(record: dict) -> dict:
             "started_at": record["started_at"], "ended_at": record["finished_at"],
             "n_ok": record["images_ok"], "n_failed": record["images_failed"],
             "n_skipped": record["images_skipped"], "status": record["status"]}
+
+
+def stage_seconds_history(ws, dataset: str, stages: list[str]) -> dict[tuple[str, str], float]:
+    """The latest measured seconds of each (image, stage) of ``dataset`` in any run of the
+    workspace (``timing`` rows), for ordering work; {} when there are none.
+
+    An ordering hint only: a metrics table that cannot be read gives {} (logged by the
+    caller), never a failed run.
+    """
+    if not stages:
+        return {}
+
+    def q(x: str) -> str:
+        return "'" + str(x).replace("'", "''") + "'"
+
+    sql = (f"SELECT image_id, metric, arg_max(value, created_at) AS seconds FROM metrics "
+           f"WHERE family = 'timing' AND dataset = {q(dataset)} AND metric IN ({', '.join(map(q, stages))}) "
+           f"GROUP BY image_id, metric")
+    t = ws.query(sql).to_pylist()
+    return {(r["image_id"], r["metric"]): float(r["seconds"]) for r in t
+            if r["seconds"] is not None and math.isfinite(r["seconds"])}

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import psutil
 
-__all__ = ["RuntimeSettings", "WORKER_DASK_CONFIG", "WORKER_ENVIRON", "close_local_cluster", "ensure_prefect_api", "local_cluster",
-           "quiet_prefect_env", "task_runner", "worker_environ_config"]
+__all__ = ["RuntimeSettings", "WORKER_DASK_CONFIG", "WORKER_ENVIRON", "close_local_cluster", "ensure_prefect_api",
+           "exit_on_sigterm", "local_cluster", "quiet_prefect_env", "task_runner", "worker_environ_config"]
 
 _LOCK = threading.Lock()
 _CLUSTER = None
@@ -91,6 +91,25 @@ def ensure_prefect_api() -> str:
             url = _SERVER.api_url
         os.environ["PREFECT_API_URL"] = str(url)
         return str(url)
+
+
+def exit_on_sigterm() -> None:
+    """Turn SIGTERM into ``SystemExit(143)`` so that ``kill PID`` of a scene3d command runs its
+    exit handlers: the local Dask cluster and the temporary Prefect API server are stopped
+    instead of being left behind as orphans (SIGKILL cannot be caught: a killed command's
+    run resumes on the next call, but its server process must be stopped by hand).
+
+    Only from the main thread, and only where SIGTERM still has its default action.
+    """
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        def _exit(signum, frame):  # noqa: ARG001 - signal handler signature
+            raise SystemExit(128 + signum)
+
+        signal.signal(signal.SIGTERM, _exit)
 
 
 def _default_memory_limit(n_workers: int) -> str:
