@@ -183,7 +183,7 @@ def evaluate_images(spec: RunSpec, image_ids: list[str], granularity: str = "ima
         What one Dask task is. ``"image"`` (default): one :data:`tasks.run.run_image`
         task per image, whose stages run as nested Prefect stage tasks on the same
         worker — a Prefect task shipped to a Dask worker costs ≈0.13 s here
-        (README, Speed), so this keeps orchestration near 3.5 % of stage time.
+        (README, Speed), so this keeps orchestration proper near 3.7 % of stage time.
         ``"stage"``: one :data:`tasks.run.run_stage` task per (image, stage),
         chained through their inputs, so the independent stages of one image can
         run on different workers (worth it only with fewer images than workers).
