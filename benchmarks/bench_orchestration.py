@@ -3,11 +3,15 @@
 On the same N SynthRooms test images (default 20, 640×480, the paper's stage configs):
 
 * the plain sequential loop over the registered scenelib stages (in memory,
-  no storage, no Prefect, no Dask), run twice in a child process: with one
-  BLAS/OpenMP thread — what each Dask worker gets (``threads_per_worker=1``;
-  the nanny sets ``OMP_NUM_THREADS=1`` etc.) — and with the machine's default;
+  no storage, no Prefect, no Dask) in child processes, each warmed up on one
+  image first: with one BLAS/OpenMP/ray-casting thread — what each Dask worker
+  gets (``threads_per_worker=1``; the nanny sets ``OMP_NUM_THREADS=1`` etc.) —
+  and with each library's default;
 * the orchestrated ``evaluate`` flow on a LocalCluster with 1 and with 2
-  workers (Zarr outputs + markers, Parquet rows, Prefect task runs);
+  workers (Zarr outputs + markers, Parquet rows, Prefect task runs). The
+  single-thread plain loop and the 1-worker flow alternate over ``--blocks``
+  blocks of the images (the flow resuming one run), so that a slow spell of a
+  shared machine does not land on one side only;
 * two single-thread plain loops at once on alternate halves of the images — the
   most two cores give two independent processes on this machine;
 * a re-run of the finished 2-worker run (every marker valid);
