@@ -108,7 +108,8 @@ def voxelize_mesh(vertices: np.ndarray, faces: np.ndarray, grid: VoxelGrid,
         rs.add_triangles(o3d.core.Tensor(v.astype(np.float32)),
                          o3d.core.Tensor(remap[f].astype(np.uint32)))
         c = grid.centres(lo, hi).astype(np.float32)
-        inside = rs.compute_occupancy(o3d.core.Tensor(c.reshape(-1, 3)), nthreads=native_threads()).numpy().reshape(c.shape[:3]) > 0.5
+        occupancy = rs.compute_occupancy(o3d.core.Tensor(c.reshape(-1, 3)), nthreads=native_threads())
+        inside = occupancy.numpy().reshape(c.shape[:3]) > 0.5
         occ[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] |= inside
     return occ
 

@@ -30,7 +30,7 @@ def test_longest_first_orders_by_the_stages_still_to_compute():
     assert longest_first({}, history) == []
 
 
-def _timing(image_id, stage, seconds, *, run_id, when, dataset="toy", family="timing"):
+def _timing(image_id, stage, seconds, *, when, dataset="toy", family="timing"):
     return {"dataset": dataset, "split": "test", "image_id": image_id, "method": "ours_auto",
             "family": family, "metric": stage, "value": seconds, "num": seconds, "den": 1.0,
             "config_hash": "c", "code_version": "v", "created_at": when}
@@ -38,14 +38,14 @@ def _timing(image_id, stage, seconds, *, run_id, when, dataset="toy", family="ti
 
 def test_stage_seconds_history_keeps_the_latest_timing_of_the_dataset(ws):
     t0 = dt.datetime(2026, 1, 1, tzinfo=dt.timezone.utc)
-    ws.write_metric_rows([_timing("img000", "toy_pre", 4.0, run_id="old", when=t0),
-                          _timing("img001", "toy_pre", 2.0, run_id="old", when=t0),
-                          _timing("img001", "peak_rss_mb", 500.0, run_id="old", when=t0),
-                          _timing("img001", "toy_pre", 0.3, run_id="old", when=t0, family="toy")],
+    ws.write_metric_rows([_timing("img000", "toy_pre", 4.0, when=t0),
+                          _timing("img001", "toy_pre", 2.0, when=t0),
+                          _timing("img001", "peak_rss_mb", 500.0, when=t0),
+                          _timing("img001", "toy_pre", 0.3, when=t0, family="toy")],
                          run_id="old")
-    ws.write_metric_rows([_timing("img000", "toy_pre", 1.5, run_id="new", when=t0 + dt.timedelta(hours=1))],
+    ws.write_metric_rows([_timing("img000", "toy_pre", 1.5, when=t0 + dt.timedelta(hours=1))],
                          run_id="new")
-    ws.write_metric_rows([_timing("img000", "toy_pre", 99.0, run_id="elsewhere", when=t0 + dt.timedelta(hours=2),
+    ws.write_metric_rows([_timing("img000", "toy_pre", 99.0, when=t0 + dt.timedelta(hours=2),
                                   dataset="other")], run_id="elsewhere")  # another dataset's run
     h = stage_seconds_history(ws, "toy", ["toy_pre", "toy_post"])
     assert h == {("img000", "toy_pre"): 1.5, ("img001", "toy_pre"): 2.0}
@@ -56,7 +56,7 @@ def test_stage_seconds_history_keeps_the_latest_timing_of_the_dataset(ws):
 def test_flow_hands_out_the_longest_images_first(ws):
     toy_dataset(ws, "toy", 4)
     seconds = {"img000": 5.0, "img001": 3.0, "img002": 9.0, "img003": 1.0}  # an earlier run's timings
-    ws.write_metric_rows([_timing(i, s, v, run_id="earlier", when=dt.datetime(2026, 1, 1, tzinfo=dt.timezone.utc))
+    ws.write_metric_rows([_timing(i, s, v, when=dt.datetime(2026, 1, 1, tzinfo=dt.timezone.utc))
                           for i, v in seconds.items() for s in toy_stages.NAMES], run_id="earlier")
     res = evaluate_dataset(dataset="toy", workspace=ws.url, run_id="lpt", stages=toy_stages.NAMES, workers=1)
     assert res["images_ok"] == 4
