@@ -73,11 +73,12 @@ def make_workspace(url: str, n_test: int, size: int) -> None:
 
 
 def plain_loop(url: str, ids: list[str], configs: dict, model_id: str = "default",
-               warmup: bool = False) -> tuple[float, dict]:
+               warmup: bool = False, before=None) -> tuple[float, dict]:
     """The stages called one after another per image, results kept in memory.
 
     ``warmup`` runs the first image once, untimed, before the timed loop (first calls pay
-    for lazy imports and caches; the flow's workers are warmed the same way).
+    for lazy imports and caches; the flow's workers are warmed the same way). ``before``,
+    if given, is called just before the timed loop starts.
     """
     from flows.evaluate import build_spec
     from storage import Workspace
@@ -106,6 +107,8 @@ def plain_loop(url: str, ids: list[str], configs: dict, model_id: str = "default
 
     if warmup and ids:
         run(ids[0], defaultdict(float))
+    if before is not None:
+        before()
     per_stage = defaultdict(float)
     t0 = time.perf_counter()
     for image_id in ids:
@@ -152,6 +155,88 @@ def plain_two_processes(url: str, ids: list[str], configs: dict) -> tuple[float,
     return max(each), each
 
 
+def _wait_for_go() -> None:
+    """Child side of the start barrier of :func:`paired_plain_and_flow`."""
+    print("ready", flush=True)
+    sys.stdin.readline()
+
+
+def _pin(cpu: int):
+    return lambda: os.sched_setaffinity(0, {cpu})
+
+
+def paired_plain_and_flow(url: str, ids: list[str], configs: dict, granularity: str, run_id: str,
+                          plain_cpu: int, flow_cpu: int) -> tuple[float, float, float]:
+    """The single-thread plain loop and the 1-worker flow over the same images *at the same
+    time*, each confined to its own core.
+
+    Identical runs on this shared VM differ by 5-15 % over minutes; running both sides at
+    once exposes them to the same spell, so their ratio is steadier than that of runs taken
+    one after the other. The flow's side is confined whole to one core: its own Prefect API
+    server, the flow process, the scheduler and the worker (children inherit the affinity),
+    so everything orchestration costs competes with the stages for that core — an upper
+    bound. Both sides warm up on one image first and start their timed part together.
+
+    Returns
+    -------
+    (plain seconds, flow seconds, stage seconds inside the flow's worker)
+    """
+    env = dict(os.environ)
+    for v in THREAD_VARS:
+        env[v] = "1"
+    flow_env = {k: v for k, v in env.items() if k != "PREFECT_API_URL"}  # its own server, on its core
+    procs = [
+        subprocess.Popen([sys.executable, __file__, "--plain-child",
+                          json.dumps({"url": url, "ids": ids, "configs": configs, "warmup": True, "barrier": True})],
+                         env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                         preexec_fn=_pin(plain_cpu)),
+        subprocess.Popen([sys.executable, __file__, "--flow-child",
+                          json.dumps({"url": url, "n": len(ids), "configs": configs, "granularity": granularity,
+                                      "run_id": run_id})],
+                         env=flow_env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                         preexec_fn=_pin(flow_cpu)),
+    ]
+    try:
+        for p in procs:
+            for line in p.stdout:
+                if line.strip() == "ready":
+                    break
+            else:
+                raise RuntimeError(f"paired child {p.args[2]} ended before it was ready (exit {p.wait()})")
+        for p in procs:
+            p.stdin.write("go\n")
+            p.stdin.flush()
+        res = []
+        for p in procs:
+            out, _ = p.communicate()
+            if p.returncode:
+                raise RuntimeError(f"paired child {p.args[2]} failed with exit code {p.returncode}")
+            res.append(json.loads(out.strip().splitlines()[-1]))
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+                p.wait()
+    return res[0]["seconds"], res[1]["seconds"], res[1]["stage_seconds"]
+
+
+def _flow_child(a: dict) -> dict:
+    from flows.runtime import close_local_cluster, ensure_prefect_api, local_cluster
+
+    ensure_prefect_api()
+    local_cluster(1)
+    try:
+        flow_run(a["url"], f"{a['run_id']}-warmup", 1, 1, a["configs"], a["granularity"])
+        _wait_for_go()
+        t, r = flow_run(a["url"], a["run_id"], a["n"], 1, a["configs"], a["granularity"])
+    finally:
+        close_local_cluster()
+    computed = [o for o in r["outcomes"] if o["computed"]]
+    if len(computed) != a["n"] * len(r["stages"]):
+        raise RuntimeError(f"flow child computed {len(computed)} stages, expected {a['n'] * len(r['stages'])}")
+    return {"seconds": t, "stage_seconds": sum(o["seconds"] for o in computed)}
+
+
 def flow_run(url: str, run_id: str, n: int, workers: int, configs: dict,
              granularity: str = "image") -> tuple[float, dict]:
     from flows.evaluate import evaluate_dataset
@@ -183,8 +268,13 @@ def busy_per_worker(res: dict) -> dict[int, float]:
 def main() -> None:
     if len(sys.argv) == 3 and sys.argv[1] == "--plain-child":
         a = json.loads(sys.argv[2])
-        t, per = plain_loop(a["url"], a["ids"], a["configs"], warmup=a.get("warmup", False))
+        t, per = plain_loop(a["url"], a["ids"], a["configs"], warmup=a.get("warmup", False),
+                            before=_wait_for_go if a.get("barrier") else None)
         print(json.dumps({"seconds": t, "per_stage": per}))
+        return
+    if len(sys.argv) == 3 and sys.argv[1] == "--flow-child":
+        os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
+        print(json.dumps(_flow_child(json.loads(sys.argv[2]))))
         return
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--images", type=int, default=20)
@@ -195,6 +285,9 @@ def main() -> None:
     ap.add_argument("--workspace", default=None, help="default: a new temporary folder")
     ap.add_argument("--blocks", type=int, default=4,
                     help="alternate the plain loop and the 1-worker flow over this many blocks of images")
+    ap.add_argument("--pairs", type=int, default=2,
+                    help="times to run the plain loop and the 1-worker flow at once, on one core each "
+                         "(the cores swap every time); 0: skip")
     args = ap.parse_args()
     os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
 
@@ -213,6 +306,19 @@ def main() -> None:
 
     ids = Workspace(url).dataset("synthrooms").image_ids("test")[: args.images]
     n = len(ids)
+    tag = time.strftime("%Y%m%d-%H%M%S")  # fresh run ids: nothing reused from an earlier benchmark
+    g = args.granularity
+
+    # Paired: both sides at once, one core each, before anything else is started here.
+    cpus = sorted(os.sched_getaffinity(0))[:2]
+    paired = []
+    for k in range(args.pairs if len(cpus) == 2 else 0):
+        pc, fc = (cpus[0], cpus[1]) if k % 2 == 0 else (cpus[1], cpus[0])
+        t_p, t_f, st_f = paired_plain_and_flow(url, ids, configs, g, f"pair{k}-{tag}", pc, fc)
+        paired.append((t_p, t_f, st_f))
+        print(f"pair {k + 1}/{args.pairs} (plain on cpu {pc}, flow on cpu {fc}): plain loop 1 thread {t_p:.1f} s, "
+              f"flow 1 worker {t_f:.1f} s ({100 * (t_f / t_p - 1):+.1f} %; stages in the worker "
+              f"{st_f:.1f} s, orchestration proper {100 * (t_f / st_f - 1):+.1f} %)", flush=True)
 
     t = time.perf_counter()
     api = ensure_prefect_api()
@@ -220,8 +326,6 @@ def main() -> None:
     t = time.perf_counter()
     local_cluster(1)
     t_c1 = time.perf_counter() - t
-    tag = time.strftime("%Y%m%d-%H%M%S")  # fresh run ids: nothing reused from an earlier benchmark
-    g = args.granularity
     flow_run(url, f"warmup-{tag}", 1, 1, configs, g)  # first flow run: imports, model loading on the worker
 
     # The plain loop and the 1-worker flow alternate over --blocks consecutive blocks of the
@@ -272,6 +376,11 @@ def main() -> None:
         ("cluster_start_1_s", "s", t_c1), ("cluster_start_2_s", "s", t_c2),
         ("flow_1worker_stage_s", "s", flow_stage_s),
     ]
+    for k, (t_p, t_f, st_f) in enumerate(paired):
+        rows += [(f"paired{k}_plain_1thread_s", "s", t_p), (f"paired{k}_flow_1worker_s", "s", t_f),
+                 (f"paired{k}_flow_stage_s", "s", st_f), (f"paired{k}_overhead_frac", "", t_f / t_p - 1)]
+    if paired:
+        rows.append(("paired_overhead_frac", "", sum(f for _, f, _ in paired) / sum(p for p, _, _ in paired) - 1))
     busy = busy_per_worker(r2)
     for k, (pid, sec) in enumerate(sorted(busy.items())):
         rows.append((f"stage_s_worker{k}", "s", sec))
@@ -291,7 +400,9 @@ def main() -> None:
               f"  {in_worker[s] / n:8.3f} (1 worker, with its input/output conversion)")
     for m, unit, v in rows:
         print(f"  {m:36s} {v:10.3f} {unit}")
-    print(f"targets: overhead < 5 % ({100 * (t1 - t_plain1) / t_plain1:.1f} %), speed-up >= 1.8x "
+    paired_txt = (f"; paired at once {100 * (sum(f for _, f, _ in paired) / sum(p for p, _, _ in paired) - 1):.1f} %"
+                  if paired else "")
+    print(f"targets: overhead < 5 % (alternating {100 * (t1 - t_plain1) / t_plain1:.1f} %{paired_txt}), speed-up >= 1.8x "
           f"({t1 / t2:.2f}x over 1 worker, {t_plain / t2:.2f}x over the default-thread loop; two plain "
           f"processes get {t_plain1 / t_pair:.2f}x here), "
           f"re-run < 5 % ({100 * tr / t2:.1f} %)")

@@ -11,6 +11,8 @@ from collections import defaultdict
 from datetime import datetime, timezone
 from typing import Any, Iterable
 
+import pyarrow as pa
+
 __all__ = ["headline_metrics", "image_status", "metric_rows", "run_record", "runs_row", "utc_now"]
 
 
@@ -136,22 +138,35 @@ def runs_row(record: dict) -> dict:
             "n_skipped": record["images_skipped"], "status": record["status"]}
 
 
-def stage_seconds_history(ws, dataset: str, stages: list[str]) -> dict[tuple[str, str], float]:
-    """The latest measured seconds of each (image, stage) of ``dataset`` in any run of the
-    workspace (``timing`` rows), for ordering work; {} when there are none.
+def stage_seconds_history(ws, dataset: str, stages: list[str],
+                          recent_runs: int = 20) -> dict[tuple[str, str], float]:
+    """The latest measured seconds of each (image, stage) of ``dataset`` (``timing`` rows),
+    for ordering work; {} when there are none.
+
+    Only the metric partitions of the ``recent_runs`` latest runs of ``dataset`` in the runs
+    table are read, so the cost stays bounded as a workspace collects runs (reading every
+    partition took 0.5 s on 65 runs); when the runs table has no run of the dataset (rows
+    written without run records), every partition is read.
 
     An ordering hint only: a metrics table that cannot be read gives {} (logged by the
     caller), never a failed run.
     """
+    import pyarrow.compute as pc
+
     if not stages:
         return {}
-
-    def q(x: str) -> str:
-        return "'" + str(x).replace("'", "''") + "'"
-
-    sql = (f"SELECT image_id, metric, arg_max(value, created_at) AS seconds FROM metrics "
-           f"WHERE family = 'timing' AND dataset = {q(dataset)} AND metric IN ({', '.join(map(q, stages))}) "
-           f"GROUP BY image_id, metric")
-    t = ws.query(sql).to_pylist()
-    return {(r["image_id"], r["metric"]): float(r["seconds"]) for r in t
-            if r["seconds"] is not None and math.isfinite(r["seconds"])}
+    runs = ws.read_runs()
+    runs = runs.filter(pc.equal(runs["dataset"], dataset)) if runs.num_rows else runs
+    run_ids = None
+    if runs.num_rows:
+        run_ids = runs.sort_by([("started_at", "descending")])["run_id"].to_pylist()[:recent_runs]
+    t = ws.read_metrics(run_ids)
+    if not t.num_rows:
+        return {}
+    t = t.filter(pc.and_(pc.and_(pc.equal(t["family"], "timing"), pc.equal(t["dataset"], dataset)),
+                         pc.is_in(t["metric"], value_set=pa.array(list(stages), pa.string()))))
+    out: dict[tuple[str, str], float] = {}
+    for r in t.sort_by([("created_at", "ascending")]).select(["image_id", "metric", "value"]).to_pylist():
+        if r["value"] is not None and math.isfinite(r["value"]):
+            out[(r["image_id"], r["metric"])] = float(r["value"])  # later rows overwrite: latest wins
+    return out

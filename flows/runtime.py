@@ -127,12 +127,21 @@ def _default_memory_limit(n_workers: int) -> str:
 WORKER_ENVIRON = {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1}
 
 
-#: Dask settings of workers started from this process. The statistical profiler is off: it
-#: samples the task thread's stack every 10 ms from the worker's event loop, taking the GIL
-#: from the stages each time; with it the worker's main thread used 2.2-2.7 s of CPU per 45 s
-#: of stages instead of 0.9-1.1 s, and 2-image flows ran 5-9 % longer (README, Speed). The
-#: dashboard's Profile page stays empty; turn it back on to use it.
-WORKER_DASK_CONFIG = {"distributed.worker.profile.enabled": False}
+#: Dask settings of workers started from this process. Everything the worker's event loop
+#: does runs in its main thread and takes the GIL from the stage running in the task thread:
+#:
+#: * the statistical profiler is off: it samples the task thread's stack every 10 ms; with it
+#:   the main thread used 2.2-2.7 s of CPU per 45 s of stages instead of 0.9-1.1 s, and
+#:   2-image flows ran 5-9 % longer (README, Speed). The dashboard's Profile page stays
+#:   empty; turn it back on to use it;
+#: * the system monitor samples every 2 s instead of 0.5 s, without host-wide disk counters,
+#:   and the memory monitor (spill / pause) checks every 0.5 s instead of 0.1 s: sampled with
+#:   py-spy, these psutil reads were most of what the main thread still did. The dashboard's
+#:   system graphs get coarser; the nanny still enforces the memory limit.
+WORKER_DASK_CONFIG = {"distributed.worker.profile.enabled": False,
+                      "distributed.admin.system-monitor.interval": "2s",
+                      "distributed.admin.system-monitor.disk": False,
+                      "distributed.worker.memory.monitor-interval": "500ms"}
 
 
 def worker_environ_config() -> None:

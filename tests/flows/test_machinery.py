@@ -158,12 +158,17 @@ def _worker_env(dask_worker=None) -> dict:
     env = {k: os.environ.get(k) for k in ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
     env["native_threads"] = native_threads()
     env["profile_callback"] = "profile" in dask_worker.periodic_callbacks
+    cb = dask_worker.periodic_callbacks
+    env["monitor_ms"] = cb["monitor"].callback_time
+    env["memory_monitor_ms"] = cb["memory_monitor"].callback_time
+    env["disk_io"] = dask_worker.monitor.monitor_disk_io
     return env
 
 
-def test_local_workers_get_one_thread_per_library_no_malloc_trim_threshold_and_no_profiler():
+def test_local_workers_get_one_thread_per_library_no_malloc_trim_threshold_and_quiet_monitors():
     """Dask's default MALLOC_TRIM_THRESHOLD_=65536 made the stages ~1.7x slower in a worker;
-    Open3D's ray casting follows OMP_NUM_THREADS; the 10 ms stack sampler is off."""
+    Open3D's ray casting follows OMP_NUM_THREADS; the 10 ms stack sampler is off and the
+    system / memory monitors sample less often (flows.runtime.WORKER_DASK_CONFIG)."""
     from distributed import Client
 
     from flows.runtime import local_cluster
@@ -174,4 +179,5 @@ def test_local_workers_get_one_thread_per_library_no_malloc_trim_threshold_and_n
     assert len(envs) == 2
     for env in envs.values():
         assert env == {"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-                       "native_threads": 1, "profile_callback": False}
+                       "native_threads": 1, "profile_callback": False, "monitor_ms": 2000,
+                       "memory_monitor_ms": 500, "disk_io": False}

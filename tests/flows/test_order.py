@@ -53,6 +53,20 @@ def test_stage_seconds_history_keeps_the_latest_timing_of_the_dataset(ws):
     assert stage_seconds_history(Workspace(ws.url), "absent", ["toy_pre"]) == {}
 
 
+def test_stage_seconds_history_reads_only_the_latest_recorded_runs_of_the_dataset(ws):
+    t0 = dt.datetime(2026, 1, 1, tzinfo=dt.timezone.utc)
+    for k in range(4):  # run k measured img000 at k seconds, started k hours after t0
+        when = t0 + dt.timedelta(hours=k)
+        ws.write_metric_rows([_timing("img000", "toy_pre", float(k), when=when),
+                              _timing(f"only{k}", "toy_pre", 10.0 + k, when=when)], run_id=f"r{k}")
+        ws.write_run_record({"run_id": f"r{k}", "dataset": "toy", "split": "test", "started_at": when})
+    ws.write_run_record({"run_id": "other", "dataset": "other", "split": "test",
+                         "started_at": t0 + dt.timedelta(hours=9)})  # newest, but another dataset
+    h = stage_seconds_history(ws, "toy", ["toy_pre"], recent_runs=2)
+    assert h == {("img000", "toy_pre"): 3.0, ("only3", "toy_pre"): 13.0, ("only2", "toy_pre"): 12.0}
+    assert len(stage_seconds_history(ws, "toy", ["toy_pre"])) == 5  # the default reaches all four runs
+
+
 def test_flow_hands_out_the_longest_images_first(ws):
     toy_dataset(ws, "toy", 4)
     seconds = {"img000": 5.0, "img001": 3.0, "img002": 9.0, "img003": 1.0}  # an earlier run's timings
