@@ -134,11 +134,15 @@ WORKER_ENVIRON = {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THRE
 #:   the main thread used 2.2-2.7 s of CPU per 45 s of stages instead of 0.9-1.1 s, and
 #:   2-image flows ran 5-9 % longer (README, Speed). The dashboard's Profile page stays
 #:   empty; turn it back on to use it;
+#: * the event loop's health tick runs every 0.5 s instead of every 20 ms: it woke the main
+#:   thread 50 times a second (1.8 % of a core, idle or busy) to check that the loop is not
+#:   blocked; it still warns when the loop is stuck for 3 s;
 #: * the system monitor samples every 2 s instead of 0.5 s, without host-wide disk counters,
 #:   and the memory monitor (spill / pause) checks every 0.5 s instead of 0.1 s: sampled with
-#:   py-spy, these psutil reads were most of what the main thread still did. The dashboard's
-#:   system graphs get coarser; the nanny still enforces the memory limit.
+#:   py-spy, these psutil reads were most of what the main thread did between ticks. The
+#:   dashboard's system graphs get coarser; the nanny still enforces the memory limit.
 WORKER_DASK_CONFIG = {"distributed.worker.profile.enabled": False,
+                      "distributed.admin.tick.interval": "500ms",
                       "distributed.admin.system-monitor.interval": "2s",
                       "distributed.admin.system-monitor.disk": False,
                       "distributed.worker.memory.monitor-interval": "500ms"}

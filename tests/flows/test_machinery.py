@@ -160,6 +160,7 @@ def _worker_env(dask_worker=None) -> dict:
     env["profile_callback"] = "profile" in dask_worker.periodic_callbacks
     cb = dask_worker.periodic_callbacks
     env["monitor_ms"] = cb["monitor"].callback_time
+    env["tick_ms"] = cb["tick"].callback_time
     env["memory_monitor_ms"] = cb["memory_monitor"].callback_time
     env["disk_io"] = dask_worker.monitor.monitor_disk_io
     return env
@@ -179,5 +180,5 @@ def test_local_workers_get_one_thread_per_library_no_malloc_trim_threshold_and_q
     assert len(envs) == 2
     for env in envs.values():
         assert env == {"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-                       "native_threads": 1, "profile_callback": False, "monitor_ms": 2000,
+                       "native_threads": 1, "profile_callback": False, "monitor_ms": 2000, "tick_ms": 500,
                        "memory_monitor_ms": 500, "disk_io": False}
