@@ -8,10 +8,14 @@ On the same N SynthRooms test images (default 20, 640×480, the paper's stage co
   gets (``threads_per_worker=1``; the nanny sets ``OMP_NUM_THREADS=1`` etc.) —
   and with each library's default;
 * the orchestrated ``evaluate`` flow on a LocalCluster with 1 and with 2
-  workers (Zarr outputs + markers, Parquet rows, Prefect task runs). The
-  single-thread plain loop and the 1-worker flow alternate over ``--blocks``
-  blocks of the images (the flow resuming one run), so that a slow spell of a
-  shared machine does not land on one side only;
+  workers (Zarr outputs + markers, Parquet rows, Prefect task runs);
+* paired (``--pairs``): the single-thread plain loop and the 1-worker flow at the
+  same time, each confined to one core (the flow with its own Prefect server,
+  scheduler and worker), the cores swapped each time — both sides see the same
+  spell of a shared machine, so their ratio is the steadiest figure here;
+* alternating (``--blocks``, 0 to skip): the single-thread plain loop and the
+  1-worker flow take turns over blocks of the images (the flow resuming one
+  run), then the loop with each library's default threads;
 * two single-thread plain loops at once on alternate halves of the images — the
   most two cores give two independent processes on this machine;
 * a re-run of the finished 2-worker run (every marker valid);
@@ -24,7 +28,7 @@ time as a fraction of the original. Targets: overhead < 5 %, speed-up ≥ 1.8×
 on 2 cores, re-run < 5 %.
 
     python benchmarks/bench_orchestration.py [--images 20] [--size 640] [--fast]
-        [--granularity image|stage] [--workspace WS] [--blocks 4]
+        [--granularity image|stage] [--workspace WS] [--pairs 2] [--blocks 4]
 
 ``--fast`` uses the tests' fast config (fewer proposals / exemplars / poses;
 about 5 s of stages per image instead of 23 s). The Prefect API server and the
@@ -326,32 +330,50 @@ def main() -> None:
     t = time.perf_counter()
     local_cluster(1)
     t_c1 = time.perf_counter() - t
-    flow_run(url, f"warmup-{tag}", 1, 1, configs, g)  # first flow run: imports, model loading on the worker
+    rows: list[tuple[str, str, float]] = []
+    t_plain = None  # the default-thread plain loop: measured with the alternating blocks only
+    if args.blocks > 0:
+        flow_run(url, f"warmup-{tag}", 1, 1, configs, g)  # first flow run: imports, model loading on the worker
 
-    # The plain loop and the 1-worker flow alternate over --blocks consecutive blocks of the
-    # images: identical runs on this shared VM differ by 5-12 % over minutes, and alternating
-    # every block keeps a slow spell from landing on one side only. The flow resumes one run
-    # (limit = images so far: earlier blocks are valid and skipped), so its total also pays
-    # one flow start-up and the marker checks per block: an upper bound on a single run.
-    bounds = [round(k * n / args.blocks) for k in range(args.blocks + 1)]
-    t_plain1 = t1 = 0.0
-    per_stage: dict[str, float] = defaultdict(float)
-    outcomes: list[dict] = []
-    for k in range(args.blocks):
-        block = ids[bounds[k]:bounds[k + 1]]
-        t_p, per = plain_loop_child(url, block, configs, threads=1, warmup=True)
-        t_f, r = flow_run(url, f"w1-{tag}", bounds[k + 1], 1, configs, g)
-        t_plain1, t1 = t_plain1 + t_p, t1 + t_f
-        for st, v in per.items():
-            per_stage[st] += v
-        outcomes += [o for o in r["outcomes"] if o["computed"]]
-        print(f"block {k + 1}/{args.blocks} ({len(block)} images): plain loop 1 thread {t_p:.1f} s, "
-              f"flow 1 worker {t_f:.1f} s", flush=True)
-    r1 = dict(r, outcomes=outcomes, stages_computed=len(outcomes))
-    t_plain, per_stage_default = plain_loop_child(url, ids, configs, threads=None, warmup=True)
+        # The plain loop and the 1-worker flow alternate over --blocks consecutive blocks of the
+        # images: identical runs on this shared VM differ by 5-12 % over minutes, and alternating
+        # every block keeps a slow spell from landing on one side only. The flow resumes one run
+        # (limit = images so far: earlier blocks are valid and skipped), so its total also pays
+        # one flow start-up and the marker checks per block: an upper bound on a single run.
+        bounds = [round(k * n / args.blocks) for k in range(args.blocks + 1)]
+        t_plain1 = t1 = 0.0
+        per_stage: dict[str, float] = defaultdict(float)
+        outcomes: list[dict] = []
+        for k in range(args.blocks):
+            block = ids[bounds[k]:bounds[k + 1]]
+            t_p, per = plain_loop_child(url, block, configs, threads=1, warmup=True)
+            t_f, r = flow_run(url, f"w1-{tag}", bounds[k + 1], 1, configs, g)
+            t_plain1, t1 = t_plain1 + t_p, t1 + t_f
+            for st, v in per.items():
+                per_stage[st] += v
+            outcomes += [o for o in r["outcomes"] if o["computed"]]
+            print(f"block {k + 1}/{args.blocks} ({len(block)} images): plain loop 1 thread {t_p:.1f} s, "
+                  f"flow 1 worker {t_f:.1f} s", flush=True)
+        r1 = dict(r, outcomes=outcomes, stages_computed=len(outcomes))
+        assert r1["stages_computed"] == n * len(r1["stages"])
+        flow_stage_s = sum(o["seconds"] for o in r1["outcomes"])
+        t_plain, per_stage_default = plain_loop_child(url, ids, configs, threads=None, warmup=True)
+        print(f"stages: {', '.join(r1['stages'])}")
+        in_worker = defaultdict(float)
+        for o in r1["outcomes"]:
+            in_worker[o["stage"]] += o["seconds"]
+        for st, v in per_stage.items():
+            print(f"  plain {st:15s} {v / n:8.3f} s/image (1 thread)  {per_stage_default[st] / n:8.3f} (default)"
+                  f"  {in_worker[st] / n:8.3f} (1 worker, with its input/output conversion)")
+        rows += [("plain_loop_s", "s", t_plain), ("plain_stage_1thread_s", "s", sum(per_stage.values()))]
+    elif paired:  # the 1-worker figures are the pairs' means
+        t_plain1, t1, flow_stage_s = (sum(x[i] for x in paired) / len(paired) for i in range(3))
+    else:
+        raise SystemExit("nothing measures the 1-worker flow: give --blocks or --pairs")
     t_pair, pair_each = plain_two_processes(url, ids, configs)
-    print(f"plain loop: {t_plain1:.1f} s with 1 thread, {t_plain:.1f} s with the default threads; "
-          f"two at once on halves: {t_pair:.1f} s ({t_plain1 / t_pair:.2f}x)", flush=True)
+    print(f"plain loop: {t_plain1:.1f} s with 1 thread" + ("" if t_plain is None else
+          f", {t_plain:.1f} s with the default threads") +
+          f"; two at once on halves: {t_pair:.1f} s ({t_plain1 / t_pair:.2f}x)", flush=True)
     t = time.perf_counter()
     local_cluster(2)
     t_c2 = time.perf_counter() - t
@@ -359,23 +381,23 @@ def main() -> None:
     t2, r2 = flow_run(url, f"w2-{tag}", n, 2, configs, g)
     tr, rr = flow_run(url, f"w2-{tag}", n, 2, configs, g)
     close_local_cluster()
-    assert r1["stages_computed"] == r2["stages_computed"] == n * len(r1["stages"])
+    assert r2["stages_computed"] == n * len(r2["stages"])
     assert rr["stages_computed"] == 0, rr["stages_computed"]
 
-    flow_stage_s = sum(o["seconds"] for o in r1["outcomes"])
     overhead = (t1 - t_plain1) / n
-    rows = [
-        ("plain_loop_1thread_s", "s", t_plain1), ("plain_loop_s", "s", t_plain),
-        ("plain_stage_1thread_s", "s", sum(per_stage.values())),
+    rows += [
+        ("plain_loop_1thread_s", "s", t_plain1),
         ("flow_1worker_s", "s", t1), ("flow_2workers_s", "s", t2), ("rerun_finished_s", "s", tr),
         ("overhead_per_image_s", "s", overhead), ("overhead_frac", "", (t1 - t_plain1) / t_plain1),
-        ("speedup_2_workers", "x", t1 / t2), ("speedup_2_workers_vs_plain", "x", t_plain / t2),
+        ("speedup_2_workers", "x", t1 / t2),
         ("speedup_2_workers_vs_plain_1thread", "x", t_plain1 / t2),
         ("plain_two_processes_s", "s", t_pair), ("hardware_scaling_2_processes", "x", t_plain1 / t_pair),
         ("rerun_frac", "", tr / t2), ("prefect_api_start_s", "s", t_api),
         ("cluster_start_1_s", "s", t_c1), ("cluster_start_2_s", "s", t_c2),
         ("flow_1worker_stage_s", "s", flow_stage_s),
     ]
+    if t_plain is not None:
+        rows.append(("speedup_2_workers_vs_plain", "x", t_plain / t2))
     for k, (t_p, t_f, st_f) in enumerate(paired):
         rows += [(f"paired{k}_plain_1thread_s", "s", t_p), (f"paired{k}_flow_1worker_s", "s", t_f),
                  (f"paired{k}_flow_stage_s", "s", st_f), (f"paired{k}_overhead_frac", "", t_f / t_p - 1)]
@@ -391,19 +413,13 @@ def main() -> None:
     for k, (pid, mb) in enumerate(sorted(peaks.items())):
         rows.append((f"peak_rss_worker{k}_mb", "MiB", mb))
     print(f"machine: {machine()} (shared: other jobs may run)  Prefect API {api}")
-    print(f"stages: {', '.join(r1['stages'])}")
-    in_worker = defaultdict(float)
-    for o in r1["outcomes"]:
-        in_worker[o["stage"]] += o["seconds"]
-    for s, v in per_stage.items():
-        print(f"  plain {s:15s} {v / n:8.3f} s/image (1 thread)  {per_stage_default[s] / n:8.3f} (default)"
-              f"  {in_worker[s] / n:8.3f} (1 worker, with its input/output conversion)")
     for m, unit, v in rows:
         print(f"  {m:36s} {v:10.3f} {unit}")
     paired_txt = (f"; paired at once {100 * (sum(f for _, f, _ in paired) / sum(p for p, _, _ in paired) - 1):.1f} %"
                   if paired else "")
-    print(f"targets: overhead < 5 % (alternating {100 * (t1 - t_plain1) / t_plain1:.1f} %{paired_txt}), speed-up >= 1.8x "
-          f"({t1 / t2:.2f}x over 1 worker, {t_plain / t2:.2f}x over the default-thread loop; two plain "
+    alt_txt = f"alternating {100 * (t1 - t_plain1) / t_plain1:.1f} %" if args.blocks > 0 else "no alternating blocks"
+    print(f"targets: overhead < 5 % ({alt_txt}{paired_txt}), speed-up >= 1.8x "
+          f"({t1 / t2:.2f}x over 1 worker, {t_plain1 / t2:.2f}x over the 1-thread loop; two plain "
           f"processes get {t_plain1 / t_pair:.2f}x here), "
           f"re-run < 5 % ({100 * tr / t2:.1f} %)")
     write_timing(url, bench_run_id(f"orchestration-{g}" + ("-fast" if args.fast else "")), rows)

@@ -19,6 +19,7 @@ else changes. Scripts that create a local cluster need the
 from __future__ import annotations
 
 import atexit
+import json
 import os
 import threading
 from dataclasses import dataclass
@@ -26,6 +27,7 @@ from dataclasses import dataclass
 import psutil
 
 __all__ = ["RuntimeSettings", "WORKER_DASK_CONFIG", "WORKER_ENVIRON", "close_local_cluster", "ensure_prefect_api",
+           "worker_dask_env",
            "exit_on_sigterm", "local_cluster", "quiet_prefect_env", "task_runner", "worker_environ_config"]
 
 _LOCK = threading.Lock()
@@ -146,6 +148,16 @@ WORKER_DASK_CONFIG = {"distributed.worker.profile.enabled": False,
                       "distributed.admin.system-monitor.interval": "2s",
                       "distributed.admin.system-monitor.disk": False,
                       "distributed.worker.memory.monitor-interval": "500ms"}
+
+
+def worker_dask_env() -> dict[str, str]:
+    """:data:`WORKER_ENVIRON` and :data:`WORKER_DASK_CONFIG` as ``DASK_*`` environment variables,
+    for workers started elsewhere (``dask worker`` on other hosts, dask-jobqueue job scripts):
+    Dask reads them into its configuration at import."""
+    env = {"DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON": json.dumps(WORKER_ENVIRON)}
+    for key, value in WORKER_DASK_CONFIG.items():
+        env["DASK_" + "__".join(part.upper().replace("-", "_") for part in key.split("."))] = str(value)
+    return env
 
 
 def worker_environ_config() -> None:

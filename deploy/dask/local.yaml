@@ -9,9 +9,11 @@
 # processes give real parallelism and a per-worker memory limit. Workers are spawned
 # with OMP/MKL/OpenBLAS at one thread and WITHOUT Dask's MALLOC_TRIM_THRESHOLD_=65536
 # (distributed.nanny.pre-spawn-environ; it made every stage ~1.7x slower in a worker), and
-# with the 10 ms stack profiler off (distributed.worker.profile.enabled: false; it took the
-# GIL from the stages 100 times a second). OMP_NUM_THREADS=1 also bounds Open3D's ray casting
-# (scenelib/threads.py), whose TBB pool otherwise runs a second thread in every worker.
+# with an event loop that takes the GIL from the stages less often (flows/runtime.py
+# WORKER_DASK_CONFIG): no 10 ms stack profiler, the health tick every 0.5 s instead of 20 ms
+# (it woke the worker 50 times a second: stages ran 4.5 % slower in a worker, 0.9 % without),
+# system / memory monitors every 2 s / 0.5 s. OMP_NUM_THREADS=1 also bounds Open3D's ray
+# casting (scenelib/threads.py), whose TBB pool otherwise runs a second thread in every worker.
 cluster:
   class: distributed.LocalCluster
   n_workers: null            # null = one per core (SCENE3D_WORKERS overrides)

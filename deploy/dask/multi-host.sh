@@ -17,10 +17,16 @@ case "${1:-}" in
     # on each worker host: one process per core, one thread each, a memory limit.
     # The nanny must not set MALLOC_TRIM_THRESHOLD_ (Dask's default 65536 makes the
     # stages ~1.7x slower: see flows/runtime.py WORKER_ENVIRON); this config drops it.
-    # OMP_NUM_THREADS=1 also bounds Open3D's ray casting (scenelib/threads.py); the 10 ms
-    # stack profiler is off (flows/runtime.py WORKER_DASK_CONFIG: it slowed the stages 5-9 %).
+    # OMP_NUM_THREADS=1 also bounds Open3D's ray casting (scenelib/threads.py). The worker's
+    # event loop takes the GIL from the stages less often (flows/runtime.py WORKER_DASK_CONFIG:
+    # no 10 ms stack profiler, a 0.5 s health tick instead of 20 ms, quieter monitors).
+    # These lines equal flows.runtime.worker_dask_env() (a test checks it).
     export DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON='{"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1}'
     export DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False
+    export DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL=500ms
+    export DASK_DISTRIBUTED__ADMIN__SYSTEM_MONITOR__INTERVAL=2s
+    export DASK_DISTRIBUTED__ADMIN__SYSTEM_MONITOR__DISK=False
+    export DASK_DISTRIBUTED__WORKER__MEMORY__MONITOR_INTERVAL=500ms
     NPROC=${NPROC:-$(nproc)}
     exec dask worker "tcp://$SCHED_HOST:$PORT" --nworkers "$NPROC" --nthreads 1 \
       --memory-limit "${MEMORY_LIMIT:-4GiB}" --local-directory "${LOCAL_DIR:-/tmp/dask-scene3d}"

@@ -11,7 +11,7 @@ s3:// URL), and PREFECT_API_URL must point at a Prefect server the nodes reach.
 from __future__ import annotations
 
 import argparse
-import json
+import shlex
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -26,16 +26,14 @@ if __name__ == "__main__":
 
     from flows.cli import main
 
-    from flows.runtime import WORKER_ENVIRON
+    from flows.runtime import worker_dask_env
 
-    # the nannies on the nodes must spawn workers without Dask's MALLOC_TRIM_THRESHOLD_
-    # (flows/runtime.py WORKER_ENVIRON: it made every stage ~1.7x slower)
-    environ = json.dumps(WORKER_ENVIRON)
+    # the nannies on the nodes must spawn workers without Dask's MALLOC_TRIM_THRESHOLD_ (it made
+    # every stage ~1.7x slower) and with the quiet event loop of flows/runtime.py WORKER_DASK_CONFIG
+    prologue = [f"export {k}={shlex.quote(v)}" for k, v in worker_dask_env().items()]
     cluster = SLURMCluster(queue=args.queue, cores=1, processes=1, memory=args.memory,
                            walltime=args.walltime, job_extra_directives=["--cpus-per-task=1"],
-                           job_script_prologue=[f"export DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON='{environ}'",
-                                                # WORKER_DASK_CONFIG: no 10 ms stack profiler
-                                                "export DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False"])
+                           job_script_prologue=prologue)
     cluster.scale(jobs=args.jobs)
     try:
         rest = [a for a in args.rest if a != "--"]

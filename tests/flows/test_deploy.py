@@ -36,6 +36,25 @@ def test_prefect_yaml_declares_evaluate_and_nightly():
 
 
 @pytest.mark.slow
+def test_multi_host_workers_get_the_local_workers_settings():
+    """deploy/dask/multi-host.sh exports what flows.runtime gives local workers, and Dask reads
+    those variables back into the same configuration."""
+    import re
+
+    import dask
+
+    from flows.runtime import WORKER_DASK_CONFIG, WORKER_ENVIRON, worker_dask_env
+
+    script = (ROOT / "deploy" / "dask" / "multi-host.sh").read_text()
+    exported = {k: v.strip("'") for k, v in re.findall(r"^\s*export (DASK_\w+)=(.*)$", script, re.M)}
+    assert exported == worker_dask_env()
+    cfg = dask.config.collect_env(exported)
+    with dask.config.set(cfg):
+        assert dask.config.get("distributed.nanny.pre-spawn-environ") == WORKER_ENVIRON
+        for key, value in WORKER_DASK_CONFIG.items():
+            assert dask.config.get(key) == value, key
+
+
 def test_served_deployment_triggered_once_completes(tmp_path):
     from prefect.deployments import run_deployment
 
