@@ -35,7 +35,6 @@ def test_prefect_yaml_declares_evaluate_and_nightly():
         assert set(deps[name]["parameters"]) <= set(inspect.signature(fl.fn).parameters)
 
 
-@pytest.mark.slow
 def test_multi_host_workers_get_the_local_workers_settings():
     """deploy/dask/multi-host.sh exports what flows.runtime gives local workers, and Dask reads
     those variables back into the same configuration."""
@@ -55,6 +54,7 @@ def test_multi_host_workers_get_the_local_workers_settings():
             assert dask.config.get(key) == value, key
 
 
+@pytest.mark.slow
 def test_served_deployment_triggered_once_completes(tmp_path):
     from prefect.deployments import run_deployment
 
