@@ -26,6 +26,9 @@ services:
       PREFECT_SERVER_ANALYTICS_ENABLED: "false"
       DO_NOT_TRACK: "1"
       PREFECT_UI_API_URL: http://localhost:4200/api
+      # flows.runtime.SERVER_ENV: task-run state events written in batches (a third of the
+      # server's CPU per task run; task runs show up to 5 s later)
+      PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_BATCH_SIZE: "200"
     ports:
       - "4200:4200"
     depends_on:

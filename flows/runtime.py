@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import psutil
 
-__all__ = ["RuntimeSettings", "WORKER_DASK_CONFIG", "WORKER_ENVIRON", "close_local_cluster", "ensure_prefect_api",
+__all__ = ["RuntimeSettings", "SERVER_ENV", "WORKER_DASK_CONFIG", "WORKER_ENVIRON", "close_local_cluster", "ensure_prefect_api",
            "worker_dask_env",
            "exit_on_sigterm", "local_cluster", "quiet_prefect_env", "task_runner", "worker_environ_config"]
 
@@ -65,6 +65,17 @@ def quiet_prefect_env() -> None:
     os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")
 
 
+#: Settings of the Prefect API servers this project starts (the ephemeral one; also given in
+#: ``deploy/docker-compose.yml`` for a real one). The task-run recorder turns the state events
+#: task runs emit into task-run rows; by default it writes each event in its own transaction.
+#: A run emits about 30 per image (10 task runs: the image's and its stages', 3 states each),
+#: which cost the server ~0.35 s of CPU per image, on the cores the stages run on (a 1-worker
+#: flow pinned to one core ran 6-7 % longer than the plain loop). Written in batches of up
+#: to 200, or every 5 s (the flush interval, unchanged), ~0.11 s (README, Speed): task runs
+#: appear in the UI up to 5 s later. A final flush runs when the server stops.
+SERVER_ENV = {"PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_BATCH_SIZE": "200"}
+
+
 def ensure_prefect_api() -> str:
     """The Prefect API URL every process of this run talks to.
 
@@ -88,6 +99,8 @@ def ensure_prefect_api() -> str:
             from prefect.server.api.server import SubprocessASGIServer
 
             if _SERVER is None:
+                for k, v in SERVER_ENV.items():  # the server subprocess inherits os.environ
+                    os.environ.setdefault(k, v)
                 _SERVER = SubprocessASGIServer()
                 _SERVER.start(timeout=int(os.environ["PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS"]))
             url = _SERVER.api_url

@@ -54,6 +54,15 @@ def test_multi_host_workers_get_the_local_workers_settings():
             assert dask.config.get(key) == value, key
 
 
+def test_compose_server_gets_the_server_settings():
+    """The real server of deploy/docker-compose.yml runs with what the temporary one gets."""
+    from flows.runtime import SERVER_ENV
+
+    compose = yaml.safe_load((ROOT / "deploy" / "docker-compose.yml").read_text())
+    env = compose["services"]["prefect-server"]["environment"]
+    assert {k: env.get(k) for k in SERVER_ENV} == SERVER_ENV
+
+
 @pytest.mark.slow
 def test_served_deployment_triggered_once_completes(tmp_path):
     from prefect.deployments import run_deployment

@@ -50,6 +50,26 @@ def test_sigterm_stops_the_cluster_and_the_prefect_server():
 
 
 @pytest.mark.timeout(240)
+def test_the_temporary_server_gets_the_server_settings():
+    """The API server a process starts for itself runs with flows.runtime.SERVER_ENV (the
+    task-run recorder writing in batches)."""
+    from flows.runtime import SERVER_ENV
+
+    p, kids = _start("handler")
+    try:
+        servers = [q for q in kids if "uvicorn" in " ".join(q.cmdline())]
+        assert len(servers) == 1, [q.cmdline() for q in kids]
+        env = servers[0].environ()
+        assert SERVER_ENV and all(env.get(k) == v for k, v in SERVER_ENV.items()), \
+            {k: env.get(k) for k in SERVER_ENV}
+    finally:
+        os.kill(p.pid, signal.SIGTERM)
+        p.wait(timeout=60)
+        for q in psutil.wait_procs(kids, timeout=30)[1]:
+            kill_tree(q.pid)
+
+
+@pytest.mark.timeout(240)
 def test_without_the_handler_sigterm_leaves_orphans():
     """The check above can fail: the default SIGTERM action skips the exit handlers."""
     p, kids = _start("default")
