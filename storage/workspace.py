@@ -476,15 +476,18 @@ class StageOutput:
         """Replace this output: arrays and attrs first, then the ``ok`` marker."""
         if not isinstance(key, str) or not key:
             raise ValueError(f"{self.what}: key must be a non-empty string, got {key!r}")
-        g = self.ws.store.fresh_group(self.path, attributes={"data": jsonable(dict(attrs or {}))})
+        data = jsonable(dict(attrs or {}))  # fails before anything is touched
+        g = self.ws.store.fresh_group(self.path)  # the old output and its marker are gone
         write_arrays(g, dict(arrays or {}), what=self.what)
-        g.attrs.update({_MARKER: {"key": key, "status": "ok", "seconds": float(seconds), "message": "",
-                                  "written_at": now_utc().isoformat()}})
+        # attrs and marker in one metadata document, after the arrays: some outputs carry
+        # 60 KB of attrs (a composed scene), which Zarr takes ~25 ms to encode each time
+        g.attrs.update({"data": data, _MARKER: {"key": key, "status": "ok", "seconds": float(seconds),
+                                                "message": "", "written_at": now_utc().isoformat()}})
 
     def write_failure(self, key: str, message: str, *, seconds: float = 0.0) -> None:
         """Replace this output by a ``failed`` marker (no arrays) carrying ``message``."""
-        g = self.ws.store.fresh_group(self.path, attributes={"data": {}})
-        g.attrs.update({_MARKER: {"key": str(key), "status": "failed", "seconds": float(seconds),
+        self.ws.store.fresh_group(self.path, attributes={
+            "data": {}, _MARKER: {"key": str(key), "status": "failed", "seconds": float(seconds),
                                   "message": str(message), "written_at": now_utc().isoformat()}})
 
     def read(self) -> tuple[dict[str, np.ndarray], dict]:

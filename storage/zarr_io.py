@@ -8,6 +8,7 @@ out, so a missing chunk file is detectable as corruption.
 
 from __future__ import annotations
 
+import asyncio
 import datetime as _dt
 import json
 import re
@@ -18,6 +19,7 @@ import fsspec
 import numpy as np
 import zarr
 from zarr.codecs import ZstdCodec
+from zarr.core.sync import sync
 
 from .errors import CorruptEntry, EntryNotFound
 
@@ -145,11 +147,11 @@ class StoreHandle:
     def fresh_group(self, path: str, attributes: dict | None = None) -> zarr.Group:
         """An empty group at ``path``, replacing whatever was there *at that path only*.
 
-        Parents are created if absent. Deleting the old subtree removes its
-        completion marker first, so a reader never sees a mix of old and new.
+        Parents are created if absent (Zarr writes the metadata of missing parent
+        groups, and leaves existing ones as they are). Deleting the old subtree
+        removes its completion marker first, so a reader never sees a mix of old
+        and new.
         """
-        parent = path.rsplit("/", 1)[0] if "/" in path else ""
-        self.require_group(parent)
         return zarr.create_group(self.zstore, path=path, overwrite=True,
                                  attributes=jsonable(attributes or {}))
 
@@ -166,6 +168,13 @@ class StoreHandle:
 def write_arrays(group: zarr.Group, arrays: Mapping[str, np.ndarray], *, what: str) -> list[str]:
     """Write each array of ``arrays`` into ``group`` (compressed); return the names written.
 
+    An existing array of the same name is replaced. Everything is written in one
+    concurrent pass (``create_hierarchy`` for the metadata documents, then every
+    chunk): a stage output of 30 small arrays costs ~75 ms instead of ~200 ms with
+    one ``create_array`` call per array, which checks every parent group of the
+    store path again for each array (README, Speed). The documents and chunks
+    written are the same.
+
     Parameters
     ----------
     group : zarr.Group
@@ -175,26 +184,42 @@ def write_arrays(group: zarr.Group, arrays: Mapping[str, np.ndarray], *, what: s
     what : str
         Owner of the arrays, for error messages (e.g. ``"image 0001"``).
     """
-    names = []
+    data: dict[str, np.ndarray] = {}
     for name, value in arrays.items():
         if not isinstance(name, str) or not _ARRAY_RE.match(name):
             raise ValueError(f"{what}: array name must be letters, digits, '_', '-', '.', got {name!r}")
         a = np.asarray(value)
         if a.dtype == object:
             raise ValueError(f"{what}: array {name!r} has dtype object; store numbers or fixed-width strings")
-        a = np.ascontiguousarray(a)
-        if a.ndim == 0:
-            chunks = "auto"
-        elif a.nbytes <= _SINGLE_CHUNK_BYTES:
-            chunks = tuple(max(1, s) for s in a.shape)
-        else:
-            chunks = "auto"
+        data[name] = np.ascontiguousarray(a)
+    if data:
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message=".*does not have a Zarr V3 specification.*")
-            group.create_array(name, data=a, chunks=chunks, compressors=_COMPRESSOR,
-                               overwrite=True, config={"write_empty_chunks": True})
-        names.append(name)
-    return names
+            sync(_write_all(group._async_group, data))
+    return list(data)
+
+
+def _chunks(a: np.ndarray):
+    if a.ndim == 0 or a.nbytes > _SINGLE_CHUNK_BYTES:
+        return "auto"
+    return tuple(max(1, s) for s in a.shape)
+
+
+async def _write_all(group, data: Mapping[str, np.ndarray]) -> None:
+    """The metadata documents of every array, made as ``create_array`` makes them (on an
+    in-memory store), then created together under ``group``, then every chunk written."""
+    from zarr.api import asynchronous as zasync
+
+    mem = zarr.storage.MemoryStore()
+    templates = await asyncio.gather(*(
+        zasync.create_array(mem, name=name, shape=a.shape, dtype=a.dtype, chunks=_chunks(a),
+                            compressors=_COMPRESSOR) for name, a in data.items()))
+    nodes = {name: t.metadata for name, t in zip(data, templates)}
+    created = {key.rsplit("/", 1)[-1]: node
+               async for key, node in group.create_hierarchy(nodes, overwrite=True)}
+    # every chunk is written, even one equal to the fill value: a missing chunk is damage
+    await asyncio.gather(*(created[name].with_config({"write_empty_chunks": True}).setitem(Ellipsis, a)
+                           for name, a in data.items()))
 
 
 def read_array(group: zarr.Group, name: str, *, what: str, image_id: str = "") -> np.ndarray:

@@ -277,3 +277,29 @@ def test_fsspec_memory_workspace():
     assert ws.read_metrics().num_rows == 1
     assert ws.query("select count(*) as n from metrics").column("n").to_pylist() == [1]
     assert ws.reports_dir == "memory://scene3d-test-ws/reports"
+
+
+def test_stage_output_every_chunk_written_and_rewrite_replaces(ws):
+    """All arrays of an output are written in one pass (storage.zarr_io.write_arrays): dtypes and
+    values survive, an all-zero array still has its chunk on disk (a missing one is damage), and
+    writing the output again leaves none of the old arrays behind."""
+    st = ws.stage("r1", "0001", "fitting")
+    arrays = {"zeros": np.zeros((4, 3), np.float32), "ids": np.arange(5, dtype=np.int64),
+              "mask": np.array([True, False, True]), "names": np.array(["chair", "bed"]),
+              "empty": np.zeros((0, 3)), "depth": np.random.default_rng(0).random((48, 64))}
+    st.write(arrays, {"n": 6}, key="k1", seconds=1.0)
+    back, attrs = st.read()
+    assert attrs == {"n": 6} and set(back) == set(arrays)
+    for name, a in arrays.items():
+        assert back[name].dtype == a.dtype and back[name].shape == a.shape, name
+        np.testing.assert_array_equal(back[name], a)
+    zero_dir = os.path.join(ws.root, "store.zarr", "runs", "r1", "0001", "fitting", "zeros")
+    chunks = [os.path.join(r, f) for r, _, fs in os.walk(zero_dir) for f in fs if f != "zarr.json"]
+    assert len(chunks) == 1, chunks
+    os.remove(chunks[0])
+    with pytest.raises(CorruptEntry, match="'zeros'"):
+        st.read()
+    st.write({"ids": np.arange(2)}, {"n": 1}, key="k2", seconds=1.0)
+    back, attrs = st.read()
+    assert set(back) == {"ids"} and attrs == {"n": 1} and st.is_done("k2")
+    assert sorted(os.listdir(os.path.dirname(zero_dir))) == ["ids", "zarr.json"]
