@@ -16,19 +16,22 @@ On the same N SynthRooms test images (default 20, 640×480, the paper's stage co
 * alternating (``--blocks``, 0 to skip): the single-thread plain loop and the
   1-worker flow take turns over blocks of the images (the flow resuming one
   run), then the loop with each library's default threads;
-* two single-thread plain loops at once on alternate halves of the images — the
-  most two cores give two independent processes on this machine;
-* a re-run of the finished 2-worker run (every marker valid);
+* rounds (``--rounds``): two single-thread plain loops at once on alternate halves
+  of the images — the most two cores give two independent processes on this
+  machine — then the 2-worker flow in a process of its own (its own server and
+  cluster; nothing else runs meanwhile): both cores busy on both sides;
+* a re-run of the finished 2-worker run of the last round (every marker valid);
 * peak RSS per worker process.
 
 Figures: per-image orchestration overhead, ``(T_1worker − T_plain_1thread) / N``
 and as a fraction of the single-thread stage time (the same CPU budget on both
-sides); speed-up of 2 workers over 1 and over the default-thread loop; re-run
+sides); with 2 workers, the flow's core-seconds ``2 T_2workers`` (its idle tail
+included) against the two plain loops' sum; speed-up of 2 workers over 1 and over the default-thread loop; re-run
 time as a fraction of the original. Targets: overhead < 5 %, speed-up ≥ 1.8×
 on 2 cores, re-run < 5 %.
 
     python benchmarks/bench_orchestration.py [--images 20] [--size 640] [--fast]
-        [--granularity image|stage] [--workspace WS] [--pairs 2] [--blocks 4]
+        [--granularity image|stage] [--workspace WS] [--pairs 2] [--blocks 4] [--rounds 2]
 
 ``--fast`` uses the tests' fast config (fewer proposals / exemplars / poses;
 about 5 s of stages per image instead of 23 s). The Prefect API server and the
@@ -225,20 +228,47 @@ def paired_plain_and_flow(url: str, ids: list[str], configs: dict, granularity: 
 
 
 def _flow_child(a: dict) -> dict:
+    """A flow run in a process of its own: its own Prefect API server and LocalCluster of
+    ``workers`` (default 1) workers, a warm-up run, then the timed run (after the start
+    barrier if ``barrier``), then (``rerun``) the same run again with every marker valid."""
     from flows.runtime import close_local_cluster, ensure_prefect_api, local_cluster
 
+    w = int(a.get("workers", 1))
+    t = time.perf_counter()
     ensure_prefect_api()
-    local_cluster(1)
+    t_api = time.perf_counter() - t
+    t = time.perf_counter()
+    local_cluster(w)
+    t_cluster = time.perf_counter() - t
     try:
-        flow_run(a["url"], f"{a['run_id']}-warmup", 1, 1, a["configs"], a["granularity"])
-        _wait_for_go()
-        t, r = flow_run(a["url"], a["run_id"], a["n"], 1, a["configs"], a["granularity"])
+        flow_run(a["url"], f"{a['run_id']}-warmup", w, w, a["configs"], a["granularity"])
+        if a.get("barrier", True):
+            _wait_for_go()
+        t, r = flow_run(a["url"], a["run_id"], a["n"], w, a["configs"], a["granularity"])
+        tr, rr = (flow_run(a["url"], a["run_id"], a["n"], w, a["configs"], a["granularity"])
+                  if a.get("rerun") else (None, None))
     finally:
         close_local_cluster()
     computed = [o for o in r["outcomes"] if o["computed"]]
     if len(computed) != a["n"] * len(r["stages"]):
         raise RuntimeError(f"flow child computed {len(computed)} stages, expected {a['n'] * len(r['stages'])}")
-    return {"seconds": t, "stage_seconds": sum(o["seconds"] for o in computed)}
+    if rr is not None and rr["stages_computed"] != 0:
+        raise RuntimeError(f"re-run of a finished run computed {rr['stages_computed']} stages")
+    return {"seconds": t, "stage_seconds": sum(o["seconds"] for o in computed), "rerun_seconds": tr,
+            "busy": {str(k): v for k, v in busy_per_worker(r).items()},
+            "peaks": {str(k): v for k, v in peak_per_worker(r).items()},
+            "api_start_s": t_api, "cluster_start_s": t_cluster}
+
+
+def flow_in_child(url: str, n: int, workers: int, configs: dict, granularity: str, run_id: str,
+                  rerun: bool = False) -> dict:
+    """:func:`_flow_child` without a barrier or pinning (what ``scene3d evaluate`` does)."""
+    env = {k: v for k, v in os.environ.items() if k != "PREFECT_API_URL"}
+    arg = json.dumps({"url": url, "n": n, "configs": configs, "granularity": granularity, "run_id": run_id,
+                      "workers": workers, "barrier": False, "rerun": rerun})
+    out = subprocess.run([sys.executable, __file__, "--flow-child", arg], env=env, check=True,
+                         stdout=subprocess.PIPE, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
 
 
 def flow_run(url: str, run_id: str, n: int, workers: int, configs: dict,
@@ -289,6 +319,8 @@ def main() -> None:
     ap.add_argument("--workspace", default=None, help="default: a new temporary folder")
     ap.add_argument("--blocks", type=int, default=4,
                     help="alternate the plain loop and the 1-worker flow over this many blocks of images")
+    ap.add_argument("--rounds", type=int, default=2,
+                    help="times to run two plain loops at once and then the 2-worker flow")
     ap.add_argument("--pairs", type=int, default=2,
                     help="times to run the plain loop and the 1-worker flow at once, on one core each "
                          "(the cores swap every time); 0: skip")
@@ -324,15 +356,16 @@ def main() -> None:
               f"flow 1 worker {t_f:.1f} s ({100 * (t_f / t_p - 1):+.1f} %; stages in the worker "
               f"{st_f:.1f} s, orchestration proper {100 * (t_f / st_f - 1):+.1f} %)", flush=True)
 
-    t = time.perf_counter()
-    api = ensure_prefect_api()
-    t_api = time.perf_counter() - t
-    t = time.perf_counter()
-    local_cluster(1)
-    t_c1 = time.perf_counter() - t
     rows: list[tuple[str, str, float]] = []
     t_plain = None  # the default-thread plain loop: measured with the alternating blocks only
+    api, t_api, t_c1 = None, None, None
     if args.blocks > 0:
+        t = time.perf_counter()
+        api = ensure_prefect_api()
+        t_api = time.perf_counter() - t
+        t = time.perf_counter()
+        local_cluster(1)
+        t_c1 = time.perf_counter() - t
         flow_run(url, f"warmup-{tag}", 1, 1, configs, g)  # first flow run: imports, model loading on the worker
 
         # The plain loop and the 1-worker flow alternate over --blocks consecutive blocks of the
@@ -354,6 +387,7 @@ def main() -> None:
             outcomes += [o for o in r["outcomes"] if o["computed"]]
             print(f"block {k + 1}/{args.blocks} ({len(block)} images): plain loop 1 thread {t_p:.1f} s, "
                   f"flow 1 worker {t_f:.1f} s", flush=True)
+        close_local_cluster()
         r1 = dict(r, outcomes=outcomes, stages_computed=len(outcomes))
         assert r1["stages_computed"] == n * len(r1["stages"])
         flow_stage_s = sum(o["seconds"] for o in r1["outcomes"])
@@ -370,32 +404,48 @@ def main() -> None:
         t_plain1, t1, flow_stage_s = (sum(x[i] for x in paired) / len(paired) for i in range(3))
     else:
         raise SystemExit("nothing measures the 1-worker flow: give --blocks or --pairs")
-    t_pair, pair_each = plain_two_processes(url, ids, configs)
+
+    # Both cores busy on both sides: two single-thread plain loops at once on halves of the
+    # images, then the 2-worker flow (a process of its own: server, cluster), --rounds times.
+    # Nothing else runs meanwhile. The 2-worker overhead compares core-seconds: twice the
+    # flow's wall time (its idle tail included) against the two plain loops' sum.
+    two: list[tuple[float, list[float], float]] = []
+    res2: dict = {}
+    for k in range(args.rounds):
+        t_pair_k, each_k = plain_two_processes(url, ids, configs)
+        res2 = flow_in_child(url, n, 2, configs, g, f"w2-{tag}-{k}", rerun=(k == args.rounds - 1))
+        two.append((t_pair_k, each_k, res2["seconds"]))
+        print(f"round {k + 1}/{args.rounds}: two plain loops at once {t_pair_k:.1f} s (each "
+              f"{', '.join(f'{e:.1f}' for e in each_k)} s); flow 2 workers {res2['seconds']:.1f} s "
+              f"({100 * (2 * res2['seconds'] / sum(each_k) - 1):+.1f} % core-seconds)", flush=True)
+    t_pair = sum(x[0] for x in two) / len(two)
+    pair_sum = sum(sum(x[1]) for x in two) / len(two)
+    t2 = sum(x[2] for x in two) / len(two)
+    tr = res2["rerun_seconds"]
     print(f"plain loop: {t_plain1:.1f} s with 1 thread" + ("" if t_plain is None else
           f", {t_plain:.1f} s with the default threads") +
           f"; two at once on halves: {t_pair:.1f} s ({t_plain1 / t_pair:.2f}x)", flush=True)
-    t = time.perf_counter()
-    local_cluster(2)
-    t_c2 = time.perf_counter() - t
-    flow_run(url, f"warmup2-{tag}", 2, 2, configs, g)
-    t2, r2 = flow_run(url, f"w2-{tag}", n, 2, configs, g)
-    tr, rr = flow_run(url, f"w2-{tag}", n, 2, configs, g)
-    close_local_cluster()
-    assert r2["stages_computed"] == n * len(r2["stages"])
-    assert rr["stages_computed"] == 0, rr["stages_computed"]
+    t_c2 = res2["cluster_start_s"]
+    if t_api is None:
+        t_api = res2["api_start_s"]
+        api = "a temporary server per flow process"
 
     overhead = (t1 - t_plain1) / n
     rows += [
         ("plain_loop_1thread_s", "s", t_plain1),
         ("flow_1worker_s", "s", t1), ("flow_2workers_s", "s", t2), ("rerun_finished_s", "s", tr),
         ("overhead_per_image_s", "s", overhead), ("overhead_frac", "", (t1 - t_plain1) / t_plain1),
+        ("overhead_2workers_frac", "", 2 * t2 / pair_sum - 1),
         ("speedup_2_workers", "x", t1 / t2),
         ("speedup_2_workers_vs_plain_1thread", "x", t_plain1 / t2),
-        ("plain_two_processes_s", "s", t_pair), ("hardware_scaling_2_processes", "x", t_plain1 / t_pair),
+        ("plain_two_processes_s", "s", t_pair), ("plain_two_processes_sum_s", "s", pair_sum),
+        ("hardware_scaling_2_processes", "x", t_plain1 / t_pair),
         ("rerun_frac", "", tr / t2), ("prefect_api_start_s", "s", t_api),
-        ("cluster_start_1_s", "s", t_c1), ("cluster_start_2_s", "s", t_c2),
+        ("cluster_start_2_s", "s", t_c2),
         ("flow_1worker_stage_s", "s", flow_stage_s),
     ]
+    if t_c1 is not None:
+        rows.append(("cluster_start_1_s", "s", t_c1))
     if t_plain is not None:
         rows.append(("speedup_2_workers_vs_plain", "x", t_plain / t2))
     for k, (t_p, t_f, st_f) in enumerate(paired):
@@ -403,12 +453,15 @@ def main() -> None:
                  (f"paired{k}_flow_stage_s", "s", st_f), (f"paired{k}_overhead_frac", "", t_f / t_p - 1)]
     if paired:
         rows.append(("paired_overhead_frac", "", sum(f for _, f, _ in paired) / sum(p for p, _, _ in paired) - 1))
-    busy = busy_per_worker(r2)
+    for k, (t_p, each, t_f) in enumerate(two):
+        rows += [(f"round{k}_plain_two_sum_s", "s", sum(each)), (f"round{k}_flow_2workers_s", "s", t_f),
+                 (f"round{k}_overhead_2workers_frac", "", 2 * t_f / sum(each) - 1)]
+    busy = res2["busy"]
     for k, (pid, sec) in enumerate(sorted(busy.items())):
         rows.append((f"stage_s_worker{k}", "s", sec))
     if len(busy) == 2:  # the idle tail: the first worker to finish waits for the other
         rows.append(("worker_balance", "", min(busy.values()) / max(busy.values())))
-    peaks = peak_per_worker(r2)
+    peaks = res2["peaks"]
     rows.append(("worker_processes", "", float(len(peaks))))
     for k, (pid, mb) in enumerate(sorted(peaks.items())):
         rows.append((f"peak_rss_worker{k}_mb", "MiB", mb))
@@ -418,7 +471,8 @@ def main() -> None:
     paired_txt = (f"; paired at once {100 * (sum(f for _, f, _ in paired) / sum(p for p, _, _ in paired) - 1):.1f} %"
                   if paired else "")
     alt_txt = f"alternating {100 * (t1 - t_plain1) / t_plain1:.1f} %" if args.blocks > 0 else "no alternating blocks"
-    print(f"targets: overhead < 5 % ({alt_txt}{paired_txt}), speed-up >= 1.8x "
+    print(f"targets: overhead < 5 % ({alt_txt}{paired_txt}; 2 workers against two plain loops "
+          f"{100 * (2 * t2 / pair_sum - 1):+.1f} % core-seconds), speed-up >= 1.8x "
           f"({t1 / t2:.2f}x over 1 worker, {t_plain1 / t2:.2f}x over the 1-thread loop; two plain "
           f"processes get {t_plain1 / t_pair:.2f}x here), "
           f"re-run < 5 % ({100 * tr / t2:.1f} %)")
