@@ -191,7 +191,7 @@ def write_arrays(group: zarr.Group, arrays: Mapping[str, np.ndarray], *, what: s
         a = np.asarray(value)
         if a.dtype == object:
             raise ValueError(f"{what}: array {name!r} has dtype object; store numbers or fixed-width strings")
-        data[name] = np.ascontiguousarray(a)
+        data[name] = np.ascontiguousarray(a) if a.ndim else a  # (ascontiguousarray makes 0-d 1-d)
     if data:
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message=".*does not have a Zarr V3 specification.*")

@@ -286,12 +286,13 @@ def test_stage_output_every_chunk_written_and_rewrite_replaces(ws):
     st = ws.stage("r1", "0001", "fitting")
     arrays = {"zeros": np.zeros((4, 3), np.float32), "ids": np.arange(5, dtype=np.int64),
               "mask": np.array([True, False, True]), "names": np.array(["chair", "bed"]),
-              "empty": np.zeros((0, 3)), "depth": np.random.default_rng(0).random((48, 64))}
+              "empty": np.zeros((0, 3)), "depth": np.random.default_rng(0).random((48, 64)),
+              "scalar": np.array(2.5), "count": np.int32(7)}
     st.write(arrays, {"n": 6}, key="k1", seconds=1.0)
     back, attrs = st.read()
     assert attrs == {"n": 6} and set(back) == set(arrays)
-    for name, a in arrays.items():
-        assert back[name].dtype == a.dtype and back[name].shape == a.shape, name
+    for name, a in arrays.items():  # 0-d arrays stay 0-d
+        assert back[name].dtype == a.dtype and back[name].shape == np.shape(a), name
         np.testing.assert_array_equal(back[name], a)
     zero_dir = os.path.join(ws.root, "store.zarr", "runs", "r1", "0001", "fitting", "zeros")
     chunks = [os.path.join(r, f) for r, _, fs in os.walk(zero_dir) for f in fs if f != "zarr.json"]
