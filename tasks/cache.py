@@ -50,8 +50,7 @@ def stored_form(arrays: dict, attrs: dict) -> tuple[dict[str, np.ndarray], dict]
 
     arrs = {}
     for k, v in arrays.items():
-        a = np.array(np.asarray(v), copy=True, order="C")
-        arrs[str(k)] = a.reshape(1) if a.ndim == 0 else a  # the store gives 0-d arrays back as shape (1,)
+        arrs[str(k)] = np.array(np.asarray(v), copy=True, order="C")  # 0-d stays 0-d, as in the store
     return arrs, json.loads(json.dumps(jsonable(dict(attrs))))
 
 
