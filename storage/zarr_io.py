@@ -170,7 +170,7 @@ def write_arrays(group: zarr.Group, arrays: Mapping[str, np.ndarray], *, what: s
 
     An existing array of the same name is replaced. Everything is written in one
     concurrent pass (``create_hierarchy`` for the metadata documents, then every
-    chunk): a stage output of 30 small arrays costs ~75 ms instead of ~200 ms with
+    chunk): a stage output of 31 arrays costs ~80 ms of CPU instead of ~200 ms with
     one ``create_array`` call per array, which checks every parent group of the
     store path again for each array (README, Speed). The documents and chunks
     written are the same.
