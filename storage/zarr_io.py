@@ -173,7 +173,7 @@ def write_arrays(group: zarr.Group, arrays: Mapping[str, np.ndarray], *, what: s
     chunk): a stage output of 31 arrays costs ~80 ms of CPU instead of ~200 ms with
     one ``create_array`` call per array, which checks every parent group of the
     store path again for each array (README, Speed). The documents and chunks
-    written are the same.
+    written are the same as that path wrote (a 0-d array stays 0-d).
 
     Parameters
     ----------
