@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import psutil
 
-__all__ = ["RuntimeSettings", "SERVER_ENV", "WORKER_DASK_CONFIG", "WORKER_ENVIRON", "close_local_cluster", "ensure_prefect_api",
+__all__ = ["RuntimeSettings", "SERVER_ENV", "TEMPORARY_SERVER_ENV", "WORKER_DASK_CONFIG", "WORKER_ENVIRON", "close_local_cluster", "ensure_prefect_api",
            "worker_dask_env",
            "exit_on_sigterm", "local_cluster", "quiet_prefect_env", "task_runner", "worker_environ_config"]
 
@@ -75,6 +75,13 @@ def quiet_prefect_env() -> None:
 #: appear in the UI up to 5 s later. A final flush runs when the server stops.
 SERVER_ENV = {"PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_BATCH_SIZE": "200"}
 
+#: Settings of the temporary API server a run starts for itself (:mod:`flows.api_server`):
+#: :data:`SERVER_ENV`, and no automation triggers. Their evaluation loop runs every few
+#: seconds whether or not there are automations (~0.2 % of a core, idle server 1.55-1.68 ->
+#: 1.37 %); nobody can have made automations on a server that lives for one run. A real
+#: server (``deploy/``) keeps them.
+TEMPORARY_SERVER_ENV = {**SERVER_ENV, "PREFECT_SERVER_SERVICES_TRIGGERS_ENABLED": "false"}
+
 
 def ensure_prefect_api() -> str:
     """The Prefect API URL every process of this run talks to.
@@ -96,14 +103,20 @@ def ensure_prefect_api() -> str:
     with _LOCK:
         url = get_current_settings().api.url
         if not url:
-            from prefect.server.api.server import SubprocessASGIServer
+            from .api_server import start_temporary_server
 
             if _SERVER is None:
-                for k, v in SERVER_ENV.items():  # the server subprocess inherits os.environ
-                    os.environ.setdefault(k, v)
-                _SERVER = SubprocessASGIServer()
-                _SERVER.start(timeout=int(os.environ["PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS"]))
+                _SERVER = start_temporary_server(
+                    TEMPORARY_SERVER_ENV,
+                    timeout=int(os.environ["PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS"]))
             url = _SERVER.api_url
+            os.environ["PREFECT_API_URL"] = str(url)
+            # Prefect read its settings when it was imported (before the server existed);
+            # without this its flow engine starts a server of its own, and so does each
+            # worker, from the settings the flow hands to its tasks (README, Speed)
+            from prefect.context import refresh_global_settings_context
+
+            refresh_global_settings_context()
         os.environ["PREFECT_API_URL"] = str(url)
         return str(url)
 
