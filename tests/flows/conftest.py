@@ -18,9 +18,9 @@ os.environ["PREFECT_SERVER_ANALYTICS_ENABLED"] = "false"
 os.environ["PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS"] = "120"
 os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
 os.environ.pop("PREFECT_API_URL", None)
-from flows.runtime import SERVER_ENV  # noqa: E402 - the harness's server: as the product's
+from flows.runtime import TEMPORARY_SERVER_ENV  # noqa: E402 - the harness's server: as the product's
 
-os.environ.update(SERVER_ENV)
+os.environ.update(TEMPORARY_SERVER_ENV)
 HERE = Path(__file__).resolve().parent
 # Dask workers started by the tests import the toy stages from here
 os.environ["PYTHONPATH"] = os.pathsep.join([str(HERE)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])

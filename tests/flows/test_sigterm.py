@@ -51,17 +51,18 @@ def test_sigterm_stops_the_cluster_and_the_prefect_server():
 
 @pytest.mark.timeout(240)
 def test_the_temporary_server_gets_the_server_settings():
-    """The API server a process starts for itself runs with flows.runtime.SERVER_ENV (the
-    task-run recorder writing in batches)."""
-    from flows.runtime import SERVER_ENV
+    """The API server a process starts for itself is flows.api_server, run with
+    flows.runtime.TEMPORARY_SERVER_ENV (the task-run recorder writing in batches, no
+    automation triggers)."""
+    from flows.runtime import SERVER_ENV, TEMPORARY_SERVER_ENV
 
     p, kids = _start("handler")
     try:
-        servers = [q for q in kids if "uvicorn" in " ".join(q.cmdline())]
+        servers = [q for q in kids if "flows.api_server" in q.cmdline()]
         assert len(servers) == 1, [q.cmdline() for q in kids]
         env = servers[0].environ()
-        assert SERVER_ENV and all(env.get(k) == v for k, v in SERVER_ENV.items()), \
-            {k: env.get(k) for k in SERVER_ENV}
+        assert SERVER_ENV.items() <= TEMPORARY_SERVER_ENV.items()
+        assert {k: str(env.get(k)).lower() for k in TEMPORARY_SERVER_ENV} == TEMPORARY_SERVER_ENV
     finally:
         os.kill(p.pid, signal.SIGTERM)
         p.wait(timeout=60)
