@@ -47,8 +47,20 @@ def check_name(value: str, what: str) -> str:
     return value
 
 
+_PLAIN = frozenset({str, int, float, bool, type(None)})
+
+
 def jsonable(x: Any) -> Any:
     """Convert numpy scalars/arrays and tuples inside ``x`` to plain JSON types."""
+    # exact builtin types first: a composed scene's attrs (62 KB) hold thousands of leaves,
+    # and the ABC checks below cost far more per leaf (9.2 -> 1.4 ms for those attrs)
+    t = type(x)
+    if t in _PLAIN:
+        return x
+    if t is dict:
+        return {k if type(k) is str else str(k): jsonable(v) for k, v in x.items()}
+    if t is list or t is tuple:
+        return [jsonable(v) for v in x]
     if isinstance(x, Mapping):
         return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
