@@ -58,7 +58,7 @@ if __name__ == "__main__":
 def test_the_flow_and_its_workers_use_the_one_server_the_run_started(tmp_path):
     """Prefect reads its settings at import, before the run's server exists: the flow engine
     and every worker must still talk to that server, not start temporary servers of their own
-    (they did: three servers for a 1-worker run, task runs recorded on the worker's)."""
+    (each worker did: its task runs were recorded on its own server)."""
     script = tmp_path / "probe.py"
     script.write_text(_CHILD)
     env = {k: v for k, v in os.environ.items() if not k.startswith("PREFECT_API_")}
