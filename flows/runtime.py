@@ -102,7 +102,8 @@ def ensure_prefect_api() -> str:
 
     with _LOCK:
         url = get_current_settings().api.url
-        if not url:
+        started = not url
+        if started:
             from .api_server import start_temporary_server
 
             if _SERVER is None:
@@ -110,14 +111,14 @@ def ensure_prefect_api() -> str:
                     TEMPORARY_SERVER_ENV,
                     timeout=int(os.environ["PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS"]))
             url = _SERVER.api_url
-            os.environ["PREFECT_API_URL"] = str(url)
+        os.environ["PREFECT_API_URL"] = str(url)
+        if started:
             # Prefect read its settings when it was imported (before the server existed);
             # without this its flow engine starts a server of its own, and so does each
             # worker, from the settings the flow hands to its tasks (README, Speed)
             from prefect.context import refresh_global_settings_context
 
             refresh_global_settings_context()
-        os.environ["PREFECT_API_URL"] = str(url)
         return str(url)
 
 
