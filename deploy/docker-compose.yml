@@ -29,6 +29,8 @@ services:
       # flows.runtime.SERVER_ENV: task-run state events written in batches (a third of the
       # server's CPU per task run; task runs show up to 5 s later)
       PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_BATCH_SIZE: "200"
+      # ... and into the event feed, likewise (events show up to 5 s later)
+      PREFECT_SERVER_SERVICES_EVENT_PERSISTER_BATCH_SIZE: "200"
     ports:
       - "4200:4200"
     depends_on:

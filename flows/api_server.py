@@ -100,8 +100,56 @@ def main(argv: list[str] | None = None) -> None:
     quiet_background_worker()
     import uvicorn
 
-    uvicorn.run("prefect.server.api.server:create_app", factory=True, host="127.0.0.1",
-                port=args.port, log_level="error", lifespan="on")
+    config = uvicorn.Config("prefect.server.api.server:create_app", factory=True, host="127.0.0.1",
+                            port=args.port, log_level="error", lifespan="on")
+    server = _server_class()(config)
+    try:
+        server.run()
+    except KeyboardInterrupt:
+        pass
+    if not server.started:
+        sys.exit(3)  # what uvicorn.run does when the server could not start (port taken)
+
+
+@functools.cache
+def _server_class():
+    """``uvicorn.Server``, looking for its exit once a second instead of ten times.
+
+    uvicorn's main loop wakes every 0.1 s to see whether a signal asked it to stop (and to
+    refresh its ``Date`` header once a second): ~0.2 % of a core with nothing to serve, on the
+    core a 1-worker flow's stages run on. Here it wakes once a second, and at once when a
+    signal comes (:meth:`handle_exit` wakes it), so it stops as fast as before. If a uvicorn
+    release no longer has the hooks this relies on, its own ``Server`` is used unchanged.
+    """
+    import asyncio
+
+    import uvicorn
+
+    if not all(callable(getattr(uvicorn.Server, name, None)) for name in ("main_loop", "on_tick", "handle_exit")):
+        return uvicorn.Server
+
+    class QuietServer(uvicorn.Server):
+        _wake: asyncio.Event | None = None
+        _loop: asyncio.AbstractEventLoop | None = None
+
+        async def main_loop(self) -> None:
+            self._loop, self._wake = asyncio.get_running_loop(), asyncio.Event()
+            counter = 0
+            should_exit = await self.on_tick(counter)
+            while not should_exit:
+                counter = (counter + 10) % 864000  # on_tick counts tenths of a second
+                try:
+                    await asyncio.wait_for(self._wake.wait(), timeout=1.0)
+                except asyncio.TimeoutError:
+                    pass
+                should_exit = await self.on_tick(counter)
+
+        def handle_exit(self, sig: int, frame: Any) -> None:
+            super().handle_exit(sig, frame)
+            if self._loop is not None and self._wake is not None:
+                self._loop.call_soon_threadsafe(self._wake.set)
+
+    return QuietServer
 
 
 if __name__ == "__main__":

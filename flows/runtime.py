@@ -72,8 +72,11 @@ def quiet_prefect_env() -> None:
 #: which cost the server ~0.35 s of CPU per image, on the cores the stages run on (a 1-worker
 #: flow pinned to one core ran 6-7 % longer than the plain loop). Written in batches of up
 #: to 200, or every 5 s (the flush interval, unchanged), ~0.11 s (README, Speed): task runs
-#: appear in the UI up to 5 s later. A final flush runs when the server stops.
-SERVER_ENV = {"PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_BATCH_SIZE": "200"}
+#: appear in the UI up to 5 s later. A final flush runs when the server stops. The event
+#: persister (the same events, into the event feed) flushes every 20 by default; at 200 the
+#: server's CPU per image went 117 -> 101 ms (40 images, no-op stages).
+SERVER_ENV = {"PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_BATCH_SIZE": "200",
+              "PREFECT_SERVER_SERVICES_EVENT_PERSISTER_BATCH_SIZE": "200"}
 
 #: Settings of the temporary API server a run starts for itself (:mod:`flows.api_server`):
 #: :data:`SERVER_ENV`, and no automation triggers. Their evaluation loop runs every few

@@ -217,16 +217,31 @@ def _chunks(a: np.ndarray):
     return tuple(max(1, s) for s in a.shape)
 
 
+#: Array metadata documents by (shape, dtype, chunks), as ``create_array`` makes them: making
+#: one costs ~0.9 ms (a whole array on an in-memory store), and the stages write the same
+#: few shapes for every image. The documents are immutable and carry no name.
+_TEMPLATES: dict[tuple, Any] = {}
+_MAX_TEMPLATES = 4096
+
+
 async def _write_all(group, data: Mapping[str, np.ndarray]) -> None:
     """The metadata documents of every array, made as ``create_array`` makes them (on an
     in-memory store), then created together under ``group``, then every chunk written."""
     from zarr.api import asynchronous as zasync
 
-    mem = zarr.storage.MemoryStore()
-    templates = await asyncio.gather(*(
-        zasync.create_array(mem, name=name, shape=a.shape, dtype=a.dtype, chunks=_chunks(a),
-                            compressors=_COMPRESSOR) for name, a in data.items()))
-    nodes = {name: t.metadata for name, t in zip(data, templates)}
+    def kind(a: np.ndarray) -> tuple:
+        return a.shape, a.dtype.str, _chunks(a)
+
+    missing = {kind(a): a for a in data.values() if kind(a) not in _TEMPLATES}
+    if missing:
+        mem = zarr.storage.MemoryStore()
+        made = await asyncio.gather(*(
+            zasync.create_array(mem, name=f"t{i}", shape=a.shape, dtype=a.dtype, chunks=_chunks(a),
+                                compressors=_COMPRESSOR) for i, a in enumerate(missing.values())))
+        if len(_TEMPLATES) + len(made) > _MAX_TEMPLATES:
+            _TEMPLATES.clear()
+        _TEMPLATES.update({k: t.metadata for k, t in zip(missing, made)})
+    nodes = {name: _TEMPLATES[kind(a)] for name, a in data.items()}
     created = {key.rsplit("/", 1)[-1]: node
                async for key, node in group.create_hierarchy(nodes, overwrite=True)}
     # every chunk is written, even one equal to the fill value: a missing chunk is damage

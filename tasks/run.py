@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import gc
 import json
 import os
 import resource
@@ -27,7 +28,7 @@ from .keys import code_version, data_key, stage_key, stage_rng
 from .registry import Stage, order_stages
 
 __all__ = ["DETERMINISTIC_ERRORS", "RunSpec", "StageOutcome", "execute_stage", "run_image", "run_stage",
-           "valid_outcomes"]
+           "settle_heap", "valid_outcomes"]
 
 #: Exceptions that mean "this input cannot be processed" — recorded, never retried.
 #: Anything else escaping a stage (OSError, a lost worker, a timeout) is transient.
@@ -266,6 +267,36 @@ def execute_stage(spec: RunSpec, image_id: str, stage_name: str,
     return out
 
 
+_HEAP_SETTLED = False
+
+
+def settle_heap() -> bool:
+    """Once per Dask worker process, after its first image: collect, then hide every object
+    alive from the cyclic garbage collector (``gc.freeze``). Returns ``True`` the time it
+    does so; outside a Dask worker (a flow run in threads, a test) it does nothing.
+
+    What is alive then stays alive for the process's life: imported modules, trained models,
+    Prefect's and Dask's state. A worker holds ~280 000 such objects, and every full
+    collection walked all of them (~130 ms each, one per two images: ~0.3 % of stage time
+    here, more than in a plain process with fewer imports; README, Speed). Frozen objects are
+    still freed by reference counting; only cycles among them would never be collected, and
+    the collection just before the freeze leaves none behind.
+    """
+    global _HEAP_SETTLED
+    if _HEAP_SETTLED:
+        return False
+    from distributed import get_worker
+
+    try:
+        get_worker()
+    except ValueError:
+        return False
+    _HEAP_SETTLED = True
+    gc.collect()
+    gc.freeze()
+    return True
+
+
 @task(name="stage", task_run_name="{stage_name}/{image_id}", retries=2, retry_delay_seconds=1,
       cache_policy=NO_CACHE, log_prints=False)
 def run_stage(spec: RunSpec, image_id: str, stage_name: str,
@@ -275,7 +306,10 @@ def run_stage(spec: RunSpec, image_id: str, stage_name: str,
     Transient faults (anything but :data:`DETERMINISTIC_ERRORS`) are retried
     twice; deterministic failures come back as a ``failed`` outcome.
     """
-    return execute_stage(spec, image_id, stage_name, upstream)
+    out = execute_stage(spec, image_id, stage_name, upstream)
+    if stage_name == spec.stages[-1].name:
+        settle_heap()
+    return out
 
 
 @task(name="image", task_run_name="image/{image_id}", retries=2, retry_delay_seconds=1,
@@ -308,6 +342,7 @@ def run_image(spec: RunSpec, image_id: str,
     for s in spec.stages:
         if s.name not in outs:
             outs[s.name] = run_stage(spec, image_id, s.name, {n: outs[n] for n in s.inputs})
+    settle_heap()
     return [outs[s.name] for s in spec.stages]
 
 

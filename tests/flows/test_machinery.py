@@ -166,6 +166,38 @@ def _worker_env(dask_worker=None) -> dict:
     return env
 
 
+def _frozen(dask_worker=None) -> tuple[int, int]:
+    import gc
+    import os
+
+    return os.getpid(), gc.get_freeze_count()
+
+
+def test_workers_freeze_their_heap_once_after_their_first_image_and_only_workers(ws):
+    """tasks.run.settle_heap: a worker's full collections walked ~280 000 long-lived objects."""
+    import gc
+
+    from distributed import Client
+
+    from flows.runtime import local_cluster
+    from tasks.run import settle_heap
+
+    toy_dataset(ws, "toy", 4)
+    with Client(local_cluster(2)) as c:
+        res = run(ws, run_id="heap")
+        first = dict(c.run(_frozen).values())
+        run(ws, run_id="heap", force=["toy_pre"])
+        second = dict(c.run(_frozen).values())
+    assert res["images_ok"] == 4
+    ran = {o["pid"] for o in res["outcomes"] if o["computed"]}
+    assert ran and ran <= set(first)
+    assert all(first[pid] > 10_000 for pid in ran)  # modules, Prefect, Dask: frozen
+    # once per process, not after every image (frozen objects still get freed: fewer)
+    assert second.keys() == first.keys() and all(second[p] <= first[p] for p in first)
+    # a process that is not a Dask worker (this one) is left alone
+    assert settle_heap() is False and gc.get_freeze_count() == 0
+
+
 def test_local_workers_get_one_thread_per_library_no_malloc_trim_threshold_and_quiet_monitors():
     """Dask's default MALLOC_TRIM_THRESHOLD_=65536 made the stages ~1.7x slower in a worker;
     Open3D's ray casting follows OMP_NUM_THREADS; the 10 ms stack sampler is off and the

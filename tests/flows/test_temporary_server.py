@@ -109,3 +109,37 @@ def test_the_server_module_refuses_a_missing_port():
     p = subprocess.run([sys.executable, "-m", "flows.api_server"], capture_output=True, text=True,
                        timeout=120)
     assert p.returncode == 2 and "--port" in p.stderr
+
+
+def test_the_server_looks_for_its_exit_once_a_second_but_a_signal_stops_it_at_once():
+    """flows.api_server._server_class: uvicorn's 10-per-second exit check, once a second;
+    ``handle_exit`` (what SIGTERM/SIGINT call) wakes the loop, so stopping is not slower."""
+    import asyncio
+    import signal
+
+    import uvicorn
+
+    from flows.api_server import _server_class
+
+    cls = _server_class()
+    assert cls is not uvicorn.Server and issubclass(cls, uvicorn.Server)
+    server = cls(uvicorn.Config(app=None))
+    ticks = []
+
+    async def on_tick(counter):
+        ticks.append(counter)
+        return server.should_exit
+
+    server.on_tick = on_tick
+
+    async def go():
+        loop = asyncio.get_running_loop()
+        loop.call_later(0.3, server.handle_exit, signal.SIGTERM, None)
+        t = loop.time()
+        await asyncio.wait_for(server.main_loop(), timeout=5)
+        return loop.time() - t
+
+    took = asyncio.run(go())
+    # woken by the signal, not by the next one-second tick; counters stay whole seconds
+    assert server.should_exit and took < 0.9, took
+    assert ticks == [0, 10] and all(c % 10 == 0 for c in ticks)

@@ -304,3 +304,27 @@ def test_stage_output_every_chunk_written_and_rewrite_replaces(ws):
     back, attrs = st.read()
     assert set(back) == {"ids"} and attrs == {"n": 1} and st.is_done("k2")
     assert sorted(os.listdir(os.path.dirname(zero_dir))) == ["ids", "zarr.json"]
+
+
+def test_arrays_of_one_shape_share_a_metadata_template_and_match_create_array(ws, tmp_path):
+    """storage.zarr_io keeps the metadata documents it made by (shape, dtype, chunks): an array
+    written from a kept one is described exactly as ``zarr.create_array`` describes it."""
+    import json
+
+    import zarr
+
+    from storage import zarr_io
+
+    a = np.random.default_rng(1).random((7, 5)).astype(np.float32)
+    ws.stage("r1", "0001", "layout").write({"x": a, "y": a + 1}, {}, key="k", seconds=0.0)
+    assert ((7, 5), a.dtype.str, (7, 5)) in zarr_io._TEMPLATES
+    st = ws.stage("r1", "0002", "layout")
+    st.write({"z": a * 2}, {}, key="k", seconds=0.0)  # from the kept document
+    back, _ = st.read()
+    np.testing.assert_array_equal(back["z"], a * 2)
+    ref = zarr.create_array(zarr.storage.LocalStore(str(tmp_path / "ref.zarr")), name="z", shape=a.shape,
+                            dtype=a.dtype, chunks=a.shape, compressors=zarr_io._COMPRESSOR)
+    ref[...] = a * 2
+    doc = os.path.join(ws.root, "store.zarr", "runs", "r1", "0002", "layout", "z", "zarr.json")
+    with open(doc) as f, open(tmp_path / "ref.zarr" / "z" / "zarr.json") as g:
+        assert json.load(f) == json.load(g)
