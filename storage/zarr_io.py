@@ -232,16 +232,20 @@ async def _write_all(group, data: Mapping[str, np.ndarray]) -> None:
     def kind(a: np.ndarray) -> tuple:
         return a.shape, a.dtype.str, _chunks(a)
 
-    missing = {kind(a): a for a in data.values() if kind(a) not in _TEMPLATES}
+    kinds = {name: kind(a) for name, a in data.items()}
+    known = {k: _TEMPLATES[k] for k in kinds.values() if k in _TEMPLATES}  # before any await
+    missing = {k: data[name] for name, k in kinds.items() if k not in known}
     if missing:
         mem = zarr.storage.MemoryStore()
         made = await asyncio.gather(*(
             zasync.create_array(mem, name=f"t{i}", shape=a.shape, dtype=a.dtype, chunks=_chunks(a),
                                 compressors=_COMPRESSOR) for i, a in enumerate(missing.values())))
-        if len(_TEMPLATES) + len(made) > _MAX_TEMPLATES:
+        new = {k: t.metadata for k, t in zip(missing, made)}
+        if len(_TEMPLATES) + len(new) > _MAX_TEMPLATES:
             _TEMPLATES.clear()
-        _TEMPLATES.update({k: t.metadata for k, t in zip(missing, made)})
-    nodes = {name: _TEMPLATES[kind(a)] for name, a in data.items()}
+        _TEMPLATES.update(new)
+        known.update(new)
+    nodes = {name: known[k] for name, k in kinds.items()}
     created = {key.rsplit("/", 1)[-1]: node
                async for key, node in group.create_hierarchy(nodes, overwrite=True)}
     # every chunk is written, even one equal to the fill value: a missing chunk is damage

@@ -273,7 +273,8 @@ _HEAP_SETTLED = False
 def settle_heap() -> bool:
     """Once per Dask worker process, after its first image: collect, then hide every object
     alive from the cyclic garbage collector (``gc.freeze``). Returns ``True`` the time it
-    does so; outside a Dask worker (a flow run in threads, a test) it does nothing.
+    does so; outside a Dask worker (a flow run in threads, a test) it does nothing. (With one
+    Dask task per stage, "after its first image" is after the first last stage it ran.)
 
     What is alive then stays alive for the process's life: imported modules, trained models,
     Prefect's and Dask's state. A worker holds ~280 000 such objects, and every full
