@@ -116,7 +116,7 @@ def _server_class():
     """``uvicorn.Server``, looking for its exit once a second instead of ten times.
 
     uvicorn's main loop wakes every 0.1 s to see whether a signal asked it to stop (and to
-    refresh its ``Date`` header once a second): ~0.2 % of a core with nothing to serve, on the
+    refresh its ``Date`` header once a second): ~0.1 % of a core with nothing to serve, on the
     core a 1-worker flow's stages run on. Here it wakes once a second, and at once when a
     signal comes (:meth:`handle_exit` wakes it), so it stops as fast as before. If a uvicorn
     release no longer has the hooks this relies on, its own ``Server`` is used unchanged.

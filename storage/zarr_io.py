@@ -218,7 +218,7 @@ def _chunks(a: np.ndarray):
 
 
 #: Array metadata documents by (shape, dtype, chunks), as ``create_array`` makes them: making
-#: one costs ~0.9 ms (a whole array on an in-memory store), and the stages write the same
+#: one costs ~0.3 ms (a whole array on an in-memory store), and the stages write the same
 #: few shapes for every image. The documents are immutable and carry no name.
 _TEMPLATES: dict[tuple, Any] = {}
 _MAX_TEMPLATES = 4096
