@@ -2,7 +2,13 @@
 
 A :class:`SceneModel` holds layout surfaces (planar polygons with rectangular
 holes) and placed objects (meshes with a 4×4 transform), all in the camera
-frame (DESIGN §3, §4). Its JSON form ``scene3d.scene/1`` is a public contract.
+frame (x right, y down, z forward, metres). Its JSON form ``scene3d.scene/1``
+is a public contract and keeps that camera frame; its ``room_from_camera``
+(3×3) rotates camera-frame vectors into the room frame (x right, y up, z
+towards the viewer, walls perpendicular to x or z): ``p_room = R p_cam``.
+:meth:`SceneModel.room_transform` adds the translation that puts the floor at
+y = 0, and the glTF / PLY exports are written in that room frame (glTF's
+y-up convention), the camera as a glTF camera node at its pose.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ import numpy as np
 from .camera import Camera
 
 __all__ = [
+    "LAYOUT_COLOURS",
     "LAYOUT_LABELS",
     "LAYOUT_NAMES",
     "SCENE_FORMAT",
@@ -23,6 +30,7 @@ __all__ = [
     "LayoutSurface",
     "SceneObject",
     "SceneModel",
+    "category_colour",
     "triangulate_surface",
 ]
 
@@ -30,6 +38,51 @@ SCENE_FORMAT = "scene3d.scene/1"
 #: Layout label ints (DESIGN §3); 0 is none / opening.
 LAYOUT_LABELS = {"floor": 1, "ceiling": 2, "left_wall": 3, "right_wall": 4, "front_wall": 5}
 LAYOUT_NAMES = {v: k for k, v in LAYOUT_LABELS.items()}
+#: Display colour (RGB uint8) of each layout label, index = label (0: none); glTF materials and previews.
+LAYOUT_COLOURS = np.array([[0, 0, 0], [150, 110, 80], [235, 235, 235], [90, 140, 220],
+                           [90, 200, 140], [220, 190, 100]], np.uint8)
+
+
+def category_colour(category: str) -> tuple[int, int, int]:
+    """A fixed, bright display colour of an object category (the same in every file and preview)."""
+    import colorsys
+    import hashlib
+
+    h = int(hashlib.sha1(category.encode("utf-8")).hexdigest()[:8], 16)
+    r, g, b = colorsys.hsv_to_rgb((h % 360) / 360.0, 0.55 + 0.3 * ((h >> 9) % 100) / 100, 0.95)
+    return int(r * 255), int(g * 255), int(b * 255)
+
+
+def _glb_split(data: bytes) -> tuple[dict, bytes]:
+    """The JSON and BIN chunks of a glTF binary."""
+    import struct
+
+    magic, _, length = struct.unpack_from("<4sII", data, 0)
+    if magic != b"glTF":
+        raise ValueError("not a glTF binary")
+    off, tree, binary = 12, None, b""
+    while off < length:
+        n, kind = struct.unpack_from("<I4s", data, off)
+        chunk = data[off + 8: off + 8 + n]
+        if kind == b"JSON":
+            tree = json.loads(chunk)
+        elif kind == b"BIN\x00":
+            binary = bytes(chunk)
+        off += 8 + n
+    return tree, binary
+
+
+def _glb_join(tree: dict, binary: bytes) -> bytes:
+    """A glTF binary of a JSON tree and a BIN chunk (chunks padded to 4 bytes)."""
+    import struct
+
+    js = json.dumps(tree, separators=(",", ":")).encode("utf-8")
+    js += b" " * (-len(js) % 4)
+    binary = binary + b"\x00" * (-len(binary) % 4)
+    chunks = struct.pack("<I4s", len(js), b"JSON") + js
+    if binary:
+        chunks += struct.pack("<I4s", len(binary), b"BIN\x00") + binary
+    return struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks
 
 
 @dataclass
@@ -269,7 +322,11 @@ class SceneModel:
     ----------
     camera : Camera
     room_from_camera : (3, 3) float64
-        ``R_room``: maps camera-frame directions to the room frame (y up).
+        ``R_room``: maps camera-frame vectors to the room frame
+        (``p_room = R_room @ p_cam``; x right, y up, z towards the viewer,
+        walls perpendicular to x or z). Stored as is in the JSON; the glTF and
+        PLY exports apply it with the floor translation of
+        :meth:`room_transform`.
     layouts : list of LayoutSurface
     objects : list of SceneObject
     """
@@ -334,45 +391,132 @@ class SceneModel:
                 return False
         return True
 
+    # -- room frame -----------------------------------------------------------
+    def floor_surface(self) -> LayoutSurface | None:
+        """The floor surface (label 1) with the highest score, or None."""
+        floors = [s for s in self.layouts if s.label == LAYOUT_LABELS["floor"]]
+        return max(floors, key=lambda s: s.score) if floors else None
+
+    def room_transform(self) -> np.ndarray:
+        """(4, 4) float64 rigid transform camera frame → room frame (metres).
+
+        Rotation ``room_from_camera`` (room x right, y up, z towards the
+        viewer; walls are perpendicular to x or z); translation along y so
+        that the floor lies at y = 0: the camera sits at ``(0, h, 0)`` with
+        ``h`` its height above the floor surface. Without a floor surface the
+        lowest point of the model's geometry is put at y = 0 (the camera's
+        height is then not known).
+        """
+        R = self.room_from_camera
+        T = np.eye(4)
+        T[:3, :3] = R
+        fl = self.floor_surface()
+        if fl is not None:
+            # n·p + d = 0 with n up into the room: the camera's height above the floor is d / |n|
+            T[1, 3] = float(fl.plane[3] / np.linalg.norm(fl.plane[:3]))
+        else:
+            pts = [v for _, v, f in self.layout_meshes() if len(f)] + \
+                  [o.camera_vertices() for o in self.objects if len(o.faces)]
+            if pts:
+                T[1, 3] = -float(np.min(np.concatenate(pts) @ R[1]))
+        return T
+
     # -- meshes and export ----------------------------------------------------
     def layout_meshes(self) -> Iterable[tuple[LayoutSurface, np.ndarray, np.ndarray]]:
         for s in self.layouts:
             v, f = triangulate_surface(s)
             yield s, v, f
 
-    def _trimesh_scene(self):
+    def _trimesh_scene(self, frame: str = "room"):
+        """A trimesh scene of the model in the room frame (``frame="room"``) or the camera frame."""
         import trimesh
+        from trimesh.visual.material import PBRMaterial
+        from trimesh.visual.texture import TextureVisuals
 
+        T = self.room_transform() if frame == "room" else np.eye(4)
+        R, t = T[:3, :3], T[:3, 3]
         scene = trimesh.Scene()
-        palette = {1: (150, 110, 80), 2: (230, 230, 230), 3: (120, 160, 210),
-                   4: (120, 210, 160), 5: (210, 190, 120)}
+        materials: dict = {}
+
+        def material(name: str, rgb) -> "PBRMaterial":
+            if name not in materials:
+                materials[name] = PBRMaterial(name=name, baseColorFactor=[*(c / 255.0 for c in rgb), 1.0],
+                                              metallicFactor=0.0, roughnessFactor=0.9, doubleSided=True)
+            return materials[name]
+
         for s, v, f in self.layout_meshes():
             if len(f) == 0:
                 continue
-            m = trimesh.Trimesh(v, np.concatenate([f, f[:, ::-1]]), process=False)
-            m.visual.face_colors = (*palette[s.label], 255)
+            v = v @ R.T + t
+            # triangles face into the room (their normal along the surface's inward normal)
+            fn = np.cross(v[f[0, 1]] - v[f[0, 0]], v[f[0, 2]] - v[f[0, 0]])
+            if fn @ (R @ s.plane[:3]) < 0:
+                f = f[:, ::-1]
+            m = trimesh.Trimesh(v, f, process=False)
+            m.visual = TextureVisuals(material=material(s.name, LAYOUT_COLOURS[s.label]))
             name = f"layout_{s.id}_{s.name}"
             scene.add_geometry(m, node_name=name, geom_name=name)
-        rng = np.random.default_rng(0)
         for o in self.objects:
             if len(o.faces) == 0:
                 continue
-            m = trimesh.Trimesh(o.camera_vertices(), o.faces, process=False)
-            m.visual.face_colors = (*rng.integers(60, 230, 3).tolist(), 255)
+            m = trimesh.Trimesh(o.camera_vertices() @ R.T + t, o.faces, process=False)
+            m.visual = TextureVisuals(material=material(f"object:{o.category}", category_colour(o.category)))
             name = f"object_{o.id}_{o.category}"
             scene.add_geometry(m, node_name=name, geom_name=name)
         return scene
 
     def to_glb(self) -> bytes:
-        """glTF binary with one named node per surface (``layout_{id}_{label}``)
-        and per object (``object_{id}_{category}``), camera frame."""
-        return self._trimesh_scene().export(file_type="glb")
+        """glTF 2.0 binary in glTF's conventions: y up, metres, the room frame.
+
+        The room frame is :meth:`room_transform`'s: floor at y = 0, walls
+        along x / z, the camera at its height above the floor. Nodes:
+
+        - ``layout_{id}_{label}`` per layout surface and
+          ``object_{id}_{category}`` per object, each with its own mesh and
+          ``extras`` (``kind``, ``id``, ``label`` or ``category``, ``score``,
+          and for objects ``exemplar`` and ``source_region``);
+        - ``camera``: a perspective glTF camera at the input camera's pose
+          (a glTF camera looks along its local −z with +y up), the exact
+          pinhole intrinsics in its ``extras``.
+
+        One material per layout label (``floor``, ``left_wall`` …) and per
+        object category (``object:chair`` …), each with a fixed colour
+        (:data:`LAYOUT_COLOURS`, :func:`category_colour`). ``scenes[0].extras``
+        holds the format, the camera-to-room transform and the intrinsics.
+        """
+        T = self.room_transform()
+        tree, binary = _glb_split(self._trimesh_scene("room").export(file_type="glb"))
+        nodes = tree.setdefault("nodes", [])
+        info = {f"layout_{s.id}_{s.name}": {"kind": "layout", "id": int(s.id), "label": s.name,
+                                             "score": float(s.score)} for s in self.layouts}
+        info.update({f"object_{o.id}_{o.category}": {"kind": "object", "id": int(o.id), "category": o.category,
+                                                      "score": float(o.score), "exemplar": o.exemplar,
+                                                      "source_region": int(o.source_region)}
+                     for o in self.objects})
+        for node in nodes:
+            if node.get("name") in info:
+                node["extras"] = info[node["name"]]
+        cam = self.camera
+        tree["cameras"] = [{"name": "camera", "type": "perspective",
+                            "perspective": {"yfov": float(2 * np.arctan(cam.height / (2 * cam.fy))),
+                                            "aspectRatio": float(cam.width / cam.height), "znear": 0.05}}]
+        # glTF camera axes (x right, y up, looking along −z) are the OpenCV axes with y and z flipped
+        pose = T @ np.diag([1.0, -1.0, -1.0, 1.0])
+        nodes.append({"name": "camera", "camera": 0, "matrix": [float(x) for x in pose.T.ravel()],
+                      "extras": {"kind": "camera", "intrinsics": cam.to_dict()}})
+        scn = tree["scenes"][tree.get("scene", 0)]
+        scn.setdefault("nodes", []).append(len(nodes) - 1)
+        scn["extras"] = {"format": SCENE_FORMAT, "frame": "room: metres, y up, floor at y = 0",
+                         "room_from_camera": T.tolist(), "floor_found": self.floor_surface() is not None,
+                         "camera": cam.to_dict()}
+        tree.setdefault("asset", {})["generator"] = "scene3d"
+        return _glb_join(tree, binary)
 
     def to_ply(self) -> bytes:
-        """All surfaces and objects merged into one coloured PLY mesh."""
+        """All surfaces and objects merged into one PLY mesh, room frame (y up, floor at y = 0)."""
         import trimesh
 
-        scene = self._trimesh_scene()
+        scene = self._trimesh_scene("room")
         meshes = list(scene.dump()) if len(scene.geometry) else []
         if not meshes:
             return trimesh.Trimesh().export(file_type="ply")

@@ -52,8 +52,10 @@ class Workspace:
         Local folder or fsspec URL (``s3://bucket/ws``, ``memory://ws``, ``file:///...``).
         ``None`` means ``$SCENE3D_WORKSPACE``, else ``./workspace``.
     create : bool
-        Create the folder if absent (default). Readers may pass ``False`` to
-        get a ``FileNotFoundError`` for a workspace that does not exist.
+        Whether a workspace that does not exist yet may be created (default).
+        The folder is made by the first write, never by opening or reading, so
+        a read-only command given a mistyped location creates nothing.
+        ``False``: a ``FileNotFoundError`` for a workspace that does not exist.
     """
 
     def __init__(self, url: str | None = None, *, create: bool = True) -> None:
@@ -67,9 +69,7 @@ class Workspace:
         if self.fs.exists(self.root):
             if not self.fs.isdir(self.root):
                 raise ValueError(f"workspace {self.url} exists but is not a folder")
-        elif create:
-            self.fs.makedirs(self.root, exist_ok=True)
-        else:
+        elif not create:
             raise FileNotFoundError(f"workspace {self.url} does not exist")
         self.store = StoreHandle(self.fs, f"{self.root}/store.zarr", self._url_of("store.zarr"))
 

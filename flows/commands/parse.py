@@ -3,10 +3,19 @@
 Runs the per-image pipeline stages in memory, in order (pre-processing, layout,
 regions, retrieval, fitting, composition), with models trained by
 ``scene3d train`` and stored in the workspace.
+
+Inputs as sensors give them: a frame folder (``rgb.png``, ``depth.png``,
+``camera.json`` — the format ``scene3d import-frames`` reads) or ``--rgb`` /
+``--depth`` files; intrinsics from ``--camera camera.json`` (with SUN RGB-D's
+optional ``gravity_rotation_rows``), ``--intrinsics fx,fy,cx,cy`` or, for a
+640×480 image only, NYU's Kinect; ``--depth-scale`` for depth PNGs not in
+millimetres. The ``.glb`` is in glTF's conventions (y up, metres, floor at
+y = 0, the camera as a camera node); the ``.json`` keeps the camera frame.
 """
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -17,32 +26,69 @@ from ..app import UserError, WorkspaceOpt, app, workspace_url
 
 #: Stages of the per-image pipeline that produce the model (scoring needs ground truth).
 MODEL_STAGES = ("preprocess", "layout", "regions", "retrieval", "fitting", "composition")
+#: Width (pixels) of pre-processing's working resolution, whatever the sensor's (160 for NYU's 640×480 at 1/4).
+WORK_WIDTH = 160
 
 
-def _intrinsics(text: str | None, width: int, height: int):
+def _camera(intrinsics: str | None, camera_json: str | None, width: int, height: int):
+    """The camera and optional gravity "up" of a ``width`` × ``height`` image."""
     from scenelib.camera import NYU_CAMERA, Camera
 
-    if text is None:
+    if camera_json is not None and intrinsics is not None:
+        raise UserError("give either --camera or --intrinsics, not both")
+    if camera_json is not None:
+        from scenelib.io.frames import camera_gravity, read_camera_json
+
+        if not Path(camera_json).is_file():
+            raise UserError(f"--camera {camera_json}: file not found")
+        try:
+            cam, meta = read_camera_json(camera_json)
+            gravity = camera_gravity(meta, camera_json)
+        except (ValueError, FileNotFoundError) as e:
+            raise UserError(f"--camera {camera_json}: {e}") from None
+        if (cam.width, cam.height) != (width, height):
+            raise UserError(f"--camera {camera_json} is for {cam.width}x{cam.height} images, "
+                            f"the image is {width}x{height}")
+        return cam, gravity
+    if intrinsics is None:
         if (width, height) == (NYU_CAMERA.width, NYU_CAMERA.height):
-            return NYU_CAMERA
-        s = width / NYU_CAMERA.width
-        if abs(height / NYU_CAMERA.height - s) > 1e-6:
-            raise UserError(f"--intrinsics fx,fy,cx,cy is required for a {width}x{height} image "
-                            f"(the default is NYU's 640x480 camera)")
-        return NYU_CAMERA.scaled(s)
+            return NYU_CAMERA, None
+        raise UserError(f"a {width}x{height} image needs its intrinsics: --camera camera.json or "
+                        f"--intrinsics fx,fy,cx,cy (the default, NYU's Kinect, is for 640x480 only)")
     try:
-        fx, fy, cx, cy = (float(v) for v in text.split(","))
+        fx, fy, cx, cy = (float(v) for v in intrinsics.split(","))
     except ValueError:
-        raise UserError(f"--intrinsics must be four numbers fx,fy,cx,cy, got {text!r}") from None
-    return Camera(width, height, fx, fy, cx, cy)
+        raise UserError(f"--intrinsics must be four numbers fx,fy,cx,cy, got {intrinsics!r}") from None
+    try:
+        return Camera(width, height, fx, fy, cx, cy), None
+    except ValueError as e:
+        raise UserError(f"--intrinsics {intrinsics}: {e}") from None
 
 
-def load_frame(rgb_path: str, depth_path: str, intrinsics: str | None = None, depth_scale: float = 1000.0):
-    """Read an RGB PNG/JPEG and a depth 16-bit PNG (mm) or .npy (m) into a Frame."""
+def load_frame(rgb_path: str, depth_path: str, intrinsics: str | None = None, depth_scale: float = 1000.0,
+               camera: str | None = None):
+    """Read an RGB PNG/JPEG and a depth image into a Frame.
+
+    Parameters
+    ----------
+    rgb_path, depth_path : str
+        Depth: a 16-bit PNG in units of ``1 / depth_scale`` metres (0 = missing),
+        or an (H, W) float ``.npy`` in metres.
+    intrinsics : str, optional
+        ``"fx,fy,cx,cy"`` in pixels.
+    depth_scale : float
+        Depth PNG units per metre (1000: millimetres).
+    camera : str, optional
+        A ``camera.json`` (``width, height, fx, fy, cx, cy`` and optional
+        ``gravity_rotation_rows``); exclusive with ``intrinsics``. Neither: NYU's
+        camera, for 640×480 only.
+    """
     from PIL import Image
 
     from scenelib.scene import Frame
 
+    if not (np.isfinite(depth_scale) and depth_scale > 0):
+        raise UserError(f"--depth-scale must be a positive number of depth units per metre, got {depth_scale}")
     for p, what in ((rgb_path, "--rgb"), (depth_path, "--depth")):
         if not Path(p).is_file():
             raise UserError(f"{what} {p}: file not found")
@@ -65,21 +111,56 @@ def load_frame(rgb_path: str, depth_path: str, intrinsics: str | None = None, de
         except Exception as e:
             raise UserError(f"--depth {depth_path}: not a readable image ({e})") from None
         if raw.ndim != 2 or raw.dtype not in (np.uint16, np.int32, np.uint32):
-            raise UserError(f"--depth {depth_path}: expected a 16-bit single-channel PNG in millimetres, "
-                            f"got {raw.shape} {raw.dtype}")
-        depth = raw.astype(np.float32) / depth_scale
+            raise UserError(f"--depth {depth_path}: expected a 16-bit single-channel PNG "
+                            f"({depth_scale:g} units per metre), got {raw.shape} {raw.dtype}")
+        depth = raw.astype(np.float32) / np.float32(depth_scale)
     if depth.shape != rgb.shape[:2]:
         raise UserError(f"--depth {depth_path}: size {depth.shape[::-1]} differs from --rgb {rgb.shape[1::-1]}")
     depth[~np.isfinite(depth)] = 0
     if not (depth > 0).any():
         raise UserError(f"--depth {depth_path}: depth is all zero (no measurement)")
-    cam = _intrinsics(intrinsics, rgb.shape[1], rgb.shape[0])
-    return Frame(rgb=rgb, depth=depth, depth_raw=depth.copy(), camera=cam, image_id=Path(rgb_path).stem)
+    valid = depth[depth > 0]
+    if np.median(valid) > 50:
+        raise UserError(f"--depth {depth_path}: median depth {np.median(valid):.0f} m is implausible for a "
+                        f"room; is --depth-scale ({depth_scale:g} units per metre) right?")
+    cam, gravity = _camera(intrinsics, camera, rgb.shape[1], rgb.shape[0])
+    return Frame(rgb=rgb, depth=depth, depth_raw=depth.copy(), camera=cam, image_id=Path(rgb_path).stem,
+                 gravity=gravity)
+
+
+def load_frame_folder(folder: str, intrinsics: str | None = None, depth_scale: float = 1000.0,
+                      camera: str | None = None):
+    """A frame folder: ``rgb.png``, ``depth.png`` and (unless ``intrinsics`` / ``camera`` say
+    otherwise) ``camera.json``, the format ``scene3d import-frames`` reads."""
+    from scenelib.io.frames import FRAME_FILES
+
+    if not os.path.isdir(folder):
+        raise UserError(f"frame folder {folder}: " + ("not a folder" if os.path.exists(folder) else "not found"))
+    need = ["rgb.png", "depth.png"] + ([] if (intrinsics or camera) else ["camera.json"])
+    missing = [f for f in need if not os.path.isfile(os.path.join(folder, f))]
+    if missing:
+        raise UserError(f"frame folder {folder} lacks {', '.join(missing)} "
+                        f"(a frame folder holds {', '.join(FRAME_FILES)})")
+    if camera is None and intrinsics is None:
+        camera = os.path.join(folder, "camera.json")
+    frame = load_frame(os.path.join(folder, "rgb.png"), os.path.join(folder, "depth.png"), intrinsics,
+                       depth_scale, camera)
+    frame.image_id = os.path.basename(os.path.abspath(folder))
+    return frame
+
+
+def work_scale(camera) -> int:
+    """Pre-processing's subsampling factor: a working image about :data:`WORK_WIDTH` pixels wide."""
+    return max(1, int(round(camera.width / WORK_WIDTH)))
 
 
 def parse_frame(frame, workspace: str, model_id: str = "default", *, seed: int = 0,
-                progress=None):
-    """Run the model-producing stages on ``frame`` in memory; returns (SceneModel, seconds per stage)."""
+                progress=None, overrides: dict | None = None):
+    """Run the model-producing stages on ``frame`` in memory; returns (SceneModel, seconds per stage).
+
+    ``overrides`` maps a stage name to config fields (e.g. ``{"fitting": {...}}``);
+    pre-processing's ``work_scale`` defaults to :func:`work_scale` of the frame.
+    """
     from storage import Workspace
     from scenelib.config import stage_rng
     from tasks.registry import get_stage, load_builtin_stages, registered
@@ -89,13 +170,15 @@ def parse_frame(frame, workspace: str, model_id: str = "default", *, seed: int =
     missing = [s for s in MODEL_STAGES if s not in reg]
     if missing:
         raise UserError(f"pipeline stages not available: {missing}")
-    ws = Workspace(workspace)
+    overrides = {k: dict(v) for k, v in (overrides or {}).items()}
+    overrides.setdefault("preprocess", {}).setdefault("work_scale", work_scale(frame.camera))
+    ws = Workspace(workspace, create=False)
     results: dict = {}
     seconds: dict[str, float] = {}
     for name in MODEL_STAGES:
         stage = get_stage(name)
         models = stage.load_models(ws, model_id) if stage.load_models is not None else None
-        cfg = stage.make_config({})
+        cfg = stage.make_config(overrides.get(name, {}))
         t = time.perf_counter()
         upstream = {n: results[n] for n in stage.inputs}
         if stage.needs_gt:
@@ -108,30 +191,63 @@ def parse_frame(frame, workspace: str, model_id: str = "default", *, seed: int =
     return comp.scene, seconds
 
 
+def _writable(path: str, flag: str) -> None:
+    """``path``'s folder must exist (nothing is created for it) and ``path`` must not be a folder."""
+    parent = Path(path).expanduser().resolve().parent
+    if not parent.is_dir():
+        raise UserError(f"{flag} {path}: folder {parent} does not exist (create it first)")
+    if Path(path).is_dir():
+        raise UserError(f"{flag} {path}: is a folder, expected a file name")
+
+
 @app.command()
 def parse(
-    rgb: str = typer.Option(..., "--rgb", help="RGB image (PNG/JPEG)."),
-    depth: str = typer.Option(..., "--depth", help="Depth: 16-bit PNG in millimetres, or .npy in metres."),
-    out: str = typer.Option(..., "--out", help="Output model: .glb, .json or .ply."),
-    intrinsics: str = typer.Option(None, "--intrinsics", help="fx,fy,cx,cy in pixels (default: NYU's)."),
+    folder: str = typer.Argument(None, metavar="[DIR]",
+                                 help="A frame folder: rgb.png, depth.png, camera.json (as import-frames reads)."),
+    rgb: str = typer.Option(None, "--rgb", help="RGB image (PNG/JPEG), instead of DIR."),
+    depth: str = typer.Option(None, "--depth", help="Depth: 16-bit PNG (see --depth-scale), or .npy in metres."),
+    out: str = typer.Option(..., "--out", help="Output model: .glb (y up, floor at 0), .json or .ply."),
+    camera: str = typer.Option(None, "--camera",
+                               help="camera.json: width, height, fx, fy, cx, cy [, gravity_rotation_rows]."),
+    intrinsics: str = typer.Option(None, "--intrinsics",
+                                   help="fx,fy,cx,cy in pixels (default: DIR/camera.json, else NYU's for 640x480)."),
+    depth_scale: float = typer.Option(1000.0, "--depth-scale",
+                                      help="Depth PNG units per metre (1000 = mm; TUM RGB-D's own PNGs: 5000)."),
     model_id: str = typer.Option("default", "--model-id", "-m", help="Trained models to use."),
-    preview: str = typer.Option(None, "--preview", help="Also write a PNG: input, depth, model depth, model labels."),
+    preview: str = typer.Option(None, "--preview",
+                                help="Also write a PNG: input, depths, labels, and views from above and behind."),
     workspace: str = WorkspaceOpt,
 ) -> None:
     """Parse one RGB-D frame into a complete 3D scene model (layout + objects)."""
     if not out.lower().endswith((".glb", ".json", ".ply")):
         raise UserError(f"--out {out}: must end in .glb, .json or .ply")
+    if preview is not None and not preview.lower().endswith(".png"):
+        raise UserError(f"--preview {preview}: must end in .png")
+    _writable(out, "--out")
+    if preview is not None:
+        _writable(preview, "--preview")
     from storage import Workspace
 
-    frame = load_frame(rgb, depth, intrinsics)  # the user's files first: name what is wrong with them
+    # the user's files first: name what is wrong with them
+    if folder is not None:
+        if rgb is not None or depth is not None:
+            raise UserError("give either a frame folder DIR or --rgb and --depth, not both")
+        frame = load_frame_folder(folder, intrinsics, depth_scale, camera)
+    else:
+        if rgb is None or depth is None:
+            raise UserError("give a frame folder DIR (rgb.png, depth.png, camera.json) or both --rgb and --depth")
+        frame = load_frame(rgb, depth, intrinsics, depth_scale, camera)
     ws_url = workspace_url(workspace)
-    ws = Workspace(ws_url)
+    try:
+        ws = Workspace(ws_url, create=False)
+    except FileNotFoundError:
+        raise UserError(f"workspace {ws_url} does not exist: give --workspace the folder where "
+                        f"`scene3d train` stored its models") from None
     if not ws.has_model(model_id, "structure"):
         raise UserError(f"no trained models {model_id!r} in workspace {ws_url}: run `scene3d train` "
                         f"(or `scene3d demo`) first")
     scene, secs = parse_frame(frame, ws_url, model_id,
                               progress=lambda n, s: typer.echo(f"  {n:12s} {s:6.2f} s"))
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
     scene.save(out)
     if preview:
         from PIL import Image
@@ -140,5 +256,8 @@ def parse(
 
         Image.fromarray(scene_preview(frame, scene)).save(preview)
         typer.echo(f"wrote {preview}")
-    typer.echo(f"wrote {out}: {len(scene.layouts)} layout surfaces, {len(scene.objects)} objects "
+    n_floor = sum(s.name == "floor" for s in scene.layouts)
+    height = scene.room_transform()[1, 3]
+    where = (f"camera {height:.2f} m above the floor" if n_floor else "no floor found; lowest point at y = 0")
+    typer.echo(f"wrote {out}: {len(scene.layouts)} layout surfaces, {len(scene.objects)} objects; {where} "
                f"({sum(secs.values()):.1f} s)")

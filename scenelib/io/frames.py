@@ -21,7 +21,7 @@ from ..camera import Camera
 from ..scene import Frame
 
 __all__ = ["FRAME_FILES", "find_frame_folders", "gravity_from_rtilt", "read_camera_json",
-           "read_frame_folder"]
+           "camera_gravity", "read_frame_folder"]
 
 #: The three files of a frame folder.
 FRAME_FILES = ("rgb.png", "depth.png", "camera.json")
@@ -124,6 +124,24 @@ def read_camera_json(path: str) -> tuple[Camera, dict]:
     return cam, meta
 
 
+def camera_gravity(meta: dict, path: str = "camera.json") -> np.ndarray | None:
+    """The camera-frame "up" direction of a camera JSON's optional ``gravity_rotation_rows``.
+
+    Returns None when the file carries no gravity rotation.
+
+    Raises
+    ------
+    ValueError
+        The rotation is not 3×3 / 3×4 numbers with a non-zero third row.
+    """
+    if meta.get("gravity_rotation_rows") is None:
+        return None
+    try:
+        return gravity_from_rtilt(np.asarray(meta["gravity_rotation_rows"], dtype=np.float64))
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"camera file {path}: gravity_rotation_rows invalid ({e})") from None
+
+
 def _read_png(path: str, what: str) -> np.ndarray:
     if not os.path.isfile(path):
         raise FileNotFoundError(f"{what} {path} does not exist")
@@ -139,7 +157,8 @@ def _read_png(path: str, what: str) -> np.ndarray:
         raise ValueError(f"{what} {path} cannot be read as PNG ({e})") from None
 
 
-def read_frame_folder(path: str, *, image_id: str | None = None) -> tuple[Frame, dict]:
+def read_frame_folder(path: str, *, image_id: str | None = None,
+                      depth_scale: float = 1000.0) -> tuple[Frame, dict]:
     """Read one frame folder.
 
     Parameters
@@ -148,6 +167,8 @@ def read_frame_folder(path: str, *, image_id: str | None = None) -> tuple[Frame,
         Folder with :data:`FRAME_FILES`.
     image_id : str, optional
         Default: the folder's name.
+    depth_scale : float
+        Depth PNG units per metre (1000: millimetres; TUM RGB-D's own files use 5000).
 
     Returns
     -------
@@ -182,16 +203,12 @@ def read_frame_folder(path: str, *, image_id: str | None = None) -> tuple[Frame,
     if draw.shape != cam.shape:
         raise ValueError(f"frame {path}: images are {draw.shape[1]}x{draw.shape[0]} but camera.json says "
                          f"{cam.width}x{cam.height}")
-    depth = draw.astype(np.float32) / 1000.0
+    if not (np.isfinite(depth_scale) and depth_scale > 0):
+        raise ValueError(f"depth scale must be a positive number of units per metre, got {depth_scale}")
+    depth = draw.astype(np.float32) / np.float32(depth_scale)
     if not (depth > 0).any():
         raise ValueError(f"depth image {dpath} is all zero (no measurement)")
-    gravity = None
-    if meta.get("gravity_rotation_rows") is not None:
-        try:
-            gravity = gravity_from_rtilt(np.asarray(meta["gravity_rotation_rows"], dtype=np.float64))
-        except (TypeError, ValueError) as e:
-            raise ValueError(f"camera file {os.path.join(path, 'camera.json')}: "
-                             f"gravity_rotation_rows invalid ({e})") from None
+    gravity = camera_gravity(meta, os.path.join(path, "camera.json"))
     frame = Frame(rgb=np.ascontiguousarray(rgb[:, :, :3], dtype=np.uint8), depth=depth, camera=cam,
                   depth_raw=depth.copy(), image_id=image_id, gravity=gravity)
     meta = dict(meta)
