@@ -153,7 +153,22 @@ class LayoutConfig:
         first get one surface per connected set (an alcove seen through a
         cut-out shows a floor and two walls; sets are opened with a 3×3
         square and must be planar, so the thin lines of normals along depth
-        jumps are not taken for surfaces), the rest as above.
+        jumps are not taken for surfaces), the rest as above. A room has one
+        floor and one ceiling: a horizontal gap surface at the floor's
+        (ceiling's) height within ``nms_dist`` widens that surface instead of
+        adding one; one at another height is an object's top (a desk, a shelf)
+        or underside and gets no layout surface.
+    without_frame : {"assumed", "empty"}
+        Without a Manhattan frame (the normals show no two orthogonal plane
+        directions, e.g. a frame filled by one shelf front): ``"assumed"``
+        scans the planes in the assumed frame pre-processing fell back to (the
+        gravity prior's, else the level camera's) and says so in ``message``;
+        ``"empty"`` proposes no layout.
+    range_margin : float
+        No surface lies entirely farther from the camera than the observed
+        depth range (99.5th percentile of the point distances) plus this
+        margin (metres); gap surfaces are clipped to the observed points'
+        room-frame box widened by it.
     """
 
     sigma_p: float = 0.025
@@ -184,8 +199,12 @@ class LayoutConfig:
     fill_min_pixels: int = 6
     fill_margin: float = 0.05
     fill_split_families: bool = True
+    without_frame: str = "assumed"
+    range_margin: float = 0.5
 
 
+#: A gap surface facing down this close above the floor (metres) is an object's underside, not the ceiling.
+MIN_CEILING_HEIGHT = 1.8
 #: standardised SVM inputs are clipped to ± this (robust to a test plane unlike any training plane)
 STANDARD_CLIP = 6.0
 #: floor of the log transform of the count features (fraction of valid points)
@@ -671,6 +690,146 @@ def surfaces_from_planes(pre: Preprocessed, labels: np.ndarray, offsets: np.ndar
     return surfaces
 
 
+def _floor_reference(pre: Preprocessed) -> float:
+    """The measured floor height (pre-processing's histogram peak of upward normals), NaN if none."""
+    fy = float(pre.floor_y)
+    return fy if np.isfinite(fy) and fy < 0 else float("nan")
+
+
+def _one_floor_ceiling(pre: Preprocessed, cand: PlaneCandidates, keep: np.ndarray,
+                       cfg: LayoutConfig) -> tuple[np.ndarray, list[str]]:
+    """At most one floor and one ceiling among the kept planes.
+
+    Several planes of the floor class that survive the 0.15 m NMS are the
+    floor and the tops of desks, beds or shelves (all face up, below the
+    camera). The floor is the kept floor plane nearest the measured floor
+    height (:func:`_floor_reference`) or, without one, the lowest; the
+    ceiling is the highest kept ceiling plane. The others are dropped
+    (objects explain them).
+    """
+    keep = np.asarray(keep, np.int64)
+    dropped: list[str] = []
+    fy = _floor_reference(pre)
+    out = []
+    for label, pick in ((1, "floor"), (2, "ceiling")):
+        m = keep[cand.labels[keep] == label]
+        if len(m) <= 1:
+            continue
+        if label == 1:
+            best = m[np.argmin(np.abs(cand.offsets[m] - fy))] if np.isfinite(fy) else m[np.argmin(cand.offsets[m])]
+        else:
+            best = m[np.argmax(cand.offsets[m])]
+        for k in m:
+            if k != best:
+                out.append(int(k))
+                dropped.append(f"{pick}-class plane at {cand.offsets[k]:+.2f} m (one {pick}: "
+                               f"{cand.offsets[best]:+.2f} m)")
+    return np.array([k for k in keep if int(k) not in out], np.int64), dropped
+
+
+def _surface_bounds(R: np.ndarray, s: LayoutSurface) -> tuple[int, np.ndarray]:
+    """(axis, (3, 2) room-frame box) of an axis-aligned rectangular surface."""
+    P = s.polygon @ R.T
+    axis = FAMILIES[s.label][0]
+    return axis, np.stack([P.min(0), P.max(0)], axis=1)
+
+
+def _merge_horizontal(pre: Preprocessed, surfaces: list[LayoutSurface], extra: list[LayoutSurface],
+                      cfg: LayoutConfig) -> tuple[list[LayoutSurface], list[LayoutSurface], list[str]]:
+    """Gap surfaces of the floor / ceiling class: merged into the one floor (ceiling) or dropped.
+
+    A gap surface within ``nms_dist`` of the floor's (ceiling's) height widens
+    that surface's rectangle to cover it; a floor-class gap surface at another
+    height is an object's top and is dropped, and so is a ceiling-class one
+    below the ceiling. With no floor yet, the gap surface nearest the measured
+    floor height (within ``nms_dist``) becomes the floor; with no ceiling, the
+    highest ceiling-class gap surface becomes the ceiling.
+    """
+    R = pre.R_room
+    surfaces = list(surfaces)
+    notes: list[str] = []
+    kept_extra = [e for e in extra if e.label not in (1, 2)]
+    fy = _floor_reference(pre)
+    for label in (1, 2):
+        pieces = [e for e in extra if e.label == label]
+        if not pieces:
+            continue
+        off = np.array([_surface_bounds(R, e)[1][1, 0] for e in pieces])
+        main = next((k for k, t in enumerate(surfaces) if t.label == label), None)
+        if main is None:
+            if label == 1:
+                if not np.isfinite(fy) or np.min(np.abs(off - fy)) > cfg.nms_dist:
+                    notes.append(f"{len(pieces)} floor-class gap surface(s) off the floor height dropped")
+                    continue
+                j = int(np.argmin(np.abs(off - fy)))
+            else:
+                floor = next((t for t in surfaces if t.label == 1), None)
+                base = _surface_bounds(R, floor)[1][1, 0] if floor is not None else fy
+                if np.isfinite(base) and np.max(off) - base < MIN_CEILING_HEIGHT:
+                    notes.append(f"{len(pieces)} ceiling-class gap surface(s) less than "
+                                 f"{MIN_CEILING_HEIGHT} m above the floor dropped")
+                    continue
+                j = int(np.argmax(off))
+            surfaces.append(pieces[j])
+            main = len(surfaces) - 1
+        _, box = _surface_bounds(R, surfaces[main])
+        h = box[1, 0]
+        merged = 0
+        for e, o in zip(pieces, off):
+            if e is surfaces[main]:
+                continue
+            if abs(o - h) <= cfg.nms_dist:
+                _, eb = _surface_bounds(R, e)
+                box[:, 0] = np.minimum(box[:, 0], eb[:, 0])
+                box[:, 1] = np.maximum(box[:, 1], eb[:, 1])
+                merged += 1
+        box[1] = (h, h)
+        t = surfaces[main]
+        if merged:
+            t.polygon = _rect_room(box, 1) @ R
+        dropped = len(pieces) - merged - (1 if any(e is t for e in pieces) else 0)
+        if merged:
+            notes.append(f"{merged} gap piece(s) merged into the {t.name}")
+        if dropped:
+            notes.append(f"{dropped} {t.name}-class gap surface(s) at another height dropped (object tops)")
+    return surfaces, kept_extra, notes
+
+
+def _within_range(pre: Preprocessed, surfaces: list[LayoutSurface],
+                  cfg: LayoutConfig) -> tuple[list[LayoutSurface], list[str]]:
+    """Keep the surfaces within the observed depth range plus ``range_margin``.
+
+    Every rectangle is clipped to the room-frame box of the observed points
+    (and the camera) widened by ``range_margin``; a surface whose nearest point
+    is farther from the camera than the 99.5th percentile of the observed
+    point distances plus ``range_margin`` is dropped.
+    """
+    R = pre.R_room
+    P = pre.points_room().reshape(-1, 3)[pre.depth.ravel() > 0]
+    if not len(P):
+        return surfaces, []
+    r_max = float(np.percentile(np.linalg.norm(P, axis=1), 99.5)) + cfg.range_margin
+    lo = np.minimum(P.min(0), 0.0) - cfg.range_margin
+    hi = np.maximum(P.max(0), 0.0) + cfg.range_margin
+    out, notes = [], []
+    for s in surfaces:
+        axis, box = _surface_bounds(R, s)
+        if len(s.polygon) == 4:
+            for b in range(3):
+                if b != axis:
+                    box[b] = np.clip(box[b], lo[b], hi[b])
+            if any(box[b, 1] - box[b, 0] < 1e-3 for b in range(3) if b != axis):
+                notes.append(f"{s.name} outside the observed box")
+                continue
+            s.polygon = _rect_room(box, axis) @ R
+        near = float(np.linalg.norm(np.clip(0.0, box[:, 0], box[:, 1])))   # the camera is the room origin
+        if near > r_max:
+            notes.append(f"{s.name} {near:.1f} m away (observed range {r_max:.1f} m with margin)")
+            continue
+        out.append(s)
+    return out, notes
+
+
 def propose_layout(frame: Frame, pre: Preprocessed, models: PlaneModels,
                    cfg: LayoutConfig = LayoutConfig()) -> LayoutProposals:
     """Propose the layout surfaces of one image (paper §3.2).
@@ -696,23 +855,26 @@ def propose_layout(frame: Frame, pre: Preprocessed, models: PlaneModels,
     if frame.camera != pre.camera:
         raise ValueError(f"frame camera {frame.camera} differs from the pre-processed camera {pre.camera}")
     R = pre.R_room
+    message = "ok"
     if not pre.frame.found:
-        empty = PlaneCandidates(np.empty(0, int), np.empty(0), np.empty((0, 12)), np.empty(0))
-        return LayoutProposals([], R, empty, np.empty(0, np.int64), pre.camera,
-                               f"no layout: {pre.frame.message}")
+        if cfg.without_frame != "assumed":
+            empty = PlaneCandidates(np.empty(0, int), np.empty(0), np.empty((0, 12)), np.empty(0))
+            return LayoutProposals([], R, empty, np.empty(0, np.int64), pre.camera,
+                                   f"no layout: {pre.frame.message}")
+        message = f"ok in an assumed room frame ({pre.frame.message})"
     cand = scan_planes(pre, cfg, models)
     keep = nms_planes(cand.labels, cand.offsets, cand.scores, cfg.nms_dist)
     keep = keep[cand.scores[keep] > cfg.score_threshold]
-    message = "ok"
     if cfg.close_room:
         cand, keep, closed = _close_room(pre, cand, keep, models, cfg)
         if closed:
-            message = "ok; closed with " + ", ".join(closed)
+            message += "; closed with " + ", ".join(closed)
+    keep, dropped = _one_floor_ceiling(pre, cand, keep, cfg)
     if len(keep) == 0:
         return LayoutProposals([], R, cand, keep, pre.camera, "no layout plane scored above the threshold")
-    dropped = []
     if cfg.drop_rule == "consistency":
-        keep, surfaces, dropped = _select_consistent(pre, cand, keep, cfg)
+        keep, surfaces, dropped2 = _select_consistent(pre, cand, keep, cfg)
+        dropped += dropped2
     else:
         while True:
             surfaces, frac = surfaces_from_planes(pre, cand.labels[keep], cand.offsets[keep], cand.scores[keep],
@@ -728,9 +890,17 @@ def propose_layout(frame: Frame, pre: Preprocessed, models: PlaneModels,
         message += "; dropped " + ", ".join(dropped)
     if cfg.fill_gaps:
         extra = fill_gaps(pre, surfaces, cfg)
+        surfaces, extra, notes = _merge_horizontal(pre, surfaces, extra, cfg)
         if extra:
             message += f"; filled {len(extra)} gap(s) with " + ", ".join(f"{e.name}" for e in extra)
             surfaces = surfaces + extra
+        if notes:
+            message += "; " + ", ".join(notes)
+    surfaces, far = _within_range(pre, surfaces, cfg)
+    if far:
+        message += "; dropped beyond the observed range: " + ", ".join(far)
+    for i, s in enumerate(surfaces):
+        s.id = i
     return LayoutProposals(surfaces, R, cand, keep, pre.camera, message)
 
 
@@ -785,12 +955,17 @@ def _select_consistent(pre: Preprocessed, cand: "PlaneCandidates", keep: np.ndar
     surfaces = build(keep)
     cost = layout_consistency_cost(pre, surfaces, cfg)
     dropped = []
+    fy = _floor_reference(pre)
     while len(keep) > 1:
         trials = []
         for j in range(len(keep)):
+            if cand.labels[keep[j]] == 1 and abs(cand.offsets[keep[j]] - fy) <= cfg.nms_dist:
+                continue        # the floor the depth shows stays (an object on it may explain its pixels too)
             k2 = np.delete(keep, j)
             s2 = build(k2)
             trials.append((layout_consistency_cost(pre, s2, cfg), j, k2, s2))
+        if not trials:
+            break
         c2, j, k2, s2 = min(trials, key=lambda t: t[0])
         if c2 >= cost - cfg.consistency_min_gain:
             break
@@ -955,6 +1130,19 @@ def _close_room(pre: Preprocessed, cand: PlaneCandidates, keep: np.ndarray, mode
                 continue                      # the room is already closed on this side
             keep.append(k)
             closed.append(f"{LAYOUT_NAMES[label]} candidate at {cand.offsets[k]:+.2f} m")
+        elif label == 1 and label not in kept_labels and np.isfinite(_floor_reference(pre)):
+            fy = _floor_reference(pre)
+            near = np.flatnonzero((cand.labels == 1) & (np.abs(cand.offsets - fy) <= cfg.nms_dist))
+            if len(near):
+                k = int(near[np.argmin(np.abs(cand.offsets[near] - fy))])
+            else:
+                ps = _point_set(pre)
+                F = plane_features(ps, 1, np.array([fy]), cfg, models)
+                cand = PlaneCandidates(np.r_[cand.labels, 1], np.r_[cand.offsets, fy], np.vstack([cand.features, F]),
+                                       np.r_[cand.scores, models.score(1, F)])
+                k = len(cand.labels) - 1
+            keep.append(k)
+            closed.append(f"the measured floor at {cand.offsets[k]:+.2f} m")
         elif label == 1 and label not in kept_labels:
             ps = _point_set(pre)
             if len(ps.P) == 0:

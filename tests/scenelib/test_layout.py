@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -147,10 +148,12 @@ def test_proposals_round_trip_and_empty_results(trained):
     back = LayoutProposals.from_store(arrays, attrs)
     assert back.to_scene().equals(lp.to_scene())
     assert np.array_equal(back.kept, lp.kept)
-    # a frame without a Manhattan frame gives an empty, typed result
+    # without a Manhattan frame: planes in the assumed frame, said so; or, if asked, an empty typed result
     pre.frame.found = False
     pre.frame.message = "no Manhattan frame found: test"
-    empty = propose_layout(frame, pre, trained.planes, trained.layout_cfg)
+    assumed = propose_layout(frame, pre, trained.planes, trained.layout_cfg)
+    assert assumed.surfaces and "assumed room frame" in assumed.message
+    empty = propose_layout(frame, pre, trained.planes, replace(trained.layout_cfg, without_frame="empty"))
     assert empty.surfaces == [] and "no Manhattan frame" in empty.message
     assert empty.candidates.features.shape == (0, 12)
     with pytest.raises(ValueError, match="PlaneModels"):
