@@ -104,13 +104,13 @@ def _shade(depth: np.ndarray, cam: Camera, colours: np.ndarray) -> np.ndarray:
 
 
 def model_views(frame: Frame, scene: SceneModel, *, width: int = PANEL_WIDTH, height: int | None = None,
-                point_step: int = 2) -> dict[str, np.ndarray]:
+                point_step: int | None = None) -> dict[str, np.ndarray]:
     """The complete model seen from above and from behind and above the camera.
 
     Both views drop the ceiling (it would hide everything) and show the
     model in the room frame (:meth:`SceneModel.room_transform`), coloured by
     label / category and shaded, with the input's observed points (every
-    ``point_step``-th pixel) drawn over it in grey and the camera as a red
+    ``point_step``-th pixel; default: about 320 columns) drawn over it in grey and the camera as a red
     marker with its viewing direction.
 
     Returns
@@ -135,6 +135,7 @@ def model_views(frame: Frame, scene: SceneModel, *, width: int = PANEL_WIDTH, he
             colours.append(np.array(category_colour(o.category), np.uint8))
             kinds.append("object")
     d = frame.depth
+    point_step = point_step or max(1, d.shape[1] // 320)
     rr, cc = np.mgrid[0:d.shape[0]:point_step, 0:d.shape[1]:point_step]
     z = d[rr, cc]
     ok = z > 0

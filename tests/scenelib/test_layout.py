@@ -227,3 +227,55 @@ def test_consistency_drops_an_object_face_taken_for_a_wall_and_keeps_the_room(tr
     with_face = surfaces_from_planes(pre, cand.labels, cand.offsets, cand.scores, cfg)
     assert layout_consistency_cost(pre, surfaces, cfg) < layout_consistency_cost(pre, with_face, cfg) - 5e-4
     assert layout_consistency_cost(pre, [], cfg) == pytest.approx(cfg.consistency_tau)  # nothing covered
+
+
+def test_one_floor_and_ceiling_with_desks_and_shelves(trained):
+    """Desk and shelf tops face up below the camera like the floor: they are no second floor."""
+    R = rotation(-8, 22, 2)
+    boxes = [([-1.6, -1.35, -3.4], [-0.2, -0.6, -2.6], "desk"), ([0.2, -1.35, -3.0], [1.6, -0.9, -2.2], "table"),
+             ([1.0, -1.35, -3.9], [1.9, 0.2, -3.4], "shelf")]
+    frame, _, _ = box_room(R, camera=CAM, floor=-1.35, ceiling=1.2, noise=0.006, rng=3, boxes=boxes)
+    pre, lp = run(frame, trained)
+    floors, ceilings = by_label(lp, 1), by_label(lp, 2)
+    assert len(floors) == 1 and len(ceilings) <= 1, lp.message
+    assert room_offset(lp, floors[0]) == pytest.approx(-1.35, abs=0.03)
+    if ceilings:
+        assert room_offset(lp, ceilings[0]) == pytest.approx(1.2, abs=0.05)
+
+
+def test_one_floor_rule_picks_the_measured_floor():
+    from types import SimpleNamespace
+
+    from scenelib.layout import PlaneCandidates, _one_floor_ceiling
+
+    cand = PlaneCandidates(np.array([1, 1, 1, 2, 2, 5]), np.array([-0.7, -1.3, -1.9, 0.4, 1.3, -3.0]),
+                           np.zeros((6, 12)), np.array([2.0, 1.0, 0.5, 1.0, 0.2, 1.0]))
+    keep = np.arange(6)
+    k, dropped = _one_floor_ceiling(SimpleNamespace(floor_y=-1.31), cand, keep, LayoutConfig())
+    assert sorted(k.tolist()) == [1, 4, 5] and len(dropped) == 3
+    # without a measured floor: the lowest floor-class plane
+    k, _ = _one_floor_ceiling(SimpleNamespace(floor_y=float("nan")), cand, keep, LayoutConfig())
+    assert sorted(k.tolist()) == [2, 4, 5]
+
+
+def test_surfaces_beyond_the_observed_range_are_dropped(trained):
+    from scenelib.layout import _within_range
+    from scenelib.scene import LayoutSurface
+
+    frame, _, _ = box_room(rotation(0, 15, 0), camera=CAM)
+    pre, lp = run(frame, trained)
+    R = pre.R_room
+    r_max = np.percentile(np.linalg.norm(pre.points_room().reshape(-1, 3)[pre.depth.ravel() > 0], axis=1), 99.5)
+    far = LayoutSurface(5, room_plane_to_camera(R, 2, -1, -(r_max + 3.0)),
+                        np.array([[-1, -1, -(r_max + 3.0)], [1, -1, -(r_max + 3.0)], [1, 1, -(r_max + 3.0)],
+                                  [-1, 1, -(r_max + 3.0)]]) @ R, id=99)
+    wide = [s for s in lp.surfaces if s.label == 1][0]
+    Pw = wide.polygon @ R.T
+    Pw[:, [0, 2]] *= 10.0                        # a floor reaching 10× too far
+    wide.polygon = Pw @ R
+    kept, notes = _within_range(pre, list(lp.surfaces) + [far], LayoutConfig())
+    assert all(s is not far for s in kept) and any("away" in n for n in notes)
+    P = wide.polygon @ R.T
+    obs = pre.points_room().reshape(-1, 3)[pre.depth.ravel() > 0]
+    assert P[:, 0].max() <= max(obs[:, 0].max(), 0) + LayoutConfig().range_margin + 1e-6
+    assert P[:, 2].min() >= min(obs[:, 2].min(), 0) - LayoutConfig().range_margin - 1e-6

@@ -88,3 +88,61 @@ def test_bad_inputs_raise_clear_errors():
         f.validate_depth()
     with pytest.raises(ValueError, match="intrinsics"):
         Camera.from_dict({"width": 8})
+
+
+def _tilted_scene():
+    """The box room seen by a camera pitched 20° down and yawed 10°, camera 1.4 m above the floor."""
+    from .layout_rooms import box_room, rotation
+
+    R = rotation(10, 20, 0)
+    _, gt, _ = box_room(R, floor=-1.4, ceiling=1.3,
+                        boxes=[([-0.5, -1.4, -3.0], [0.3, -0.6, -2.4], "cabinet")])
+    return gt
+
+
+def test_glb_is_y_up_room_frame_with_camera_node():
+    from scenelib.scene import _glb_split
+
+    s = _tilted_scene()
+    data = s.to_glb()
+    tree, _ = _glb_split(data)
+    loaded = trimesh.load(trimesh.util.wrap_as_stream(data), file_type="glb", force="scene")
+    verts = {}
+    for node in loaded.graph.nodes_geometry:
+        T, g = loaded.graph[node]
+        verts[node] = trimesh.transform_points(loaded.geometry[g].vertices, T)
+    # floor at y = 0, ceiling at 2.7 m, walls perpendicular to x / z, the box standing on the floor
+    assert np.abs(verts["layout_0_floor"][:, 1]).max() < 1e-6
+    assert np.allclose(verts["layout_1_ceiling"][:, 1], 2.7, atol=1e-6)
+    assert np.ptp(verts["layout_2_left_wall"][:, 0]) < 1e-6 and np.ptp(verts["layout_4_front_wall"][:, 2]) < 1e-6
+    assert verts["object_1_cabinet"][:, 1].min() == pytest.approx(0.0, abs=1e-6)
+    assert verts["object_1_cabinet"][:, 1].max() == pytest.approx(0.8, abs=1e-6)
+    # the camera node: at 1.4 m, looking along its −z pitched 20° down, yawed 10°; intrinsics kept
+    assert loaded.has_camera
+    C = np.asarray(loaded.camera_transform)
+    assert np.allclose(C[:3, 3], [0, 1.4, 0], atol=1e-9)
+    look = C[:3, :3] @ [0, 0, -1.0]
+    assert np.degrees(np.arcsin(-look[1])) == pytest.approx(20, abs=1e-6)
+    assert np.degrees(np.arctan2(-look[0], -look[2])) == pytest.approx(10, abs=1e-6)
+    cam_node = next(n for n in tree["nodes"] if n.get("name") == "camera")
+    assert cam_node["extras"]["intrinsics"] == s.camera.to_dict()
+    persp = tree["cameras"][cam_node["camera"]]["perspective"]
+    assert persp["aspectRatio"] == pytest.approx(s.camera.width / s.camera.height)
+    assert persp["yfov"] == pytest.approx(2 * np.arctan(s.camera.height / (2 * s.camera.fy)))
+    # named nodes with extras, one material per label / category
+    obj = next(n for n in tree["nodes"] if n.get("name") == "object_1_cabinet")
+    assert obj["extras"]["category"] == "cabinet" and obj["extras"]["kind"] == "object"
+    assert {m["name"] for m in tree["materials"]} == {"floor", "ceiling", "left_wall", "right_wall",
+                                                      "front_wall", "object:cabinet"}
+    assert tree["scenes"][0]["extras"]["format"] == "scene3d.scene/1"
+    assert np.allclose(np.asarray(tree["scenes"][0]["extras"]["room_from_camera"]), s.room_transform())
+
+
+def test_room_transform_without_floor_puts_lowest_point_at_zero():
+    s = _tilted_scene()
+    s.layouts = [l for l in s.layouts if l.name != "floor"]
+    T = s.room_transform()
+    low = min((v @ T[:3, :3].T + T[:3, 3])[:, 1].min() for _, v, f in s.layout_meshes() if len(f))
+    assert low == pytest.approx(0.0, abs=1e-9)
+    # the JSON keeps the camera frame: the round trip is unchanged by the export frame
+    assert SceneModel.from_json(s.to_json()).equals(s)
