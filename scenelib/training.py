@@ -40,6 +40,7 @@ __all__ = [
     "TrainedModels",
     "ImageSamples",
     "image_samples",
+    "sensor_augment",
     "train_forest",
     "plane_prior",
     "label_candidates",
@@ -146,6 +147,11 @@ class TrainConfig:
         out-of-fold class probabilities the plane SVMs are trained on
     svm_c : float, LinearSVC C
     prior_bandwidth : float, metres, kernel width of the f12 position prior
+    augment : int
+        Sensor-corrupted copies of every training image (:func:`sensor_augment`:
+        colour, depth noise, missing depth) added to the training samples of
+        all classifiers, so that models trained on rendered frames hold on
+        real sensors. Copies share their image's fold. 0: none.
     seed : int
     """
 
@@ -155,6 +161,7 @@ class TrainConfig:
     folds: int = 3
     svm_c: float = 1.0
     prior_bandwidth: float = 0.15
+    augment: int = 1
     seed: int = 0
 
 
@@ -215,6 +222,81 @@ def _config_from_dict(cls, d: dict):
     if unknown:
         raise ValueError(f"stored {cls.__name__} has unknown fields {unknown}; retrain with `scene3d train`")
     return cls(**kw)
+
+
+# --------------------------------------------------------------------------- sensor augmentation
+def _smooth_field(shape: tuple[int, int], scale: float, rng: np.random.Generator) -> np.ndarray:
+    """A smooth random field in [0, 1] with blobs about ``scale`` pixels wide."""
+    from scipy import ndimage
+
+    f = ndimage.gaussian_filter(rng.standard_normal(shape), max(scale, 1.0))
+    f -= f.min()
+    return f / max(f.max(), 1e-12)
+
+
+def sensor_augment(frame: Frame, rng: np.random.Generator | int | None = None) -> Frame:
+    """A copy of a rendered frame corrupted as a real RGB-D sensor corrupts it.
+
+    Colour: per-channel gains (white balance, 0.75–1.25), a gamma (0.6–1.6),
+    brightness, and pixel noise (σ 2–8 grey levels). Depth (Kinect-like):
+    noise with σ = k·z² (k 1–4 mm/m²), and missing depth — pixels beyond a
+    maximum range (3.5–8 m), a band along depth discontinuities (the
+    projector's shadow), dark surfaces (the IR pattern is lost on black),
+    random blobs (reflective / absorbing materials), and a border band (the
+    registered depth of a Kinect misses one or two image edges). The ground
+    truth is unchanged (the geometry is).
+
+    Returns
+    -------
+    Frame with the corrupted ``rgb``, ``depth`` = ``depth_raw`` (no filled depth,
+    as from a sensor), the same camera, labels and instances; ``image_id`` gets
+    an ``~aug`` suffix.
+    """
+    from scipy import ndimage
+
+    rng = np.random.default_rng(rng)
+    h, w = frame.depth.shape
+    src = frame.depth_raw if frame.depth_raw is not None and (frame.depth_raw > 0).mean() > 0.2 else frame.depth
+    z = np.asarray(src, np.float64).copy()
+    # colour
+    rgb = frame.rgb.astype(np.float64) / 255.0
+    rgb = rgb * rng.uniform(0.75, 1.25, 3) * rng.uniform(0.7, 1.2)
+    rgb = np.clip(rgb, 0, 1) ** rng.uniform(0.6, 1.6)
+    rgb = rgb * 255.0 + rng.normal(0, rng.uniform(2, 8), rgb.shape)
+    rgb = np.clip(rgb, 0, 255).astype(np.uint8)
+    # depth noise growing with z²
+    valid = z > 0
+    z[valid] += rng.normal(0, 1, int(valid.sum())) * rng.uniform(0.001, 0.004) * z[valid] ** 2
+    miss = ~valid | (z > rng.uniform(3.5, 8.0))
+    # shadows along depth discontinuities
+    zz = np.where(valid, z, 0)
+    jump = np.zeros_like(valid)
+    jump[:, 1:] |= np.abs(np.diff(zz, axis=1)) > 0.05 * np.maximum(zz[:, 1:], 1e-3)
+    jump[1:, :] |= np.abs(np.diff(zz, axis=0)) > 0.05 * np.maximum(zz[1:, :], 1e-3)
+    width = max(1, int(round(w / 160 * rng.uniform(0.3, 1.2))))
+    miss |= ndimage.binary_dilation(jump, iterations=width)
+    # dark surfaces
+    grey = frame.rgb.mean(axis=2)
+    miss |= (grey < rng.uniform(20, 60)) & (_smooth_field((h, w), w / 80, rng) > rng.uniform(0.2, 0.6))
+    # blobs
+    blobs = _smooth_field((h, w), w / rng.uniform(15, 40), rng)
+    miss |= blobs > np.quantile(blobs, 1.0 - rng.uniform(0.02, 0.2))
+    # registration border
+    for side in rng.choice(4, size=int(rng.integers(0, 3)), replace=False):
+        b = int(rng.uniform(0.01, 0.06) * (w if side < 2 else h))
+        if side == 0:
+            miss[:, :b] = True
+        elif side == 1:
+            miss[:, w - b:] = True
+        elif side == 2:
+            miss[:b] = True
+        else:
+            miss[h - b:] = True
+    depth = np.where(miss, 0, z).astype(np.float32)
+    if (depth > 0).mean() < 0.05:              # keep a usable frame
+        depth = np.where(valid, np.asarray(src, np.float32), 0).astype(np.float32)
+    return Frame(rgb=rgb, depth=depth, camera=frame.camera, depth_raw=depth.copy(), labels=frame.labels,
+                 instances=frame.instances, image_id=f"{frame.image_id}~aug", gravity=frame.gravity)
 
 
 # --------------------------------------------------------------------------- samples from ground truth
@@ -374,10 +456,13 @@ def _pr(y: np.ndarray, s: np.ndarray) -> dict:
 
 
 def train_plane_svms(samples: list[ImageSamples], cfg: TrainConfig = TrainConfig(),
-                     layout_cfg: LayoutConfig = LayoutConfig()) -> tuple[PlaneModels, dict]:
+                     layout_cfg: LayoutConfig = LayoutConfig(),
+                     groups: list[int] | None = None) -> tuple[PlaneModels, dict]:
     """Fit the f12 prior and one linear SVM per layout class.
 
-    ``samples[i].pre.sp_probs`` must hold (out-of-fold) class probabilities.
+    ``samples[i].pre.sp_probs`` must hold (out-of-fold) class probabilities;
+    ``groups[i]`` is the fold group of sample set i (default: its index; the
+    augmented copies of an image share the image's group).
 
     Returns
     -------
@@ -398,7 +483,7 @@ def train_plane_svms(samples: list[ImageSamples], cfg: TrainConfig = TrainConfig
         O.append(c.offsets)
         F.append(c.features)
         Y.append(label_candidates(c.labels, c.offsets, s.gt_planes, layout_cfg))
-        G.append(np.full(len(c.labels), gi))
+        G.append(np.full(len(c.labels), gi if groups is None else groups[gi]))
     L, O, F, Y, G = (np.concatenate(a) for a in (L, O, F, Y, G))
     coef, icpt, mean, scale = np.zeros((5, 12)), np.zeros(5), np.zeros((5, 12)), np.ones((5, 12))
     report: dict = {}
@@ -455,18 +540,30 @@ def train_models(samples: Iterable[tuple[Frame, SceneModel]], *, cfg: TrainConfi
     precision / recall.
     """
     imgs: list[ImageSamples] = []
+    source: list[int] = []                  # the source image of each sample set (its fold group)
+    augmented: list[bool] = []
+    rng = np.random.default_rng([cfg.seed, 7919])
+    n_src = 0
     for k, (frame, gt) in enumerate(samples):
         if gt is None:
             continue
         imgs.append(image_samples(frame, gt, preprocess_cfg))
+        source.append(n_src)
+        augmented.append(False)
+        for _ in range(int(cfg.augment)):
+            imgs.append(image_samples(sensor_augment(frame, rng), gt, preprocess_cfg))
+            source.append(n_src)
+            augmented.append(True)
+        n_src += 1
         if progress is not None:
             progress(k + 1)
-    if len(imgs) < 2:
-        raise ValueError(f"training needs at least 2 images with ground truth, got {len(imgs)}")
+    if n_src < 2:
+        raise ValueError(f"training needs at least 2 images with ground truth, got {n_src}")
     # structure classes
     Xs = np.concatenate([s.pre.sp_features for s in imgs])
     ys = np.concatenate([s.sp_class for s in imgs])
-    gs = np.concatenate([np.full(len(s.sp_class), i) for i, s in enumerate(imgs)])
+    gs = np.concatenate([np.full(len(s.sp_class), source[i]) for i, s in enumerate(imgs)])
+    aug_s = np.concatenate([np.full(len(s.sp_class), augmented[i]) for i, s in enumerate(imgs)])
     ms = ys >= 0
     oof = np.full((len(Xs), 4), np.nan)
     oof[ms] = _oof_proba(Xs[ms], ys[ms], gs[ms], cfg, 4, SP_FEATURE_NAMES)
@@ -483,7 +580,7 @@ def train_models(samples: Iterable[tuple[Frame, SceneModel]], *, cfg: TrainConfi
     # boundaries
     Xb = np.concatenate([s.pre.pair_feats for s in imgs])
     yb = np.concatenate([s.pair_boundary for s in imgs])
-    gb = np.concatenate([np.full(len(s.pair_boundary), i) for i, s in enumerate(imgs)])
+    gb = np.concatenate([np.full(len(s.pair_boundary), source[i]) for i, s in enumerate(imgs)])
     mb = yb >= 0
     oofb = _oof_proba(Xb[mb], yb[mb], gb[mb], cfg, 2, PAIR_FEATURE_NAMES)
     boundary = train_forest(Xb[mb], yb[mb], cfg, PAIR_FEATURE_NAMES, [0, 1])
@@ -494,11 +591,14 @@ def train_models(samples: Iterable[tuple[Frame, SceneModel]], *, cfg: TrainConfi
              "precision": float((pred & yt).sum() / max(pred.sum(), 1)),
              "recall": float((pred & yt).sum() / max(yt.sum(), 1)), "pairs": int(mb.sum()),
              "boundary_fraction": float(yt.mean())}
-    planes, p_rep = train_plane_svms(imgs, cfg, layout_cfg)
-    report = {"images": len(imgs),
+    planes, p_rep = train_plane_svms(imgs, cfg, layout_cfg, groups=source)
+    report = {"images": n_src, "augmented_copies": int(cfg.augment),
               "structure_held_out": _class_report(ys[ms], oof[ms], STRUCTURE_CLASSES),
               "boundary_held_out": b_rep,
               "plane_svms": {f"{lab}:{name}": p_rep[str(lab)] for lab, name in
                              zip(range(1, 6), ("floor", "ceiling", "left_wall", "right_wall", "front_wall"))},
               "train_cfg": config_to_dict(cfg)}
+    if cfg.augment:
+        report["structure_held_out_clean"] = _class_report(ys[ms & ~aug_s], oof[ms & ~aug_s], STRUCTURE_CLASSES)
+        report["structure_held_out_sensor"] = _class_report(ys[ms & aug_s], oof[ms & aug_s], STRUCTURE_CLASSES)
     return TrainedModels(boundary, structure, planes, report, preprocess_cfg, layout_cfg)

@@ -108,3 +108,30 @@ def test_scene3d_train_stores_models(tmp_path, capsys):
     assert "at least 2" in capsys.readouterr().err
     assert main(["train", "--dataset", "nope", "--workspace", url]) == 2
     assert "nope" in capsys.readouterr().err
+
+
+def test_sensor_augment_corrupts_like_a_kinect():
+    from scenelib.training import sensor_augment
+
+    frame, gt, _ = random_room(3, camera=CAM, noise=0.0)
+    a, b = sensor_augment(frame, 5), sensor_augment(frame, 5)
+    assert np.array_equal(a.depth, b.depth) and np.array_equal(a.rgb, b.rgb)        # seeded
+    c = sensor_augment(frame, 6)
+    assert not np.array_equal(a.depth, c.depth)
+    for f in (a, c):
+        assert f.depth.shape == frame.depth.shape and f.camera == frame.camera
+        assert np.array_equal(f.depth, f.depth_raw) and f.image_id.endswith("~aug")
+        assert (f.depth > 0).mean() < (frame.depth > 0).mean() - 0.02                 # missing depth
+        assert np.abs(f.rgb.astype(int) - frame.rgb.astype(int)).mean() > 2          # colour changed
+        both = (f.depth > 0) & (frame.depth > 0)
+        err = np.abs(f.depth - frame.depth)[both]
+        z = frame.depth[both]
+        near, far = err[z < np.percentile(z, 30)], err[z > np.percentile(z, 70)]
+        assert far.mean() > near.mean() > 0                                          # noise grows with depth
+
+
+def test_training_reports_clean_and_sensor_accuracy(trained):
+    rep = trained.report
+    assert rep["augmented_copies"] == 1
+    for key in ("structure_held_out_clean", "structure_held_out_sensor"):
+        assert 0.4 < rep[key]["overall_accuracy"] <= 1.0
