@@ -865,6 +865,12 @@ def propose_layout(frame: Frame, pre: Preprocessed, models: PlaneModels,
     cand = scan_planes(pre, cfg, models)
     keep = nms_planes(cand.labels, cand.offsets, cand.scores, cfg.nms_dist)
     keep = keep[cand.scores[keep] > cfg.score_threshold]
+    # a floor cannot be seen through: a floor-class plane with points under it is a desk or table top
+    see_through = (cand.labels[keep] == 1) & (cand.features[keep, 5] > cfg.close_max_behind)
+    if see_through.any():
+        message += "; not the floor (points under it): " + ", ".join(
+            f"{o:+.2f} m" for o in cand.offsets[keep[see_through]])
+        keep = keep[~see_through]
     if cfg.close_room:
         cand, keep, closed = _close_room(pre, cand, keep, models, cfg)
         if closed:

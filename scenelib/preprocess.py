@@ -421,9 +421,17 @@ def manhattan_frame(normals: np.ndarray, *, gravity: np.ndarray | None = None,
 
 
 def floor_height(points_room: np.ndarray, normals_room: np.ndarray, *, bin_size: float = 0.02,
-                 max_normal_deg: float = 15.0, min_below: float = 0.3) -> float:
+                 max_normal_deg: float = 15.0, min_below: float = 0.3, max_below_frac: float = 0.01) -> float:
     """Height (room y, camera at 0) of the floor: the lowest significant peak
-    of the heights of upward-facing points below the camera.
+    of the heights of upward-facing points below the camera that no observed
+    point lies under.
+
+    The tops of desks, tables and shelves face up too; where the floor itself
+    shows few upward normals (far, at a grazing angle, or hidden by
+    furniture) they form the lowest peak. A floor cannot be seen through: a
+    peak with more than ``max_below_frac`` of all points more than 5 % of
+    their distance (and at least two bins) below it is no floor, and the
+    next lower peak (any local maximum with 10 points) is tried.
 
     Parameters
     ----------
@@ -445,13 +453,29 @@ def floor_height(points_room: np.ndarray, normals_room: np.ndarray, *, bin_size:
     sig = np.flatnonzero(hist >= max(10.0, 0.2 * hist.max()))
     if len(sig) == 0:
         return float("nan")
-    k = int(sig[0])
-    # climb to the local maximum of that peak
-    while k + 1 < len(hist) and hist[k + 1] > hist[k]:
-        k += 1
-    c = 0.5 * (edges[k] + edges[k + 1])
-    near = h[np.abs(h - c) < 2.5 * bin_size]
-    return float(np.median(near)) if len(near) else float(c)
+    all_y = points_room[:, 1]
+    all_r = np.linalg.norm(points_room, axis=1)
+
+    def clear_below(y: float) -> bool:
+        return float(np.mean(all_y < y - np.maximum(0.05 * all_r, 2 * bin_size))) <= max_below_frac
+
+    def peak(k: int) -> float:
+        while k + 1 < len(hist) and hist[k + 1] > hist[k]:     # climb to the local maximum
+            k += 1
+        c = 0.5 * (edges[k] + edges[k + 1])
+        near = h[np.abs(h - c) < 2.5 * bin_size]
+        return float(np.median(near)) if len(near) else float(c)
+
+    y = peak(int(sig[0]))
+    if clear_below(y):
+        return y
+    # the lowest strong peak has points under it: a lower, weaker peak that has none is the floor
+    maxima = np.flatnonzero((hist >= 10) & (hist >= np.r_[0, hist[:-1]]) & (hist >= np.r_[hist[1:], 0]))
+    for k in maxima[maxima < sig[0]]:
+        y = peak(int(k))
+        if clear_below(y):
+            return y
+    return float("nan")
 
 
 # --------------------------------------------------------------------------- superpixels

@@ -421,6 +421,69 @@ class SceneModel:
                 T[1, 3] = -float(np.min(np.concatenate(pts) @ R[1]))
         return T
 
+    def confine_objects(self, tol: float = 0.02, min_factor: float = 0.3) -> list[str]:
+        """Keep every object inside the room its layout bounds (floor, walls, ceiling).
+
+        A fitted exemplar's hidden parts are not constrained by the depth: its
+        back or bottom may reach through the wall or floor behind it. For each
+        surface (floor, ceiling, wall) and each object reaching more than
+        ``tol`` through its plane within its rectangle while the object's
+        centre is on the room side, the object's mesh is compressed along the
+        surface normal about its extreme on the room side (the side the camera
+        sees, which the fit placed) so that it ends on the surface; an object
+        that would shrink below ``min_factor`` of its extent along that axis is
+        moved instead (it rests on the floor / against the wall). Poses stay
+        rigid: the object-frame vertices change.
+
+        Returns
+        -------
+        list of str, one note per changed object and surface.
+        """
+        if not self.layouts or not self.objects:
+            return []
+        T = self.room_transform()
+        R, t = T[:3, :3], T[:3, 3]
+        notes: list[str] = []
+        bounds = []
+        for srf in self.layouts:
+            P = srf.polygon @ R.T + t
+            n = R @ (srf.plane[:3] / np.linalg.norm(srf.plane[:3]))     # inward normal, room frame
+            axis = int(np.argmax(np.abs(n)))
+            if abs(n[axis]) < 0.99:
+                continue
+            others = [a for a in range(3) if a != axis]
+            bounds.append((srf, axis, float(np.sign(n[axis])), float(P[:, axis].mean()),
+                           P[:, others].min(0), P[:, others].max(0), others))
+        for o in self.objects:
+            if len(o.vertices) == 0:
+                continue
+            V = o.camera_vertices() @ R.T + t
+            changed = False
+            for srf, axis, sgn, c, lo, hi, others in bounds:
+                inside = np.all((V[:, others] >= lo - 1e-9) & (V[:, others] <= hi + 1e-9), axis=1)
+                if not inside.any():
+                    continue
+                u = sgn * (V[:, axis] - c)                        # distance on the room side of the surface
+                u_min, u_max = float(u[inside].min()), float(u.max())
+                if u_min >= -tol or float(np.mean(u)) <= 0 or u_max <= 0:
+                    continue
+                lo_all = float(u.min())
+                factor = u_max / (u_max - lo_all)
+                if factor >= min_factor:
+                    u2 = u_max - (u_max - u) * factor
+                    how = f"compressed to {factor:.0%}"
+                else:
+                    u2 = u - lo_all
+                    how = f"moved {-lo_all:.2f} m"
+                V[:, axis] = c + sgn * u2
+                changed = True
+                notes.append(f"object {o.id} ({o.category}) reached {-u_min:.2f} m through the {srf.name}: {how}")
+            if changed:
+                cam = (V - t) @ R                                   # room → camera
+                Ti = np.linalg.inv(o.object_to_camera)
+                o.vertices = cam @ Ti[:3, :3].T + Ti[:3, 3]
+        return notes
+
     # -- meshes and export ----------------------------------------------------
     def layout_meshes(self) -> Iterable[tuple[LayoutSurface, np.ndarray, np.ndarray]]:
         for s in self.layouts:

@@ -158,6 +158,10 @@ def parse_frame(frame, workspace: str, model_id: str = "default", *, seed: int =
                 progress=None, overrides: dict | None = None):
     """Run the model-producing stages on ``frame`` in memory; returns (SceneModel, seconds per stage).
 
+    The composed scene's objects are then kept inside the room's layout
+    (:meth:`SceneModel.confine_objects`: a hidden back or bottom reaching
+    through a wall or the floor is compressed onto it).
+
     ``overrides`` maps a stage name to config fields (e.g. ``{"fitting": {...}}``);
     pre-processing's ``work_scale`` defaults to :func:`work_scale` of the frame.
     """
@@ -187,8 +191,12 @@ def parse_frame(frame, workspace: str, model_id: str = "default", *, seed: int =
         seconds[name] = time.perf_counter() - t
         if progress:
             progress(name, seconds[name])
-    comp = results["composition"]
-    return comp.scene, seconds
+    scene = results["composition"].scene
+    # the depth constrains what the camera sees of an object, not its hidden back or bottom
+    t = time.perf_counter()
+    scene.confine_objects()
+    seconds["composition"] += time.perf_counter() - t
+    return scene, seconds
 
 
 def _writable(path: str, flag: str) -> None:

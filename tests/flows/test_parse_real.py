@@ -110,7 +110,7 @@ def test_real_frame_glb(parsed, name):
         assert (cam[:3, :3] @ [0, 1.0, 0])[1] > 0.3
         for o in objects:
             assert nodes[o][:, 1].min() >= -SINK_TOL, f"{name}: {o} sinks {-nodes[o][:, 1].min():.2f} m into the floor"
-    # no object through a wall: within the wall's rectangle, no vertex beyond its plane by more than WALL_TOL
+    # no object through a wall: an object on the room side reaches no farther than WALL_TOL beyond its plane
     for w in (n for n in nodes if n.startswith("layout_") and n.endswith("_wall")):
         V = nodes[w]
         axis = int(np.argmin(np.ptp(V, axis=0)))
@@ -121,7 +121,8 @@ def test_real_frame_glb(parsed, name):
         for o in objects:
             P = nodes[o]
             inside = np.all((P[:, others] >= lo) & (P[:, others] <= hi), axis=1)
-            if inside.any():
+            # an object wholly behind a wall is seen through an opening of it, not through it
+            if inside.any() and inward * (P[:, axis].mean() - c) > 0:
                 depth = float(np.max(inward * (c - P[inside, axis])))
                 assert depth <= WALL_TOL, f"{name}: {o} is {depth:.2f} m through {w}"
 

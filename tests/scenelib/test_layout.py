@@ -279,3 +279,20 @@ def test_surfaces_beyond_the_observed_range_are_dropped(trained):
     obs = pre.points_room().reshape(-1, 3)[pre.depth.ravel() > 0]
     assert P[:, 0].max() <= max(obs[:, 0].max(), 0) + LayoutConfig().range_margin + 1e-6
     assert P[:, 2].min() >= min(obs[:, 2].min(), 0) - LayoutConfig().range_margin - 1e-6
+
+
+def test_floor_height_is_not_a_table_top_with_points_under_it():
+    from scenelib.preprocess import floor_height
+
+    rng = np.random.default_rng(1)
+    up = np.array([0.0, 1.0, 0.0])
+    top = np.column_stack([rng.uniform(-1, 1, 6000), rng.normal(-0.65, 0.01, 6000), rng.uniform(-3, -2, 6000)])
+    floor = np.column_stack([rng.uniform(-2, 2, 400), rng.normal(-1.42, 0.01, 400), rng.uniform(-4, -3, 400)])
+    # clothes / legs / cabinet fronts down to the floor: many points below the top, not facing up
+    sides = np.column_stack([rng.uniform(-2, 2, 3000), rng.uniform(-1.4, -0.7, 3000), rng.uniform(-3.5, -2, 3000)])
+    P = np.vstack([top, floor, sides])
+    N = np.vstack([np.tile(up, (6400, 1)), np.tile([0.0, 0.0, 1.0], (3000, 1))])
+    assert floor_height(P, N) == pytest.approx(-1.42, abs=0.02)
+    # without the floor's own points no floor is measured (rather than the table top)
+    assert np.isnan(floor_height(np.vstack([top, sides]), np.vstack([np.tile(up, (6000, 1)),
+                                                                     np.tile([0.0, 0.0, 1.0], (3000, 1))])))

@@ -146,3 +146,22 @@ def test_room_transform_without_floor_puts_lowest_point_at_zero():
     assert low == pytest.approx(0.0, abs=1e-9)
     # the JSON keeps the camera frame: the round trip is unchanged by the export frame
     assert SceneModel.from_json(s.to_json()).equals(s)
+
+
+def test_confine_objects_compresses_hidden_parts_through_floor_and_wall():
+    s = _tilted_scene()
+    R = s.room_from_camera
+    box = trimesh.creation.box([0.6, 0.6, 0.6])
+    T = np.eye(4)
+    T[:3, :3] = R.T
+    # room frame: centre 0.2 m above the floor (bottom 0.1 m under it), back 0.15 m through the front wall (z = −4)
+    T[:3, 3] = R.T @ np.array([0.0, -1.4 + 0.2, -4.0 + 0.15])
+    s.objects.append(SceneObject(box.vertices, box.faces, T, "box", id=7))
+    notes = s.confine_objects()
+    assert len(notes) == 2 and any("floor" in n for n in notes) and any("front_wall" in n for n in notes)
+    V = s.objects[-1].camera_vertices() @ R.T
+    assert V[:, 1].min() == pytest.approx(-1.4, abs=1e-9) and V[:, 1].max() == pytest.approx(-0.9, abs=1e-9)
+    assert V[:, 2].min() == pytest.approx(-4.0, abs=1e-9) and V[:, 2].max() == pytest.approx(-3.55, abs=1e-9)
+    assert np.allclose(s.objects[-1].object_to_camera, T)                  # the pose stays rigid
+    # the cabinet standing on the floor is untouched
+    assert s.confine_objects() == []
