@@ -534,7 +534,8 @@ def train_models(samples: Iterable[tuple[Frame, SceneModel]], *, cfg: TrainConfi
 
     Returns
     -------
-    TrainedModels, whose ``report`` holds the held-out (image-grouped
+    TrainedModels, whose ``report`` holds the working-resolution width the
+    models were trained at (``work_width``), the held-out (image-grouped
     folds) per-class accuracy of the structure classifier, accuracy /
     precision / recall of the boundary classifier and per-class SVM
     precision / recall.
@@ -544,9 +545,11 @@ def train_models(samples: Iterable[tuple[Frame, SceneModel]], *, cfg: TrainConfi
     augmented: list[bool] = []
     rng = np.random.default_rng([cfg.seed, 7919])
     n_src = 0
+    widths: list[int] = []
     for k, (frame, gt) in enumerate(samples):
         if gt is None:
             continue
+        widths.append(frame.camera.width // int(preprocess_cfg.work_scale))
         imgs.append(image_samples(frame, gt, preprocess_cfg))
         source.append(n_src)
         augmented.append(False)
@@ -593,6 +596,7 @@ def train_models(samples: Iterable[tuple[Frame, SceneModel]], *, cfg: TrainConfi
              "boundary_fraction": float(yt.mean())}
     planes, p_rep = train_plane_svms(imgs, cfg, layout_cfg, groups=source)
     report = {"images": n_src, "augmented_copies": int(cfg.augment),
+              "work_width": int(np.median(widths)),
               "structure_held_out": _class_report(ys[ms], oof[ms], STRUCTURE_CLASSES),
               "boundary_held_out": b_rep,
               "plane_svms": {f"{lab}:{name}": p_rep[str(lab)] for lab, name in

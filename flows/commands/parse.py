@@ -26,7 +26,8 @@ from ..app import UserError, WorkspaceOpt, app, workspace_url
 
 #: Stages of the per-image pipeline that produce the model (scoring needs ground truth).
 MODEL_STAGES = ("preprocess", "layout", "regions", "retrieval", "fitting", "composition")
-#: Width (pixels) of pre-processing's working resolution, whatever the sensor's (160 for NYU's 640×480 at 1/4).
+#: Width (pixels) of pre-processing's working resolution for models that do not record theirs
+#: (160: NYU's 640×480 at 1/4, the paper's setting).
 WORK_WIDTH = 160
 
 
@@ -149,9 +150,19 @@ def load_frame_folder(folder: str, intrinsics: str | None = None, depth_scale: f
     return frame
 
 
-def work_scale(camera) -> int:
-    """Pre-processing's subsampling factor: a working image about :data:`WORK_WIDTH` pixels wide."""
-    return max(1, int(round(camera.width / WORK_WIDTH)))
+def work_scale(camera, work_width: int = WORK_WIDTH) -> int:
+    """Pre-processing's subsampling factor: a working image about ``work_width`` pixels wide
+    (the width the models were trained at), whatever the sensor's resolution."""
+    return max(1, int(round(camera.width / max(int(work_width), 1))))
+
+
+def trained_work_width(ws, model_id: str) -> int:
+    """The working width recorded by ``scene3d train`` (:data:`WORK_WIDTH` for older models)."""
+    try:
+        _, report = ws.load_model(model_id, "training_report")
+    except Exception:  # noqa: BLE001 - an absent / older report: the paper's setting
+        return WORK_WIDTH
+    return int(report.get("work_width") or WORK_WIDTH)
 
 
 def parse_frame(frame, workspace: str, model_id: str = "default", *, seed: int = 0,
@@ -163,7 +174,8 @@ def parse_frame(frame, workspace: str, model_id: str = "default", *, seed: int =
     through a wall or the floor is compressed onto it).
 
     ``overrides`` maps a stage name to config fields (e.g. ``{"fitting": {...}}``);
-    pre-processing's ``work_scale`` defaults to :func:`work_scale` of the frame.
+    pre-processing's ``work_scale`` defaults to the one that gives the frame the
+    working width the models were trained at (:func:`work_scale`).
     """
     from storage import Workspace
     from scenelib.config import stage_rng
@@ -175,8 +187,9 @@ def parse_frame(frame, workspace: str, model_id: str = "default", *, seed: int =
     if missing:
         raise UserError(f"pipeline stages not available: {missing}")
     overrides = {k: dict(v) for k, v in (overrides or {}).items()}
-    overrides.setdefault("preprocess", {}).setdefault("work_scale", work_scale(frame.camera))
     ws = Workspace(workspace, create=False)
+    overrides.setdefault("preprocess", {}).setdefault(
+        "work_scale", work_scale(frame.camera, trained_work_width(ws, model_id)))
     results: dict = {}
     seconds: dict[str, float] = {}
     for name in MODEL_STAGES:

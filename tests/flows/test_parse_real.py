@@ -74,13 +74,35 @@ def _nodes(scene: trimesh.Scene) -> dict[str, np.ndarray]:
 
 
 @pytest.fixture(scope="module")
-def parsed(synth_base, tmp_path_factory):
+def trained_640(tmp_path_factory):
+    """Models trained on 8 SynthRooms scenes at 640×480 (working width 160, as ``scene3d train``)."""
+    from scenelib.synth import SynthConfig, generate_scene, image_id_of
+    from scenelib.training import train_models
+    from scenelib.training_objects import ObjectTrainConfig, train_object_models
+    from storage import Workspace
+
+    ws = Workspace(str(tmp_path_factory.mktemp("synth640") / "ws"))
+    ds = ws.dataset("synthrooms", create=True)
+    cfg = SynthConfig(width=640, height=480)
+    for i in range(8):
+        sc = generate_scene(0, i, cfg)
+        ds.write_image(image_id_of(i), sc.frame, split=sc.split, gt=sc.gt, extra=sc.extra(), attrs=sc.attrs)
+    train = [(ds.read_frame(i), ds.read_gt(i)) for i in ds.image_ids()]
+    for name, (arrays, meta) in train_models(train).to_parts().items():
+        ws.save_model("default", name, arrays, meta)
+    for name, (arrays, meta) in train_object_models(train, ObjectTrainConfig(codebook_k=16)).to_parts().items():
+        ws.save_model("default", name, arrays, meta)
+    return ws
+
+
+@pytest.fixture(scope="module")
+def parsed(trained_640, tmp_path_factory):
     """Every real frame parsed once: name -> (frame, scene, seconds, glb path)."""
     out = {}
     tmp = tmp_path_factory.mktemp("real")
     for name in FRAMES:
         frame = load_frame_folder(str(REAL / name))
-        scene, secs = parse_frame(frame, synth_base.url, overrides=FAST)
+        scene, secs = parse_frame(frame, trained_640.url, overrides=FAST)
         path = tmp / f"{name}.glb"
         scene.save(str(path))
         out[name] = (frame, scene, secs, path)
