@@ -314,6 +314,37 @@ def triangulate_surface(surface: LayoutSurface) -> tuple[np.ndarray, np.ndarray]
     return verts, faces
 
 
+def _confine_pass(o: SceneObject, V: np.ndarray, bounds: list, tol: float, min_factor: float,
+                  notes: list[str]) -> bool:
+    """One pass of :meth:`SceneModel.confine_objects` over the surfaces; edits room-frame ``V`` in place."""
+    changed = False
+    for srf, axis, sgn, c, lo, hi, others, holes in bounds:
+        inside = np.all((V[:, others] >= lo - 1e-9) & (V[:, others] <= hi + 1e-9), axis=1)
+        if not inside.any():
+            continue
+        u = sgn * (V[:, axis] - c)                                # distance on the room side of the surface
+        u_min, u_max, lo_all = float(u[inside].min()), float(u.max()), float(u.min())
+        if u_min >= -tol:
+            continue
+        if float(np.mean(u)) <= 0 or u_max <= 0:
+            ctr = V.mean(0)[others]
+            if srf.name != "floor" or any(np.all((ctr >= a) & (ctr <= b)) for a, b in holes):
+                continue                                          # behind a wall: seen through an opening, or hidden
+            factor = 0.0                                          # under the floor: lifted onto it
+        else:
+            factor = u_max / (u_max - lo_all)
+        if factor >= min_factor:
+            u2 = u_max - (u_max - u) * factor
+            how = f"compressed to {factor:.0%}"
+        else:
+            u2 = u - lo_all
+            how = f"moved {-lo_all:.2f} m"
+        V[:, axis] = c + sgn * u2
+        changed = True
+        notes.append(f"object {o.id} ({o.category}) reached {-u_min:.2f} m through the {srf.name}: {how}")
+    return changed
+
+
 @dataclass
 class SceneModel:
     """A complete 3D scene: layout surfaces and objects in the camera frame.
@@ -432,12 +463,16 @@ class SceneModel:
         surface normal about its extreme on the room side (the side the camera
         sees, which the fit placed) so that it ends on the surface; an object
         that would shrink below ``min_factor`` of its extent along that axis is
-        moved instead (it rests on the floor / against the wall). Poses stay
-        rigid: the object-frame vertices change.
+        moved instead (it rests on the floor / against the wall). An object
+        whose centre is under the floor (outside the floor's openings) is
+        lifted onto it; one whose centre is behind a wall is left alone (it is
+        seen through an opening, or hidden). Compressing against one surface
+        can bring an object's centre in front of another, so the passes repeat
+        (at most three). Poses stay rigid: the object-frame vertices change.
 
         Returns
         -------
-        list of str, one note per changed object and surface.
+        list of str, one note per change (object and surface).
         """
         if not self.layouts or not self.objects:
             return []
@@ -452,32 +487,19 @@ class SceneModel:
             if abs(n[axis]) < 0.99:
                 continue
             others = [a for a in range(3) if a != axis]
+            holes = [((h @ R.T + t)[:, others].min(0), (h @ R.T + t)[:, others].max(0)) for h in srf.holes]
             bounds.append((srf, axis, float(np.sign(n[axis])), float(P[:, axis].mean()),
-                           P[:, others].min(0), P[:, others].max(0), others))
+                           P[:, others].min(0), P[:, others].max(0), others, holes))
         for o in self.objects:
             if len(o.vertices) == 0:
                 continue
             V = o.camera_vertices() @ R.T + t
             changed = False
-            for srf, axis, sgn, c, lo, hi, others in bounds:
-                inside = np.all((V[:, others] >= lo - 1e-9) & (V[:, others] <= hi + 1e-9), axis=1)
-                if not inside.any():
-                    continue
-                u = sgn * (V[:, axis] - c)                        # distance on the room side of the surface
-                u_min, u_max = float(u[inside].min()), float(u.max())
-                if u_min >= -tol or float(np.mean(u)) <= 0 or u_max <= 0:
-                    continue
-                lo_all = float(u.min())
-                factor = u_max / (u_max - lo_all)
-                if factor >= min_factor:
-                    u2 = u_max - (u_max - u) * factor
-                    how = f"compressed to {factor:.0%}"
-                else:
-                    u2 = u - lo_all
-                    how = f"moved {-lo_all:.2f} m"
-                V[:, axis] = c + sgn * u2
-                changed = True
-                notes.append(f"object {o.id} ({o.category}) reached {-u_min:.2f} m through the {srf.name}: {how}")
+            for _ in range(3):
+                moved = _confine_pass(o, V, bounds, tol, min_factor, notes)
+                changed |= moved
+                if not moved:
+                    break
             if changed:
                 cam = (V - t) @ R                                   # room → camera
                 Ti = np.linalg.inv(o.object_to_camera)

@@ -165,3 +165,17 @@ def test_confine_objects_compresses_hidden_parts_through_floor_and_wall():
     assert np.allclose(s.objects[-1].object_to_camera, T)                  # the pose stays rigid
     # the cabinet standing on the floor is untouched
     assert s.confine_objects() == []
+
+
+def test_confine_objects_lifts_an_object_under_the_floor():
+    s = _tilted_scene()
+    R = s.room_from_camera
+    box = trimesh.creation.box([0.4, 0.4, 0.4])
+    T = np.eye(4)
+    T[:3, :3] = R.T
+    T[:3, 3] = R.T @ np.array([1.0, -1.4 - 0.1, -2.0])           # centre 0.1 m under the floor
+    s.objects.append(SceneObject(box.vertices, box.faces, T, "books", id=8))
+    notes = s.confine_objects()
+    assert len(notes) == 1 and "moved 0.30 m" in notes[0]
+    V = s.objects[-1].camera_vertices() @ R.T
+    assert V[:, 1].min() == pytest.approx(-1.4, abs=1e-9) and np.ptp(V[:, 1]) == pytest.approx(0.4)
