@@ -33,8 +33,8 @@ pytestmark = pytest.mark.skipif(not REAL.is_dir(), reason=f"real frames not foun
 #: Frames whose floor is visible (carpet / floor at the bottom of the image).
 FLOOR_VISIBLE = {"sunrgbd_kv1_office_0063", "sunrgbd_kv2_office", "tum_desk"}
 FRAMES = ["nyu_bookstore_small", "sunrgbd_kv1_office_0063", "sunrgbd_kv2_office", "tum_desk"]
-FAST = {"regions": {"num_proposals": 12},
-        "fitting": {"keep": 1, "scales": (0.9, 1.1), "rotations_deg": (0.0, 90.0), "icp_iterations": 3}}
+FAST = {"regions": {"num_proposals": 8},
+        "fitting": {"keep": 1, "scales": (1.0,), "rotations_deg": (0.0, 90.0), "icp_iterations": 2}}
 #: Tolerances: an object may sink this far into the floor or a wall (fitted meshes are approximate).
 SINK_TOL = 0.05
 WALL_TOL = 0.10
@@ -75,20 +75,21 @@ def _nodes(scene: trimesh.Scene) -> dict[str, np.ndarray]:
 
 @pytest.fixture(scope="module")
 def trained_640(tmp_path_factory):
-    """Models trained on 8 SynthRooms scenes at 640×480 (working width 160, as ``scene3d train``)."""
+    """Models trained on 5 SynthRooms scenes at 640×480 (working width 160, as ``scene3d train``;
+    no sensor-augmented copies, for time)."""
     from scenelib.synth import SynthConfig, generate_scene, image_id_of
-    from scenelib.training import train_models
+    from scenelib.training import TrainConfig, train_models
     from scenelib.training_objects import ObjectTrainConfig, train_object_models
     from storage import Workspace
 
     ws = Workspace(str(tmp_path_factory.mktemp("synth640") / "ws"))
     ds = ws.dataset("synthrooms", create=True)
     cfg = SynthConfig(width=640, height=480)
-    for i in range(8):
+    for i in range(5):
         sc = generate_scene(0, i, cfg)
         ds.write_image(image_id_of(i), sc.frame, split=sc.split, gt=sc.gt, extra=sc.extra(), attrs=sc.attrs)
     train = [(ds.read_frame(i), ds.read_gt(i)) for i in ds.image_ids()]
-    for name, (arrays, meta) in train_models(train).to_parts().items():
+    for name, (arrays, meta) in train_models(train, cfg=TrainConfig(n_trees=20, augment=0)).to_parts().items():
         ws.save_model("default", name, arrays, meta)
     for name, (arrays, meta) in train_object_models(train, ObjectTrainConfig(codebook_k=16)).to_parts().items():
         ws.save_model("default", name, arrays, meta)
@@ -100,9 +101,14 @@ def parsed(trained_640, tmp_path_factory):
     """Every real frame parsed once: name -> (frame, scene, seconds, glb path)."""
     out = {}
     tmp = tmp_path_factory.mktemp("real")
+    import time
+
     for name in FRAMES:
         frame = load_frame_folder(str(REAL / name))
+        t = time.perf_counter()
         scene, secs = parse_frame(frame, trained_640.url, overrides=FAST)
+        print(f"{name}: parsed in {time.perf_counter() - t:.1f} s ({len(scene.layouts)} surfaces, "
+              f"{len(scene.objects)} objects)")
         path = tmp / f"{name}.glb"
         scene.save(str(path))
         out[name] = (frame, scene, secs, path)
