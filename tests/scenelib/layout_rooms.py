@@ -135,10 +135,11 @@ def random_room(seed: int, camera: Camera | None = None, noise: float = 0.005,
 
 @pytest.fixture(scope="session")
 def trained():
-    """Models trained on 14 random furnished rooms at 160×120 (working 80×60)."""
+    """Models trained on 14 random furnished rooms at 160×120 (working 80×60), without
+    sensor-augmented copies: the rooms are clean renders and the tests know their answers."""
     from scenelib.preprocess import PreprocessConfig
     from scenelib.training import TrainConfig, train_models
 
     cam = NYU_CAMERA.scaled(0.25)
     data = [random_room(s, camera=cam)[:2] for s in range(14)]
-    return train_models(data, cfg=TrainConfig(n_trees=20), preprocess_cfg=PreprocessConfig(work_scale=2))
+    return train_models(data, cfg=TrainConfig(n_trees=20, augment=0), preprocess_cfg=PreprocessConfig(work_scale=2))

@@ -130,8 +130,13 @@ def test_sensor_augment_corrupts_like_a_kinect():
         assert far.mean() > near.mean() > 0                                          # noise grows with depth
 
 
-def test_training_reports_clean_and_sensor_accuracy(trained):
-    rep = trained.report
-    assert rep["augmented_copies"] == 1
+def test_training_reports_clean_and_sensor_accuracy():
+    from scenelib.preprocess import PreprocessConfig
+    from scenelib.training import TrainConfig, train_models
+
+    data = [random_room(s, camera=CAM)[:2] for s in range(4)]
+    rep = train_models(data, cfg=TrainConfig(n_trees=5, folds=2),
+                       preprocess_cfg=PreprocessConfig(work_scale=2)).report
+    assert rep["augmented_copies"] == 1 and rep["work_width"] == 80
     for key in ("structure_held_out_clean", "structure_held_out_sensor"):
         assert 0.4 < rep[key]["overall_accuracy"] <= 1.0
