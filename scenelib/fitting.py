@@ -27,7 +27,7 @@ from .camera import Camera
 from .scene import SceneObject
 from .threads import native_threads, raycasting_scene
 
-__all__ = ["FitConfig", "FitCandidate", "FitResults", "ObjectCaster", "fitting_cost",
+__all__ = ["FitConfig", "FitCandidate", "FitResults", "ObjectCaster", "fitting_cost", "bottom_hidden", "source_on_floor",
            "fit_models", "rotation_y", "pose_to_camera", "subsample", "subsample_camera"]
 
 _MISS = np.uint32(0xFFFFFFFF)
@@ -64,6 +64,25 @@ class FitConfig:
         Clip of the initial scale (region box / source box).
     min_points : int
         Regions with fewer valid depth points are not fitted (empty result).
+    support : bool
+        Also try every scale × rotation resting on the floor when the
+        region's bottom is hidden (see :func:`bottom_hidden`) and lies above
+        the floor: the visible part of an occluded or truncated object is not
+        its extent, and an object stands on something. These hypotheses keep
+        their bottom on the floor during ICP (horizontal translation only)
+        and compete with the others on FittingCost. Only exemplars whose
+        source stood on the floor get them (:func:`source_on_floor`).
+    support_gap : float, metres
+        Floor hypotheses only for regions whose lowest point is at least this
+        far above the floor.
+    hidden_fraction : float
+        The bottom is hidden when at least this fraction of the region's
+        bottom-boundary columns have an occluder just below them (observed
+        depth in front of the region) or run off the image.
+    occlusion_tol : float
+        ICP ignores rendered model points outside the region that lie behind
+        the observed depth by more than ``occlusion_tol`` · depth (they are
+        occluded, nothing observed can match them).
     """
 
     c_missing: float = 0.3
@@ -78,6 +97,10 @@ class FitConfig:
     work_pixels: int = 2500
     init_scale_range: tuple[float, float] = (0.6, 1.6)
     min_points: int = 10
+    support: bool = True
+    support_gap: float = 0.05
+    hidden_fraction: float = 0.5
+    occlusion_tol: float = 0.05
 
 
 # --------------------------------------------------------------------------- geometry helpers
@@ -370,6 +393,10 @@ class _RegionData:
     unit: float = 1.0               # cost multiplier to work_stride-grid pixel units
     rays: np.ndarray | None = None      # (h, w, 3) float32 z = 1 rays of ``cam``
     icp_rays: np.ndarray | None = None  # (h', w', 3) of ``icp_cam``
+    icp_depth: np.ndarray | None = None  # (h', w') observed depth on the ICP grid
+    icp_mask: np.ndarray | None = None   # (h', w') region on the ICP grid
+    R: np.ndarray | None = None          # (3, 3) room_from_camera
+    floor: float = float("nan")          # room-frame height the floor hypotheses rest on (NaN: none)
 
 
 def _union(a, b):
@@ -378,7 +405,45 @@ def _union(a, b):
     return (min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3]))
 
 
-def _prepare_region(depth, camera, region_mask, R, cfg) -> _RegionData | None:
+def bottom_hidden(depth: np.ndarray, mask: np.ndarray, *, rows_below: int = 2, rel_tol: float = 0.05) -> float:
+    """Fraction of a region's bottom-boundary columns whose bottom is not observed.
+
+    Parameters
+    ----------
+    depth : (h, w) float, observed depth, metres, 0 = missing
+    mask : (h, w) bool, the region
+    rows_below : int, pixels below the boundary that are inspected
+    rel_tol : float, an occluder is nearer than the region's boundary depth
+        by more than ``rel_tol`` · depth
+
+    Returns
+    -------
+    float in [0, 1]: over the columns the region occupies, the share whose
+    lowest region pixel has, within ``rows_below`` pixels below it, either the
+    image border (truncation) or an observed surface in front of the region
+    (occlusion). 0 for an empty mask.
+    """
+    m = np.asarray(mask, bool)
+    d = np.asarray(depth, np.float64)
+    h = m.shape[0]
+    cols = np.flatnonzero(m.any(0))
+    if len(cols) == 0:
+        return 0.0
+    sub = m[:, cols]
+    r_b = h - 1 - np.argmax(sub[::-1], axis=0)            # lowest region row per column
+    ref = d[r_b, cols]
+    med = float(np.median(d[m & (d > 0)])) if (m & (d > 0)).any() else 0.0
+    ref = np.where(ref > 0, ref, med)
+    hidden = r_b + 1 >= h
+    for k in range(1, rows_below + 1):
+        rr = np.minimum(r_b + k, h - 1)
+        below = d[rr, cols]
+        outside = ~m[rr, cols]
+        hidden |= (r_b + k < h) & outside & (below > 0) & (below < ref * (1 - rel_tol))
+    return float(hidden.mean())
+
+
+def _prepare_region(depth, camera, region_mask, R, cfg, floor_y=float("nan")) -> _RegionData | None:
     from .camera import backproject
 
     valid = region_mask & (depth > 0)
@@ -408,12 +473,45 @@ def _prepare_region(depth, camera, region_mask, R, cfg) -> _RegionData | None:
     # gives the region about 4·max_points pixels (at most twice as coarse as the cost grid)
     s_icp = int(np.clip(np.floor(np.sqrt(n_full / (4.0 * cfg.max_points))), 1, 2 * k))
     icp_cam = subsample_camera(camera, s_icp)
+    floor = float("nan")
+    if (cfg.support and np.isfinite(floor_y) and lo[1] - floor_y >= cfg.support_gap
+            and bottom_hidden(d_w, m_w) >= cfg.hidden_fraction):
+        floor = float(floor_y)
     return _RegionData(cam, d_w, m_w, bbox, pts, cKDTree(pts), lo, hi, vxz, int(m_w.sum()), icp_cam,
-                       (k / k0) ** 2, cam.rays().astype(np.float32), icp_cam.rays().astype(np.float32))
+                       (k / k0) ** 2, cam.rays().astype(np.float32), icp_cam.rays().astype(np.float32),
+                       subsample(depth, s_icp).astype(np.float32), subsample(region_mask, s_icp).astype(bool),
+                       R, floor)
 
 
-def _initial_pose(ex_extents, rd: _RegionData, scale_rel: float, theta: float, cfg, base_scale: float):
-    """Scale and room-frame centre of the exemplar box for a rotation θ."""
+def source_on_floor(exemplar, tol: float = 0.1) -> bool:
+    """Whether an exemplar's source object stood on the floor of its image.
+
+    From the source region's ``bbox`` features (its visible top and bottom
+    above the source floor, :mod:`scenelib.retrieval`) and the mesh height:
+    a floor-standing object's visible top is at most its height above the
+    floor (``hi − floor − h ≤ tol``) and either its top is seen there
+    (``≥ −tol``) or its bottom is seen near the floor (``lo − floor ≤ tol``).
+    ``tol`` is ``max(tol, 0.1 · h)``. Exemplars without these features
+    (unknown source floor) count as standing on the floor.
+    """
+    from .retrieval import feature_groups
+
+    g = feature_groups(0)["bbox"]
+    f = np.asarray(getattr(exemplar, "features", ()), np.float64).reshape(-1)
+    if len(f) < g.stop:
+        return True
+    lo, hi = f[g.start + 11], f[g.start + 12]
+    h = float(np.asarray(exemplar.extents, float)[1])
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return True
+    t = max(tol, 0.1 * h)
+    gap = hi - h
+    return bool(gap <= t and (gap >= -t or lo <= t))
+
+
+def _initial_pose(ex_extents, rd: _RegionData, scale_rel: float, theta: float, cfg, base_scale: float,
+                  on_floor: bool = False):
+    """Scale and room-frame centre of the exemplar box for a rotation θ (bottom on the floor if ``on_floor``)."""
     s = base_scale * scale_rel
     Ry = np.abs(rotation_y(theta))
     ext = Ry @ (np.asarray(ex_extents, float) * s)      # room-axis extents of the rotated box
@@ -426,14 +524,20 @@ def _initial_pose(ex_extents, rd: _RegionData, scale_rel: float, theta: float, c
     push = max(0.0, (along - along_vis) / 2)
     c[0] += rd.view_xz[0] * push
     c[2] += rd.view_xz[1] * push
-    c[1] = rd.lo[1] + ext[1] / 2                        # bottom on the lowest visible point
+    # bottom on the lowest visible point, or on the floor
+    c[1] = (rd.floor if on_floor else rd.lo[1]) + ext[1] / 2
     return s, c
 
 
-def _base_scale(ex_extents, rd: _RegionData, cfg) -> float:
+def _base_scale(ex_extents, rd: _RegionData, cfg, on_floor: bool = False) -> float:
+    """Initial scale: the larger of region height / source height and region width / source width.
+
+    On the floor, the height is the region's top above the floor.
+    """
     e = np.asarray(ex_extents, float)
     vis = rd.hi - rd.lo
-    ratios = [vis[1] / max(e[1], 1e-6), max(vis[0], vis[2]) / max(e[0], e[2], 1e-6)]
+    height = rd.hi[1] - rd.floor if on_floor else vis[1]
+    ratios = [height / max(e[1], 1e-6), max(vis[0], vis[2]) / max(e[0], e[2], 1e-6)]
     return float(np.clip(max(ratios), *cfg.init_scale_range))
 
 
@@ -459,10 +563,20 @@ def _cost(caster, pose, rd: _RegionData, cfg) -> tuple[float, np.ndarray, tuple]
     return _cost_of(d, win, rd, cfg), d, win
 
 
-def _model_points(d: np.ndarray, win, cam, max_points: int) -> np.ndarray:
-    """Camera-frame points of a depth map rendered in ``win`` (``cam``: Camera or its full (H, W, 3) rays)."""
+def _model_points(d: np.ndarray, win, cam, max_points: int, observed: np.ndarray | None = None,
+                  region: np.ndarray | None = None, occlusion_tol: float = 0.05) -> np.ndarray:
+    """Camera-frame points of a depth map rendered in ``win`` (``cam``: Camera or its full (H, W, 3) rays).
+
+    With ``observed`` / ``region`` (full-grid maps), points outside the region
+    that lie behind the observed depth by more than ``occlusion_tol`` · depth
+    are dropped (occluded: nothing observed can correspond to them).
+    """
     rays = cam.rays(win) if isinstance(cam, Camera) else cam[win[0]:win[1], win[2]:win[3]]
     hit = d > 0
+    if observed is not None:
+        o = observed[win[0]:win[1], win[2]:win[3]]
+        r = region[win[0]:win[1], win[2]:win[3]]
+        hit &= r | (o <= 0) | (d <= o * (1 + occlusion_tol))
     p = (rays * d[..., None])[hit].astype(np.float64)
     if len(p) > max_points:
         p = p[np.linspace(0, len(p) - 1, max_points).astype(int)]
@@ -498,7 +612,8 @@ def _icp_translation(model_pts: np.ndarray, rd: _RegionData, cfg) -> np.ndarray:
     return t
 
 
-def _icp_translation_batch(model_pts: Sequence[np.ndarray], rd: _RegionData, cfg) -> np.ndarray:
+def _icp_translation_batch(model_pts: Sequence[np.ndarray], rd: _RegionData, cfg,
+                           fix_height: np.ndarray | None = None) -> np.ndarray:
     """:func:`_icp_translation` for H hypotheses at once (brute-force neighbours).
 
     Parameters
@@ -508,8 +623,12 @@ def _icp_translation_batch(model_pts: Sequence[np.ndarray], rd: _RegionData, cfg
 
     Returns
     -------
+    fix_height : (H,) bool, optional
+        Hypotheses whose translation stays horizontal in the room frame
+        (resting on a support): the room-vertical part of every step is removed.
+
     t : (H, 3) translations; row h equals ``_icp_translation(model_pts[h], rd, cfg)``
-        up to ties between equidistant neighbours.
+        up to ties between equidistant neighbours (hypotheses without ``fix_height``).
 
     Notes
     -----
@@ -529,16 +648,23 @@ def _icp_translation_batch(model_pts: Sequence[np.ndarray], rd: _RegionData, cfg
         P[h, :len(p)] = p
         valid[h, :len(p)] = True
     active = valid.sum(1) >= 3
+    fix = np.zeros(H, bool) if fix_height is None else np.asarray(fix_height, bool)
+    # camera-frame room-up direction: its component is removed from the steps of fixed hypotheses
+    up = rd.R[1] if rd.R is not None else np.array([0.0, -1.0, 0.0])
     # chunks of hypotheses whose (chunk, N, M) float32 distance block stays in cache
     chunk = max(1, int(2_000_000 // max(N * len(rd.pts_cam) * 4, 1)))
     for a in range(0, H, chunk):
         sl = slice(a, min(a + chunk, H))
-        t[sl] = _icp_block(P[sl], valid[sl], active[sl].copy(), rd.pts_cam, cfg)
+        t[sl] = _icp_block(P[sl], valid[sl], active[sl].copy(), rd.pts_cam, cfg, fix[sl], up)
     return t
 
 
-def _icp_block(P: np.ndarray, valid: np.ndarray, active: np.ndarray, R: np.ndarray, cfg) -> np.ndarray:
-    """Batched translation ICP of hypotheses ``P`` (A, N, 3) (``valid`` (A, N)) against points R (M, 3)."""
+def _icp_block(P: np.ndarray, valid: np.ndarray, active: np.ndarray, R: np.ndarray, cfg,
+               fix: np.ndarray | None = None, up: np.ndarray | None = None) -> np.ndarray:
+    """Batched translation ICP of hypotheses ``P`` (A, N, 3) (``valid`` (A, N)) against points R (M, 3).
+
+    Rows with ``fix`` move only perpendicular to ``up`` (unit, camera frame).
+    """
     A = len(P)
     t = np.zeros((A, 3))
     # padding points sit far away: never a neighbour, never within icp_max_dist
@@ -571,6 +697,9 @@ def _icp_block(P: np.ndarray, valid: np.ndarray, active: np.ndarray, R: np.ndarr
         step = ((res1 * k1[..., None]).sum(1) + (res2 * k2[..., None]).sum(1)) / np.maximum(cnt, 1)[:, None]
         stop = n_ok < 3
         step[stop] = 0
+        if fix is not None and fix[idx].any():
+            f = fix[idx]
+            step[f] -= (step[f] @ up)[:, None] * up[None, :]
         t[idx] += step
         done = stop | (np.linalg.norm(step, axis=1) < cfg.icp_tol)
         active[idx[done]] = False
@@ -589,7 +718,7 @@ def _masked_median(d: np.ndarray, ok: np.ndarray) -> np.ndarray:
 def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
                candidates: Sequence, cfg: FitConfig = FitConfig(), *,
                room_from_camera: np.ndarray, region: int = -1,
-               casters: dict | None = None) -> list[FitCandidate]:
+               casters: dict | None = None, floor_y: float = float("nan")) -> list[FitCandidate]:
     """Fit retrieved exemplars to one region (paper §3.3 "Fitting 3D object models").
 
     Parameters
@@ -607,6 +736,9 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         Cache ``exemplar id -> ObjectCaster`` shared across calls (the regions
         of one image retrieve the same exemplars again and again; building a
         ray-casting scene per call is the larger cost for small regions).
+    floor_y : float, optional
+        Room-frame height of the floor (``Preprocessed.floor_y``; NaN =
+        unknown): enables the floor-supported hypotheses of ``cfg.support``.
 
     Returns
     -------
@@ -638,7 +770,7 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         raise ValueError(f"room_from_camera must be (3, 3), got {R.shape}")
     if len(cfg.scales) == 0 or len(cfg.rotations_deg) == 0:
         raise ValueError("FitConfig needs at least one scale and one rotation")
-    rd = _prepare_region(depth.astype(np.float64), camera, mask.astype(bool), R, cfg)
+    rd = _prepare_region(depth.astype(np.float64), camera, mask.astype(bool), R, cfg, float(floor_y))
     if rd is None or len(candidates) == 0:
         return []
     cache = casters if casters is not None else {}
@@ -648,21 +780,26 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         if key not in cache:
             cache[key] = ObjectCaster(c.vertices, c.faces)
         casters.append(cache[key])
+    floor_ok = np.isfinite(rd.floor)
     init = []
     for k, (ex, cs) in enumerate(zip(candidates, casters)):
-        s0 = _base_scale(ex.extents, rd, cfg)
-        s, c = _initial_pose(ex.extents, rd, 1.0, 0.0, cfg, s0)
-        cost, _, _ = _cost(cs, pose_to_camera(R, s, 0.0, c), rd, cfg)
-        init.append((cost, k, s0))
+        costs = []
+        for fl in ((False, True) if floor_ok and source_on_floor(ex) else (False,)):
+            s, c = _initial_pose(ex.extents, rd, 1.0, 0.0, cfg, _base_scale(ex.extents, rd, cfg, fl), fl)
+            costs.append(_cost(cs, pose_to_camera(R, s, 0.0, c), rd, cfg)[0])
+        init.append((min(costs), k))
     init.sort(key=lambda x: (x[0], x[1]))
     out: list[FitCandidate] = []
-    hyps = [(rel, theta) for rel in cfg.scales for theta in cfg.rotations_deg]
-    for init_cost, k, s0 in init[: cfg.keep]:
+    for init_cost, k in init[: cfg.keep]:
         ex, cs = candidates[k], casters[k]
-        # all scale × rotation hypotheses at once: one cast, one batched ICP, one cast
+        supports = (False, True) if floor_ok and source_on_floor(ex) else (False,)
+        hyps = [(rel, theta, fl) for fl in supports for rel in cfg.scales for theta in cfg.rotations_deg]
+        fixed = np.array([h[2] for h in hyps], bool)
+        s0 = {fl: _base_scale(ex.extents, rd, cfg, fl) for fl in supports}
+        # all scale × rotation (× support) hypotheses at once: one cast, one batched ICP, one cast
         poses, scales = [], []
-        for rel, theta in hyps:
-            s, c = _initial_pose(ex.extents, rd, rel, theta, cfg, s0)
+        for rel, theta, fl in hyps:
+            s, c = _initial_pose(ex.extents, rd, rel, theta, cfg, s0[fl], fl)
             poses.append(pose_to_camera(R, s, theta, c))
             scales.append(s)
         # the model points ICP needs (≤ max_points) are rendered on a grid twice as coarse
@@ -670,9 +807,9 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         maps = cs.cast_many([p for p, w in zip(poses, wins) if w is not None], rd.icp_cam,
                             [w for w in wins if w is not None], rays=rd.icp_rays)
         it = iter(maps)
-        pts = [_model_points(next(it), w, rd.icp_rays, cfg.max_points) if w is not None else np.zeros((0, 3))
-               for w in wins]
-        T = _icp_translation_batch(pts, rd, cfg)
+        pts = [_model_points(next(it), w, rd.icp_rays, cfg.max_points, rd.icp_depth, rd.icp_mask, cfg.occlusion_tol)
+               if w is not None else np.zeros((0, 3)) for w in wins]
+        T = _icp_translation_batch(pts, rd, cfg, fixed)
         aligned = []
         for p, t in zip(poses, T):
             p = p.copy()

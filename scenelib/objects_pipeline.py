@@ -175,7 +175,7 @@ def fitting_stage(frame: Frame, pre: Preprocessed, regions: RegionProposals, ret
     for r in range(len(regions)):
         cands = [lib[int(j)] for j in retrievals.rows[r]]
         fits += fit_models(depth, frame.camera, regions.mask(r), cands, cfg, room_from_camera=pre.R_room, region=r,
-                           casters=casters)
+                           casters=casters, floor_y=float(pre.floor_y))
     return FitResults(fits)
 
 
