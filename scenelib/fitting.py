@@ -6,6 +6,15 @@ about the room's y axis), scored by ``FittingCost``; the best 3 are aligned by
 enumerating 6 scales × 5 rotations in [-90°, 90°], solving for translation with
 ICP for each, and keeping the pose of least ``FittingCost``.
 
+Support. The initial box sits on the region's lowest visible point; when
+that bottom is hidden (an occluder in front of it, or the image border) and
+above the floor, and the exemplar's source stood on the floor, the box may
+instead rest on the floor and reach the region's top: the visible part of an
+occluded object is not its extent. FittingCost decides between the two
+(its third term charges a model that would stick out in front of observed
+surfaces, e.g. of a floor seen below a floating object), and ICP ignores
+model points hidden behind observed surfaces.
+
 Rendering. Each exemplar's mesh is put into one Open3D ``RaycastingScene``
 *in its own frame*, once; a pose ``p_cam = A p_obj + t`` is rendered by
 transforming the camera rays into the object frame (origin ``-A⁻¹t``, direction
@@ -68,10 +77,15 @@ class FitConfig:
         Also try every scale × rotation resting on the floor when the
         region's bottom is hidden (see :func:`bottom_hidden`) and lies above
         the floor: the visible part of an occluded or truncated object is not
-        its extent, and an object stands on something. These hypotheses keep
-        their bottom on the floor during ICP (horizontal translation only)
-        and compete with the others on FittingCost. Only exemplars whose
-        source stood on the floor get them (:func:`source_on_floor`).
+        its extent, and an object stands on something. The floor pose
+        competes with the lowest-point pose on FittingCost in the screening;
+        floor hypotheses keep their bottom on the floor during ICP
+        (horizontal translation only). Only exemplars whose source stood on
+        the floor get them (:func:`source_on_floor`).
+    support_both : bool
+        Align both supports of an exemplar that has a floor hypothesis;
+        by default the pre-alignment screening picks one (lowest point or
+        floor) per exemplar, so the aligned hypotheses stay 6 × 5.
     support_gap : float, metres
         Floor hypotheses only for regions whose lowest point is at least this
         far above the floor.
@@ -98,6 +112,7 @@ class FitConfig:
     init_scale_range: tuple[float, float] = (0.6, 1.6)
     min_points: int = 10
     support: bool = True
+    support_both: bool = False
     support_gap: float = 0.05
     hidden_fraction: float = 0.5
     occlusion_tol: float = 0.05
@@ -783,16 +798,21 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
     floor_ok = np.isfinite(rd.floor)
     init = []
     for k, (ex, cs) in enumerate(zip(candidates, casters)):
-        costs = []
-        for fl in ((False, True) if floor_ok and source_on_floor(ex) else (False,)):
-            s, c = _initial_pose(ex.extents, rd, 1.0, 0.0, cfg, _base_scale(ex.extents, rd, cfg, fl), fl)
-            costs.append(_cost(cs, pose_to_camera(R, s, 0.0, c), rd, cfg)[0])
-        init.append((min(costs), k))
+        poses, sup = [], ((False, True) if floor_ok and source_on_floor(ex) else (False,))
+        for fl in sup:
+            s0 = _base_scale(ex.extents, rd, cfg, fl)
+            s, c = _initial_pose(ex.extents, rd, 1.0, 0.0, cfg, s0, fl)
+            poses.append(pose_to_camera(R, s, 0.0, c))
+        wins = [_union(rd.bbox, cs.window_of(p, rd.cam)) for p in poses]
+        maps = cs.cast_many(poses, rd.cam, wins, rays=rd.rays)
+        costs = [_cost_of(d, w, rd, cfg) for d, w in zip(maps, wins)]
+        j = int(np.argmin(costs))
+        # screening also chooses the support: only the better one is aligned (unless support_both)
+        init.append((costs[j], k, sup if cfg.support_both else (sup[j],)))
     init.sort(key=lambda x: (x[0], x[1]))
     out: list[FitCandidate] = []
-    for init_cost, k in init[: cfg.keep]:
+    for init_cost, k, supports in init[: cfg.keep]:
         ex, cs = candidates[k], casters[k]
-        supports = (False, True) if floor_ok and source_on_floor(ex) else (False,)
         hyps = [(rel, theta, fl) for fl in supports for rel in cfg.scales for theta in cfg.rotations_deg]
         fixed = np.array([h[2] for h in hyps], bool)
         s0 = {fl: _base_scale(ex.extents, rd, cfg, fl) for fl in supports}
