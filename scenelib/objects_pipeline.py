@@ -14,9 +14,10 @@ composition     :func:`composition_stage` (+ layout)    Composition
 retrieval_eval  :func:`retrieval_eval_stage` (pre, gt)  :class:`RetrievalEval`
 ==============  ======================================  =====================
 
-Region proposals run on pre-processing's superpixel graph (working
-resolution) but their masks are full resolution (superpixels
-nearest-upsampled), which is what features, fitting and composition use.
+Region proposals run on their own, finer superpixel graph (half resolution,
+:mod:`scenelib.region_learning`, with learned merge weights) but their masks are
+full resolution (superpixels nearest-upsampled), which is what features, fitting
+and composition use.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from .composition import Composition, CompositionConfig, compose
 from .evaluation.retrieval import rank_database
 from .fitting import FitConfig, FitResults, fit_models
 from .preprocess import Preprocessed
-from .regions import RegionConfig, RegionProposals, annotated_regions, propose_regions
+from .regions import RegionConfig, RegionProposals, annotated_regions, propose_object_regions
 from .retrieval import retrieve
 from .scene import Frame, SceneModel, SceneObject
 from .training_objects import METHODS, ObjectModels, gt_object_regions, image_context
@@ -56,7 +57,7 @@ class RegionsStageConfig(RegionConfig):
 
 
 def regions_stage(frame: Frame, pre: Preprocessed, cfg: RegionsStageConfig = RegionsStageConfig(),
-                  rng=None) -> RegionProposals:
+                  rng=None, merge_model=None) -> RegionProposals:
     """Object regions of one image from its pre-processing (or its GT instances).
 
     Parameters
@@ -65,6 +66,8 @@ def regions_stage(frame: Frame, pre: Preprocessed, cfg: RegionsStageConfig = Reg
     pre : Preprocessed with trained ``boundary`` and ``sp_probs``
     cfg : RegionsStageConfig
     rng : numpy Generator (the stage's)
+    merge_model : scenelib.region_learning.MergeModel, the learned merge weights
+        (needed in auto mode)
 
     Returns
     -------
@@ -76,16 +79,14 @@ def regions_stage(frame: Frame, pre: Preprocessed, cfg: RegionsStageConfig = Reg
         return annotated_regions(np.asarray(frame.instances))
     if cfg.proposals != "auto":
         raise ValueError(f"proposals must be 'auto' or 'annotated', got {cfg.proposals!r}")
-    obj = np.asarray(pre.sp_probs, np.float64)[:, 3] if len(pre.sp_probs) else np.zeros(0)
-    b = np.asarray(pre.boundary, np.float64)
-    if (len(obj) and not np.isfinite(obj).all()) or (len(b) and not np.isfinite(b).all()):
-        raise ValueError("region proposals need trained P_object and boundary strengths "
-                         "(pre-processing ran without its classifiers)")
-    sp = pre.superpixels_full()
-    n = pre.n_superpixels
-    sizes = np.bincount(sp.ravel(), minlength=n)
-    return propose_regions(sp, np.asarray(pre.pairs, np.int64).reshape(-1, 2), np.clip(b, 0, 1),
-                           np.clip(obj, 0, 1), sizes, cfg, rng=rng)
+    if merge_model is None:
+        raise ValueError("automatic region proposals need the learned merge model (model part "
+                         "'region_merge'): retrain the models with `scene3d train` or `scene3d train-objects`")
+    from .region_learning import region_graph
+
+    graph = region_graph(frame, pre, merge_model.seg_cfg)
+    ranker = merge_model.rank if merge_model.ranker is not None else None
+    return propose_object_regions(graph, merge_model.predict(graph.features), cfg, rng, ranker=ranker)
 
 
 # --------------------------------------------------------------------------- retrieval

@@ -1,11 +1,19 @@
-"""Object region proposals: randomized Prim's on the superpixel graph.
+"""Object region proposals: randomized Prim's on a superpixel graph with learned merge weights,
+plus 3D proposals, ranked together.
 
 The paper (§3.3, "Region Proposals") builds a neighbourhood graph with
-superpixels as nodes and boundary strengths as edge weights, and runs the
-randomized Prim's algorithm of Manen et al. (2013) on it. Seeds are sampled
+superpixels as nodes and runs the randomized Prim's algorithm of Manen et al.
+(2013) on it. As in Manen et al., every edge carries the *learned* probability
+that its two superpixels belong to one object
+(:mod:`scenelib.region_learning`: colour, depth and normal discontinuities,
+pre-processing's boundary strength and ``P_object``); seeds are sampled
 according to superpixel objectness, so confidently-layout superpixels are never
-seeds; size constraints and merging thresholds are sampled per proposal for
-diversity; near-duplicate regions are suppressed; 100 proposals are kept.
+seeds; a size target and a merging threshold are sampled per proposal and the
+merge order is randomised, for diversity. The candidates are completed by the
+connected components of the graph cut at several merge thresholds and by 3D
+proposals (connected components of the non-layout points in the room frame at
+several distance thresholds, split at support heights); all are ranked by one
+score, near-duplicates are suppressed and the best 100 are kept.
 
 In "annotated" mode the ground-truth instance masks are the regions
 (:func:`annotated_regions`).
@@ -18,46 +26,72 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["RegionConfig", "RegionProposals", "propose_regions", "annotated_regions",
-           "merging_costs", "region_iou"]
+__all__ = ["RegionConfig", "RegionProposals", "propose_regions", "propose_object_regions", "annotated_regions",
+           "region_iou", "components_3d", "candidate_pool", "object_candidate_pool", "candidate_features",
+           "heuristic_score", "select_regions", "CANDIDATE_FEATURE_NAMES", "SOURCES"]
 
 
 @dataclass(frozen=True)
 class RegionConfig:
-    """Parameters of the randomized-Prim's region proposals.
+    """Parameters of the region proposals.
 
     Attributes
     ----------
     num_proposals : int
-        Number of regions to return (paper: 100).
+        Number of regions to return (paper: 100), the best-ranked ones.
     min_seed_objectness : float
-        Superpixels with ``P_object`` below this never seed a region.
+        Superpixels with ``P_object`` below this never seed a region; regions
+        of lower mean ``P_object`` are not proposed.
     dup_iou : float
-        A new region whose pixel IoU with a kept one exceeds this is a
+        A region whose pixel IoU with a better-ranked one exceeds this is a
         near-duplicate and is dropped.
     size_range : (float, float)
         Target region size, as a fraction of the image's pixels, sampled
-        log-uniformly per proposal (the "size constraint").
+        log-uniformly per Prim's proposal (the "size constraint").
     threshold_range : (float, float)
-        Merging threshold sampled uniformly per proposal: growth stops once
-        the cheapest frontier merge costs more than it.
+        Merging threshold sampled uniformly per Prim's proposal: growth stops
+        once the chosen frontier merge costs (``1 - P(same object)``) more.
     cost_noise : float
         Amplitude of the uniform noise added to every edge's merging cost per
-        proposal (the randomisation of Manen et al.).
-    max_attempts : int
-        Proposals tried at most, as a multiple of ``num_proposals``.
+        proposal, which randomises the merge order (Manen et al.).
+    prim_draws : int
+        Randomized Prim's proposals drawn (before ranking; independent of
+        ``num_proposals``, so the first N of a longer list are the N-list).
+    component_thresholds : tuple of float
+        Merging costs at which the graph is cut into connected components,
+        each a candidate.
     min_pixels : int
-        Regions with fewer pixels are discarded.
+        Regions with fewer (full-resolution) pixels are discarded.
+    max_fraction : float
+        Regions covering more of the image are discarded.
+    proposals_3d : bool
+        Add the 3D proposals (:func:`components_3d`).
+    object_threshold : float
+        ``P_object`` from which a superpixel's points count as non-layout.
+    voxel_sizes : tuple of float
+        Distance thresholds (m) of the 3D connected components (voxel sizes).
+    support_min_pixels : int
+        Upward-facing non-layout pixels (proposal resolution) a height bin
+        needs to count as a support surface (table top, seat, shelf).
+    support_margin : float
+        Points higher than a support surface by more than this (m) are "on" it.
     """
 
     num_proposals: int = 100
     min_seed_objectness: float = 0.2
     dup_iou: float = 0.9
-    size_range: tuple[float, float] = (0.003, 0.35)
+    size_range: tuple[float, float] = (0.0003, 0.35)
     threshold_range: tuple[float, float] = (0.3, 0.95)
     cost_noise: float = 0.15
-    max_attempts: int = 6
+    prim_draws: int = 300
+    component_thresholds: tuple[float, ...] = (0.2, 0.35, 0.5, 0.65, 0.8)
     min_pixels: int = 20
+    max_fraction: float = 0.6
+    proposals_3d: bool = True
+    object_threshold: float = 0.5
+    voxel_sizes: tuple[float, ...] = (0.03, 0.06, 0.12)
+    support_min_pixels: int = 150
+    support_margin: float = 0.02
 
 
 @dataclass
@@ -132,7 +166,7 @@ class RegionProposals:
                    instance_ids=arrays.get("instance_ids"))
 
 
-def _check_inputs(superpixels, edges, boundary, objectness, sizes):
+def _check_inputs(superpixels, edges, merge_prob, objectness, sizes):
     sp = np.asarray(superpixels)
     if sp.ndim != 2 or not np.issubdtype(sp.dtype, np.integer):
         raise ValueError(f"superpixels must be (H, W) integer labels, got {sp.shape} {sp.dtype}")
@@ -147,68 +181,45 @@ def _check_inputs(superpixels, edges, boundary, objectness, sizes):
     e = e.astype(np.int64)
     if len(e) and (e.min() < 0 or e.max() >= S):
         raise ValueError(f"edges must index superpixels 0..{S - 1}, got {e.min()}..{e.max()}")
-    b = np.asarray(boundary, dtype=np.float64).reshape(-1)
-    if len(b) != len(e):
-        raise ValueError(f"boundary must be (E,) = ({len(e)},), got {b.shape}")
-    if len(b) and (not np.isfinite(b).all() or b.min() < 0 or b.max() > 1):
-        raise ValueError("boundary strengths must be finite and in [0, 1]")
+    w = np.asarray(merge_prob, dtype=np.float64).reshape(-1)
+    if len(w) != len(e):
+        raise ValueError(f"merge_prob must be (E,) = ({len(e)},), got {w.shape}")
+    if len(w) and (not np.isfinite(w).all() or w.min() < 0 or w.max() > 1):
+        raise ValueError("merge probabilities must be finite and in [0, 1]")
     if not np.isfinite(obj).all() or (S and (obj.min() < 0 or obj.max() > 1)):
         raise ValueError("objectness must be finite and in [0, 1]")
     sz = np.asarray(sizes, dtype=np.int64).reshape(-1)
     if len(sz) != S:
         raise ValueError(f"sizes must be (S,) = ({S},), got {sz.shape}")
-    return sp.astype(np.int32), e, b, obj, sz
+    return sp.astype(np.int32), e, w, obj, sz
 
 
-def merging_costs(edges: np.ndarray, boundary: np.ndarray, objectness: np.ndarray) -> np.ndarray:
-    """Directed merging cost of adding a superpixel across an edge.
-
-    Parameters
-    ----------
-    edges : (E, 2) int, adjacent superpixel pairs (a, b)
-    boundary : (E,) float in [0, 1], boundary strength of each edge
-    objectness : (S,) float in [0, 1], ``P_object`` of each superpixel
-
-    Returns
-    -------
-    cost : (E, 2) float64 in [0, 1]; ``cost[e, 0]`` is the cost of adding
-        ``edges[e, 1]`` to a region holding ``edges[e, 0]`` and ``cost[e, 1]``
-        the reverse.
-
-    Notes
-    -----
-    The paper's Fig. 4 shows "the merging costs weighted by objectness"
-    without a formula. We use ``1 - (1 - b) * P_object(added)``: across a weak
-    boundary into an object-like superpixel the cost is the boundary strength
-    ``b``; into a confident layout superpixel it is 1 whatever the boundary,
-    so regions do not leak into walls and floor.
-    """
-    keep = 1.0 - np.asarray(boundary, float)
-    o = np.asarray(objectness, float)
-    return np.stack([1.0 - keep * o[edges[:, 1]], 1.0 - keep * o[edges[:, 0]]], axis=1)
-
-
-def _grow(seed: int, nbr_ptr, nbr_idx, nbr_cost, sizes, target: int, threshold: float) -> np.ndarray:
-    """Prim's growth from ``seed``: repeatedly add the cheapest frontier superpixel."""
+def _grow(seed: int, nbr_ptr, nbr_idx, nbr_cost, sizes, target: int, threshold: float, noise: float,
+          rand) -> np.ndarray:
+    """Prim's growth from ``seed``: repeatedly add the frontier superpixel of smallest noisy cost
+    (cost + ``noise`` × U(0, 1), drawn by ``rand()`` when the edge joins the frontier), until the
+    region reaches ``target`` pixels or the chosen merge's cost exceeds ``threshold``."""
     S = len(sizes)
     inside = np.zeros(S, bool)
     inside[seed] = True
     total = int(sizes[seed])
-    heap: list[tuple[float, int]] = []
+    heap: list[tuple[float, float, int]] = []
     for k in range(nbr_ptr[seed], nbr_ptr[seed + 1]):
-        heapq.heappush(heap, (nbr_cost[k], int(nbr_idx[k])))
+        c = nbr_cost[k]
+        heapq.heappush(heap, (c + noise * rand(), c, nbr_idx[k]))
     while heap and total < target:
-        c, m = heapq.heappop(heap)
+        _, c, m = heapq.heappop(heap)
         if inside[m]:
             continue
         if c > threshold:
             break
         inside[m] = True
-        total += int(sizes[m])
+        total += sizes[m]
         for k in range(nbr_ptr[m], nbr_ptr[m + 1]):
-            n = int(nbr_idx[k])
+            n = nbr_idx[k]
             if not inside[n]:
-                heapq.heappush(heap, (nbr_cost[k], n))
+                c = nbr_cost[k]
+                heapq.heappush(heap, (c + noise * rand(), c, n))
     return inside
 
 
@@ -229,97 +240,431 @@ def region_iou(a: np.ndarray, b: np.ndarray, sizes: np.ndarray) -> np.ndarray:
     return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
 
 
-def propose_regions(superpixels: np.ndarray, edges: np.ndarray, boundary: np.ndarray,
+def _prim_candidates(e, cost, obj, sz, eligible, cfg: "RegionConfig", rng) -> tuple[list, list]:
+    S = len(obj)
+    src = np.concatenate([e[:, 0], e[:, 1]])
+    dst = np.concatenate([e[:, 1], e[:, 0]])
+    dcost = np.concatenate([cost, cost])
+    order = np.argsort(src, kind="stable")
+    src, dst, dcost = src[order], dst[order], dcost[order]
+    ptr = np.searchsorted(src, np.arange(S + 1)).tolist()
+    dst_list = dst.tolist()
+    cost_list = dcost.tolist()
+    total_px = float(sz.sum())
+    lo, hi = np.log(cfg.size_range[0]), np.log(cfg.size_range[1])
+    p_seed = obj[eligible] / obj[eligible].sum()
+    seeds = rng.choice(eligible, size=int(cfg.prim_draws), p=p_seed)
+    targets = np.ceil(np.exp(rng.uniform(lo, hi, int(cfg.prim_draws))) * total_px)
+    thresholds = rng.uniform(*cfg.threshold_range, int(cfg.prim_draws))
+    import random
+
+    rand = random.Random(int(rng.integers(2**63))).random  # one stream, seeded from the stage's generator
+    sizes = sz.tolist()
+    out, used = [], []
+    for seed, target, thr in zip(seeds.tolist(), targets.tolist(), thresholds.tolist()):
+        out.append(_grow(seed, ptr, dst_list, cost_list, sizes, int(target), float(thr), float(cfg.cost_noise),
+                         rand))
+        used.append(seed)
+    return out, used
+
+
+def _component_candidates(e, cost, S: int, thresholds) -> list:
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    out = []
+    for t in thresholds:
+        keep = cost <= t
+        g = coo_matrix((np.ones(int(keep.sum())), (e[keep, 0], e[keep, 1])), shape=(S, S))
+        n, lab = connected_components(g, directed=False)
+        out.append(lab[None, :] == np.arange(n)[:, None])
+    return [m for block in out for m in block]
+
+
+#: Features of a candidate region for the learned ranking (:func:`candidate_features`).
+CANDIDATE_FEATURE_NAMES = (
+    "mean_obj", "min_obj", "outer_merge_mean", "outer_leak_frac", "inner_merge_mean", "inner_merge_min",
+    "log_area", "log_superpixels", "perimeter_ratio", "bbox_fill", "border_frac", "aspect",
+    "source_prim", "source_component", "source_3d", "outer_jump_frac", "height_min", "height_max",
+)
+#: candidate sources (column order of the ``source_*`` features)
+SOURCES = ("prim", "component", "3d")
+
+
+def _sp_geometry(sp: np.ndarray, S: int):
+    """Per-superpixel bounding box (row/col min, max) and image-border pixel count."""
+    from scipy import ndimage
+
+    box = np.zeros((S, 4))
+    for k, sl in enumerate(ndimage.find_objects(sp + 1, max_label=S)):
+        if sl is not None:
+            box[k] = (sl[0].start, sl[0].stop, sl[1].start, sl[1].stop)
+    border = np.bincount(np.concatenate([sp[0], sp[-1], sp[1:-1, 0], sp[1:-1, -1]]), minlength=S)
+    return box, border.astype(np.float64)
+
+
+def candidate_features(cands: np.ndarray, source: np.ndarray, sp: np.ndarray, e: np.ndarray, w: np.ndarray,
+                       blen: np.ndarray, obj: np.ndarray, sz: np.ndarray, edge_jump: np.ndarray | None = None,
+                       sp_height: np.ndarray | None = None) -> np.ndarray:
+    """Features of candidate regions, columns :data:`CANDIDATE_FEATURE_NAMES`.
+
+    Parameters
+    ----------
+    cands : (K, S) bool superpixel sets; source : (K,) int index into :data:`SOURCES`
+    sp : (H, W) superpixel labels; e : (E, 2) pairs; w : (E,) merge probabilities;
+    blen : (E,) shared boundary lengths; obj : (S,) objectness; sz : (S,) pixels
+    edge_jump : (E,) optional fraction of each pair's boundary with a depth jump
+    sp_height : (S,) optional height above the floor (m, NaN unknown)
+
+    Returns
+    -------
+    (K, F) float64 (``scenelib.preprocess.MISSING`` where undefined)
+    """
+    from .preprocess import MISSING
+
+    K, S = cands.shape
+    cf = cands.astype(np.float64)
+    szf = sz.astype(np.float64)
+    area = cf @ szf
+    total = float(szf.sum()) or 1.0
+    mean_obj = (cf @ (obj * szf)) / np.maximum(area, 1e-12)
+    min_obj = np.where(cands, obj[None, :], 2.0).min(axis=1)
+    if len(e):
+        ia, ib = cands[:, e[:, 0]], cands[:, e[:, 1]]
+        outer = (ia != ib).astype(np.float64)
+        inner = ia & ib
+        lw = outer @ blen
+        ow = np.where(lw > 0, (outer @ (blen * w)) / np.maximum(lw, 1e-12), 0.0)
+        leak = np.where(lw > 0, (outer @ (blen * (w > 0.5))) / np.maximum(lw, 1e-12), 0.0)
+        ni = inner.sum(axis=1)
+        iw = np.where(ni > 0, (inner.astype(np.float64) @ w) / np.maximum(ni, 1), 1.0)
+        iwmin = np.where(inner, w[None, :], 1.0).min(axis=1)
+        jump = np.zeros(len(e)) if edge_jump is None else np.clip(np.asarray(edge_jump, np.float64), 0, 1)
+        ojump = np.where(lw > 0, (outer @ (blen * jump)) / np.maximum(lw, 1e-12), 0.0)
+    else:
+        lw = ow = leak = ojump = np.zeros(K)
+        iw = iwmin = np.ones(K)
+    box, border = _sp_geometry(np.asarray(sp), S)
+    big = 1e9
+    r0 = np.where(cands, box[None, :, 0], big).min(axis=1)
+    r1 = np.where(cands, box[None, :, 1], -big).max(axis=1)
+    c0 = np.where(cands, box[None, :, 2], big).min(axis=1)
+    c1 = np.where(cands, box[None, :, 3], -big).max(axis=1)
+    bh, bw = np.maximum(r1 - r0, 1), np.maximum(c1 - c0, 1)
+    bfill = area / (bh * bw)
+    bord = cf @ border
+    perim = lw + bord
+    if sp_height is not None:
+        hs = np.asarray(sp_height, np.float64)
+        hmin = np.where(cands & np.isfinite(hs)[None, :], hs[None, :], big).min(axis=1)
+        hmax = np.where(cands & np.isfinite(hs)[None, :], hs[None, :], -big).max(axis=1)
+        hmin[hmin == big] = np.nan
+        hmax[hmax == -big] = np.nan
+    else:
+        hmin = hmax = np.full(K, np.nan)
+    src = np.zeros((K, len(SOURCES)))
+    src[np.arange(K), np.asarray(source, np.int64)] = 1.0
+    F = np.column_stack([mean_obj, min_obj, ow, leak, iw, iwmin, np.log(np.maximum(area, 1) / total),
+                         np.log(cands.sum(axis=1).clip(1)), perim / np.sqrt(np.maximum(area, 1)), bfill,
+                         bord / np.maximum(perim, 1e-12), np.log(bh / bw), src, ojump, hmin, hmax])
+    return np.where(np.isfinite(F), F, MISSING)
+
+
+def heuristic_score(features: np.ndarray) -> np.ndarray:
+    """Score without a learned ranking: mean objectness × (1 − mean merge probability across the
+    outer boundary) — object-like and well separated from the surroundings."""
+    f = np.asarray(features, np.float64)
+    return f[:, 0] * (1.0 - f[:, 2])
+
+
+def candidate_pool(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.ndarray,
+                   objectness: np.ndarray, sizes: np.ndarray, cfg: "RegionConfig" = None, rng=None, *,
+                   boundary_len: np.ndarray | None = None, extra: np.ndarray | None = None,
+                   edge_jump: np.ndarray | None = None, sp_height: np.ndarray | None = None):
+    """All candidate regions of one image before ranking (see :func:`propose_regions`).
+
+    Returns
+    -------
+    cands : (K, S) bool, distinct, each within the size limits and of mean objectness ≥
+        ``min_seed_objectness``; seeds : (K,) int64; features : (K, F) float64
+        (:func:`candidate_features`)
+    """
+    cfg = cfg if cfg is not None else RegionConfig()
+    rng = np.random.default_rng(rng)
+    sp, e, w, obj, sz = _check_inputs(superpixels, edges, merge_prob, objectness, sizes)
+    S = len(obj)
+    F = len(CANDIDATE_FEATURE_NAMES)
+    none = (np.zeros((0, S), bool), np.empty(0, np.int64), np.empty((0, F)))
+    blen = np.ones(len(e)) if boundary_len is None else np.asarray(boundary_len, np.float64).reshape(-1)
+    if len(blen) != len(e):
+        raise ValueError(f"boundary_len must be (E,) = ({len(e)},), got {blen.shape}")
+    jump = None if edge_jump is None else np.asarray(edge_jump, np.float64).reshape(-1)
+    if jump is not None and len(jump) != len(e):
+        raise ValueError(f"edge_jump must be (E,) = ({len(e)},), got {jump.shape}")
+    eligible = np.flatnonzero((obj >= cfg.min_seed_objectness) & (obj > 0) & (sz > 0))
+    if len(eligible) == 0 or S == 0:
+        return none
+    loop = e[:, 0] == e[:, 1]
+    e, w, blen = e[~loop], w[~loop], blen[~loop]
+    jump = None if jump is None else jump[~loop]
+    cost = 1.0 - w
+    prim, prim_seeds = _prim_candidates(e, cost, obj, sz, eligible, cfg, rng)
+    comps = _component_candidates(e, cost, S, cfg.component_thresholds)
+    blocks = [np.asarray(prim, bool).reshape(-1, S), np.asarray(comps, bool).reshape(-1, S)]
+    if extra is not None:
+        ex = np.asarray(extra, bool)
+        if ex.ndim != 2 or ex.shape[1] != S:
+            raise ValueError(f"extra regions must be (K, {S}) bool, got {ex.shape}")
+        blocks.append(ex)
+    cands = np.concatenate(blocks)
+    source = np.concatenate([np.full(len(b), k, np.int64) for k, b in enumerate(blocks)])
+    other = cands[len(prim):]
+    oseeds = np.argmax(np.where(other, obj[None, :], -1.0), axis=1) if len(other) else np.empty(0, np.int64)
+    seeds = np.concatenate([np.asarray(prim_seeds, np.int64), oseeds.astype(np.int64)])
+    szf = sz.astype(np.float64)
+    area = cands.astype(np.float64) @ szf
+    mean_obj = (cands.astype(np.float64) @ (obj * szf)) / np.maximum(area, 1e-12)
+    ok = ((area >= cfg.min_pixels) & (area <= cfg.max_fraction * (float(szf.sum()) or 1.0))
+          & (mean_obj >= cfg.min_seed_objectness))
+    cands, seeds, source = cands[ok], seeds[ok], source[ok]
+    if len(cands) == 0:
+        return none
+    _, first = np.unique(np.packbits(cands, axis=1), axis=0, return_index=True)  # identical: keep the first
+    first = np.sort(first)
+    cands, seeds, source = cands[first], seeds[first], source[first]
+    feats = candidate_features(cands, source, sp, e, w, blen, obj, sz, jump, sp_height)
+    return cands, seeds, feats
+
+
+def select_regions(cands: np.ndarray, score: np.ndarray, sizes: np.ndarray, num: int, dup_iou: float) -> np.ndarray:
+    """Indices of the best ``num`` candidates by ``score``, greedily skipping any whose pixel IoU
+    with a kept one exceeds ``dup_iou`` (near-duplicates), best first."""
+    order = np.argsort(-np.asarray(score, np.float64), kind="stable")
+    szf = np.asarray(sizes, np.float32)
+    cf = cands[order].astype(np.float32)
+    area = cf @ szf
+    inter = (cf * szf) @ cf.T
+    iou = inter / np.maximum(area[:, None] + area[None, :] - inter, 1e-12)
+    kept: list[int] = []
+    for k in range(len(order)):
+        if len(kept) >= num:
+            break
+        if kept and iou[k, kept].max() > dup_iou:
+            continue
+        kept.append(k)
+    return order[np.asarray(kept, np.int64)]
+
+
+def propose_regions(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.ndarray,
                     objectness: np.ndarray, sizes: np.ndarray, cfg: RegionConfig = RegionConfig(),
-                    rng=None) -> RegionProposals:
-    """Object region proposals by randomized Prim's on the superpixel graph.
+                    rng=None, *, boundary_len: np.ndarray | None = None,
+                    extra: np.ndarray | None = None, edge_jump: np.ndarray | None = None,
+                    sp_height: np.ndarray | None = None, ranker=None) -> RegionProposals:
+    """Object region proposals by randomized Prim's on a superpixel graph, ranked.
 
     Parameters
     ----------
     superpixels : (H, W) int32, superpixel label 0..S-1 per pixel
     edges : (E, 2) int, adjacent superpixel pairs
-    boundary : (E,) float in [0, 1], boundary strength of each pair
+    merge_prob : (E,) float in [0, 1], probability that the pair belongs to one object
+        (the learned merge weight, :class:`scenelib.region_learning.MergeModel`)
     objectness : (S,) float in [0, 1], ``P_object`` per superpixel
     sizes : (S,) int, pixels per superpixel
     cfg : RegionConfig
     rng : numpy.random.Generator or seed
+    boundary_len : (E,) float, optional, shared boundary length of each pair (weights the
+        boundary term of the score; 1 per edge without it)
+    extra : (K, S) bool, optional, further candidate regions (e.g. 3D proposals) ranked
+        together with the graph's
+    edge_jump, sp_height : optional features of the ranking (:func:`candidate_features`)
+    ranker : callable (K, F) candidate features -> (K,) scores, optional (the learned
+        ranking, :meth:`scenelib.region_learning.MergeModel.rank`); without it
+        :func:`heuristic_score`
 
     Returns
     -------
     RegionProposals
-        Up to ``cfg.num_proposals`` distinct regions, in the order found,
-        scored by pixel-weighted mean objectness times the mean strength of
-        the region's outer boundary. Empty (0 regions) when no superpixel
-        reaches ``cfg.min_seed_objectness``.
+        Up to ``cfg.num_proposals`` regions, best first, with their scores. Empty
+        (0 regions) when no superpixel reaches ``cfg.min_seed_objectness``.
 
     Notes
     -----
-    Per proposal: a seed is drawn with probability proportional to
-    objectness among superpixels with objectness >= ``min_seed_objectness``;
-    a target size (log-uniform in ``size_range`` of the image) and a merging
-    threshold (uniform in ``threshold_range``) are drawn; every directed
-    merging cost (:func:`merging_costs`) gets uniform noise of amplitude
-    ``cost_noise``; the region then grows by Prim's rule, adding the frontier
-    superpixel with the smallest cost until the target size is reached or the
-    cheapest cost exceeds the threshold. Regions with pixel IoU above
-    ``dup_iou`` to a kept one are dropped.
+    Candidates: (1) ``prim_draws`` randomized Prim's regions — a seed drawn with
+    probability proportional to objectness among superpixels with objectness ≥
+    ``min_seed_objectness``; a target size (log-uniform in ``size_range`` of the
+    image) and a merging threshold (uniform in ``threshold_range``); every edge's
+    merging cost ``1 - merge_prob`` gets uniform noise of amplitude ``cost_noise``
+    that orders the merges; the region grows by Prim's rule until the target size
+    is reached or the chosen merge costs more than the threshold. (2) The connected
+    components of the graph restricted to edges of cost ≤ t, for t in
+    ``component_thresholds``. (3) ``extra``. Score: ``ranker`` of the candidates'
+    features, or the heuristic (mean objectness × (1 − mean merge probability
+    across the outer boundary)). Regions smaller than ``min_pixels``, larger than ``max_fraction`` of the image
+    or of mean objectness below ``min_seed_objectness`` are dropped; then, best
+    first, those of pixel IoU above ``dup_iou`` with a kept one.
 
     References
     ----------
     Guo, Zou, Hoiem, §3.3 "Region Proposals"; Manen, Guillaumin, Van Gool,
     "Prime Object Proposals with Randomized Prim's Algorithm", ICCV 2013.
     """
-    rng = np.random.default_rng(rng)
-    sp, e, b, obj, sz = _check_inputs(superpixels, edges, boundary, objectness, sizes)
-    S = len(obj)
-    empty = RegionProposals(sp, np.zeros((0, S), bool), np.empty(0, np.int64), np.empty(0))
-    eligible = np.flatnonzero((obj >= cfg.min_seed_objectness) & (obj > 0) & (sz > 0))
-    if len(eligible) == 0 or S == 0:
-        return empty
-    p_seed = obj[eligible] / obj[eligible].sum()
-    # symmetric adjacency in CSR form, each directed entry with its merging cost
-    loop = e[:, 0] == e[:, 1]
-    e, b = e[~loop], b[~loop]
-    cost = merging_costs(e, b, obj)
-    src = np.concatenate([e[:, 0], e[:, 1]])
-    dst = np.concatenate([e[:, 1], e[:, 0]])
-    dcost = np.concatenate([cost[:, 0], cost[:, 1]])
-    order = np.argsort(src, kind="stable")
-    src, dst, dcost = src[order], dst[order], dcost[order]
-    ptr = np.searchsorted(src, np.arange(S + 1))
-    dst_list = dst.tolist()
-    total_px = float(sz.sum())
-    lo, hi = np.log(cfg.size_range[0]), np.log(cfg.size_range[1])
-    # undirected boundary strength per directed entry, for scoring
-    bnd = np.concatenate([b, b])[order]
+    sp = np.asarray(superpixels)
+    cands, seeds, feats = candidate_pool(superpixels, edges, merge_prob, objectness, sizes, cfg, rng,
+                                         boundary_len=boundary_len, extra=extra, edge_jump=edge_jump,
+                                         sp_height=sp_height)
+    if len(cands) == 0:
+        return RegionProposals(sp, np.zeros((0, len(np.asarray(objectness).reshape(-1))), bool),
+                               np.empty(0, np.int64), np.empty(0))
+    score = heuristic_score(feats) if ranker is None else np.asarray(ranker(feats), np.float64)
+    keep = select_regions(cands, score, np.asarray(sizes), cfg.num_proposals, cfg.dup_iou)
+    return RegionProposals(sp, cands[keep], seeds[keep], score[keep])
 
-    kept: list[np.ndarray] = []
-    seeds: list[int] = []
-    scores: list[float] = []
-    members = np.zeros((0, S), bool)
-    for _ in range(cfg.num_proposals * cfg.max_attempts):
-        if len(kept) >= cfg.num_proposals:
-            break
-        seed = int(rng.choice(eligible, p=p_seed))
-        target = int(np.ceil(np.exp(rng.uniform(lo, hi)) * total_px))
-        threshold = float(rng.uniform(*cfg.threshold_range))
-        noisy = (dcost + cfg.cost_noise * rng.random(len(dcost))).tolist()
-        inside = _grow(seed, ptr, dst_list, noisy, sz, target, threshold)
-        if sz[inside].sum() < cfg.min_pixels:
-            continue
-        if len(kept) and region_iou(inside, members, sz).max() > cfg.dup_iou:
-            continue
-        kept.append(inside)
-        members = np.vstack([members, inside[None]])
-        seeds.append(seed)
-        w = sz[inside].astype(float)
-        mean_obj = float((obj[inside] * w).sum() / w.sum())
-        outer = inside[src] & ~inside[dst]
-        mean_bnd = float(bnd[outer].mean()) if outer.any() else 1.0
-        scores.append(mean_obj * mean_bnd)
-    if not kept:
-        return empty
-    return RegionProposals(sp, members, np.array(seeds, np.int64), np.array(scores))
+
+def _support_heights(h: np.ndarray, up: np.ndarray, min_pixels: int, bin_size: float = 0.02) -> np.ndarray:
+    """Heights of horizontal upward-facing surfaces among non-layout points (histogram peaks)."""
+    hs = h[up]
+    if len(hs) < min_pixels:
+        return np.empty(0)
+    lo = float(hs.min())
+    bins = np.floor((hs - lo) / bin_size).astype(np.int64)
+    cnt = np.bincount(bins)
+    sm = cnt.astype(np.float64)
+    sm[1:] += cnt[:-1]
+    sm[:-1] += cnt[1:]
+    peaks = [k for k in range(len(sm)) if sm[k] >= min_pixels and sm[k] == sm[max(k - 1, 0):k + 2].max()]
+    heights = []
+    for k in peaks:
+        hk = lo + (k + 0.5) * bin_size
+        if not heights or hk - heights[-1] > 2 * bin_size:
+            heights.append(hk)
+    return np.asarray(heights)
+
+
+def components_3d(graph, objectness: np.ndarray, cfg: RegionConfig = RegionConfig()) -> np.ndarray:
+    """3D proposals: connected components of the non-layout points in the room frame.
+
+    Parameters
+    ----------
+    graph : scenelib.region_learning.RegionGraph (points, normals in the room frame, floor height)
+    objectness : (S,) float, ``P_object`` per superpixel of the graph
+    cfg : RegionConfig (``object_threshold``, ``voxel_sizes``, ``support_min_pixels``,
+        ``support_margin``)
+
+    Returns
+    -------
+    (K, S) bool superpixel sets
+
+    Notes
+    -----
+    Non-layout points: valid points of superpixels with ``P_object ≥
+    object_threshold`` higher than ``support_margin`` above the floor. They are
+    voxelised at each size of ``voxel_sizes`` and labelled by 26-connectivity
+    (``scipy.ndimage.label``): points closer than about one voxel join. Each
+    component is also split at every support height (peaks of the height
+    histogram of upward-facing non-layout points — table tops, seats, shelves):
+    the points above it (what stands on the support) and those at or below it
+    (the supporting furniture) are labelled separately. A superpixel belongs to
+    a component when most of its non-layout points do.
+    """
+    from scipy import ndimage
+
+    sp = graph.superpixels.ravel()
+    S = graph.n_superpixels
+    obj = np.asarray(objectness, np.float64).reshape(-1)
+    if len(obj) != S:
+        raise ValueError(f"objectness must be (S,) = ({S},), got {obj.shape}")
+    P = graph.points_room.reshape(-1, 3)
+    N = graph.normals_room.reshape(-1, 3)
+    fy = graph.floor_y if np.isfinite(graph.floor_y) else (np.percentile(P[graph.valid.ravel(), 1], 1)
+                                                          if graph.valid.any() else 0.0)
+    h = P[:, 1] - fy
+    nl = graph.valid.ravel() & (obj[sp] >= cfg.object_threshold) & (h > cfg.support_margin)
+    idx = np.flatnonzero(nl)
+    if len(idx) < 10:
+        return np.zeros((0, S), bool)
+    pts, hp, lab = P[idx], h[idx], sp[idx]
+    per_sp = np.bincount(lab, minlength=S).astype(np.float64)
+    supports = _support_heights(hp, N[idx, 1] > 0.95, cfg.support_min_pixels)
+    # point subsets: all; above / at-or-below each support height
+    subsets = [np.ones(len(idx), bool)]
+    for hs in supports:
+        subsets += [hp > hs + cfg.support_margin, hp <= hs + cfg.support_margin]
+    out = []
+    for v in cfg.voxel_sizes:
+        vox = np.floor((pts - pts.min(axis=0)) / v).astype(np.int64)
+        for sub in subsets:
+            if sub.sum() < 10:
+                continue
+            vs = vox[sub]
+            vmin = vs.min(axis=0)
+            vs = vs - vmin
+            shape = tuple(int(x) + 1 for x in vs.max(axis=0))
+            if np.prod(shape, dtype=np.float64) > 2e7:
+                continue
+            grid = np.zeros(shape, bool)
+            grid[vs[:, 0], vs[:, 1], vs[:, 2]] = True
+            labels, n = ndimage.label(grid, structure=np.ones((3, 3, 3), bool))
+            if n == 0:
+                continue
+            comp = labels[vs[:, 0], vs[:, 1], vs[:, 2]] - 1
+            # superpixel x component counts; a superpixel joins the component holding most of its points
+            cont = np.zeros((S, n))
+            np.add.at(cont, (lab[sub], comp), 1.0)
+            best = np.argmax(cont, axis=1)
+            frac = cont[np.arange(S), best] / np.maximum(per_sp, 1)
+            member = frac >= 0.5
+            for c in np.unique(best[member]):
+                out.append(member & (best == c))
+    if not out:
+        return np.zeros((0, S), bool)
+    return np.asarray(out, bool)
+
+
+def _graph_inputs(graph, merge_prob, cfg: RegionConfig):
+    from .preprocess import PAIR_FEATURE_NAMES
+
+    sp_full = graph.superpixels_full()
+    S = graph.n_superpixels
+    sizes = np.bincount(sp_full.ravel(), minlength=S)
+    jump = np.asarray(graph.features, np.float64)[:, PAIR_FEATURE_NAMES.index("jump_frac")]
+    jump = np.where(jump >= 0, jump, 0.0)
+    extra = components_3d(graph, graph.objectness, cfg) if cfg.proposals_3d else None
+    return (sp_full, np.asarray(graph.pairs, np.int64).reshape(-1, 2),
+            np.clip(np.asarray(merge_prob, np.float64), 0, 1), graph.objectness, sizes), \
+        dict(boundary_len=graph.boundary_len, extra=extra, edge_jump=jump, sp_height=graph.sp_height)
+
+
+def object_candidate_pool(graph, merge_prob: np.ndarray, cfg: RegionConfig = RegionConfig(), rng=None):
+    """:func:`candidate_pool` of one image's proposals graph (with its 3D proposals).
+
+    Returns
+    -------
+    sp_full : (H, W) int32 full-resolution superpixels; sizes : (S,) pixels;
+    cands, seeds, features as :func:`candidate_pool`
+    """
+    args, kw = _graph_inputs(graph, merge_prob, cfg)
+    return (args[0], args[4]) + candidate_pool(*args, cfg, rng, **kw)
+
+
+def propose_object_regions(graph, merge_prob: np.ndarray, cfg: RegionConfig = RegionConfig(),
+                           rng=None, ranker=None) -> RegionProposals:
+    """Region proposals of one image from its proposals' superpixel graph.
+
+    Parameters
+    ----------
+    graph : scenelib.region_learning.RegionGraph
+    merge_prob : (E,) float, learned same-object probability of ``graph.pairs``
+    cfg : RegionConfig
+    rng : numpy Generator or seed
+    ranker : callable (K, F) candidate features -> (K,) scores (the learned ranking), optional
+
+    Returns
+    -------
+    RegionProposals with full-resolution (H, W) ``superpixels`` (the graph's, nearest-upsampled),
+    best first
+    """
+    args, kw = _graph_inputs(graph, merge_prob, cfg)
+    return propose_regions(*args, cfg, rng, ranker=ranker, **kw)
 
 
 def annotated_regions(instances: np.ndarray) -> RegionProposals:

@@ -193,6 +193,8 @@ class ObjectModels:
     metrics : dict feature set -> CCAMetric (fitted on that set's columns)
     report : dict, training figures
     cfg : ObjectTrainConfig
+    merge : scenelib.region_learning.MergeModel or None, the region proposals' learned merge
+        weights and ranking (trained when pre-processing's classifiers are given)
     """
 
     codebook: Codebook
@@ -200,6 +202,7 @@ class ObjectModels:
     metrics: dict[str, CCAMetric]
     report: dict = field(default_factory=dict)
     cfg: ObjectTrainConfig = ObjectTrainConfig()
+    merge: object = None
 
     #: names under which the parts are stored (``ws.save_model(model_id, name, ...)``)
     PARTS = ("object_codebook", "object_library", "object_metrics", "object_report")
@@ -240,7 +243,8 @@ class ObjectModels:
                 "object_library": (lib_a, {**lib_m, "codebook_size": self.codebook.size, "train_cfg": cfg}),
                 "object_metrics": (met_a, {"format": "scene3d.cca_metrics/1", "feature_sets": sets,
                                            "categories": cats, "train_cfg": cfg}),
-                "object_report": ({}, {"format": "scene3d.object_report/1", **self.report})}
+                "object_report": ({}, {"format": "scene3d.object_report/1", **self.report}),
+                **({} if self.merge is None else {self.merge.PART: self.merge.to_store()})}
 
     @classmethod
     def from_parts(cls, load: Callable[[str], tuple[dict, dict]]) -> "ObjectModels":
@@ -266,7 +270,14 @@ class ObjectModels:
         known = set(ObjectTrainConfig.__dataclass_fields__)
         cfg = ObjectTrainConfig(**{k: v for k, v in tc.items() if k in known})
         rep = {k: v for k, v in dict(rep).items() if k not in ("format", "_summary", "_code_version")}
-        return cls(codebook, library, metrics, rep, cfg)
+        from .region_learning import MergeModel
+
+        try:
+            merge_parts = load(MergeModel.PART)
+        except Exception:  # noqa: BLE001 - models trained without pre-processing classifiers have none
+            merge_parts = None
+        merge = None if merge_parts is None else MergeModel.from_store(*merge_parts)
+        return cls(codebook, library, metrics, rep, cfg, merge)
 
 
 # --------------------------------------------------------------------------- figures
@@ -367,7 +378,8 @@ def _unpack(sample):
 
 def train_object_models(samples: Iterable, cfg: ObjectTrainConfig = ObjectTrainConfig(), *,
                         preprocess_cfg: PreprocessConfig = PreprocessConfig(),
-                        progress: Callable[[str, int], None] | None = None) -> ObjectModels:
+                        progress: Callable[[str, int], None] | None = None,
+                        preprocess_models=None) -> ObjectModels:
     """Train codebooks, CCA metrics and the exemplar library from GT images.
 
     Parameters
@@ -381,6 +393,9 @@ def train_object_models(samples: Iterable, cfg: ObjectTrainConfig = ObjectTrainC
     cfg : ObjectTrainConfig
     preprocess_cfg : PreprocessConfig, used when no Preprocessed is given
     progress : called with (pass name, images done)
+    preprocess_models : scenelib.preprocess.PreprocessModels, optional: pre-processing's
+        trained classifiers; with them the region proposals' merge weights and ranking
+        are trained too (:func:`scenelib.region_learning.train_merge_model`, a third pass)
 
     Returns
     -------
@@ -460,7 +475,22 @@ def train_object_models(samples: Iterable, cfg: ObjectTrainConfig = ObjectTrainC
         regs[fs] = float(best[1])
         acc[f"cca:{fs}"] = best[2]
         metrics[fs] = CCAMetric.fit(library.features[:, cols], labels, reg=regs[fs])
-    models = ObjectModels(codebook, library, metrics, {}, cfg)
+    merge = None
+    if preprocess_models is not None:
+        from .preprocess import preprocess
+        from .region_learning import train_merge_model
+
+        def merge_samples():
+            for k, s in enumerate(samples):
+                frame, gt, _ = _unpack(s)
+                if gt is None or frame.instances is None:
+                    continue
+                if progress is not None:
+                    progress("merge", k + 1)
+                yield frame, preprocess(frame, preprocess_models, preprocess_cfg)
+
+        merge = train_merge_model(merge_samples())
+    models = ObjectModels(codebook, library, metrics, {}, cfg, merge)
     # figures: image-grouped cross-validation on the training regions (CCA: at the chosen ridge)
     for m in retrieval_methods(cfg.feature_sets):
         if m not in acc:
@@ -474,6 +504,7 @@ def train_object_models(samples: Iterable, cfg: ObjectTrainConfig = ObjectTrainC
         "skipped_regions": int(skipped["small"]), "images_without_gt": int(skipped["images_without_gt"]),
         "feature_dim": int(library.features.shape[1]), "codebook_k": int(codebook.size),
         "train_retrieval_cv": acc, "cca_reg": regs,
+        "region_merge": None if merge is None else merge.report,
         "note": f"{cfg.cv_folds}-fold image-grouped cross-validation on the training regions (metric and "
                 "database from the other folds). "
                 "CNN features are not available offline (not implemented).",

@@ -7,13 +7,14 @@ from scenelib.objects_pipeline import (ProposalsEval, ProposalsEvalConfig, Regio
                                        regions_stage)
 from scenelib.regions import RegionProposals
 
+from .object_models import load_region_merge, region_merge_fingerprint
 from .registry import Stage, register
 
 __all__ = ["STAGE", "EVAL_STAGE"]
 
 
 def compute(frame, upstream, models, cfg: RegionsStageConfig, rng) -> RegionProposals:
-    return regions_stage(frame, upstream["preprocess"], cfg, rng)
+    return regions_stage(frame, upstream["preprocess"], cfg, rng, merge_model=models)
 
 
 def summarize(r: RegionProposals) -> dict:
@@ -22,7 +23,8 @@ def summarize(r: RegionProposals) -> dict:
 
 STAGE = register(Stage(
     name="regions", config_cls=RegionsStageConfig, inputs=("preprocess",), compute=compute,
-    result_cls=RegionProposals, code=("scenelib.regions", "scenelib.objects_pipeline"), summarize=summarize))
+    result_cls=RegionProposals, load_models=load_region_merge, model_fingerprint=region_merge_fingerprint,
+    code=("scenelib.regions", "scenelib.region_learning", "scenelib.objects_pipeline"), summarize=summarize))
 
 
 def compute_eval(frame, upstream, models, cfg: ProposalsEvalConfig, rng) -> ProposalsEval:

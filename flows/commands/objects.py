@@ -51,7 +51,9 @@ def train_objects_workspace(ws, dataset: str, model_id: str, *, limit: int | Non
     """Train the object models on ``dataset``'s train split and store them under ``model_id``.
 
     Stores the parts of :class:`scenelib.training_objects.ObjectModels` (``object_codebook``,
-    ``object_library``, ``object_metrics``, ``object_report``) and writes the training
+    ``object_library``, ``object_metrics``, ``object_report`` and the region proposals' learned
+    merge weights and ranking ``region_merge``, which need the model's pre-processing
+    classifiers) and writes the training
     figures to ``reports/train-objects-<model-id>.json``.
 
     Returns
@@ -73,7 +75,15 @@ def train_objects_workspace(ws, dataset: str, model_id: str, *, limit: int | Non
         if k % 25 == 0 or k == len(ids):
             echo(f"  objects/{what}: {k}/{len(ids)} images ({time.perf_counter() - t0:.0f} s)")
 
-    models = train_object_models(_TrainImages(ds, ids), cfg or ObjectTrainConfig(), progress=progress)
+    from scenelib.training import TrainedModels
+
+    try:  # pre-processing's classifiers (trained by `scene3d train`): the region merge model needs them
+        trained = TrainedModels.from_parts(lambda name: ws.load_model(model_id, name))
+    except Exception as exc:  # noqa: BLE001
+        raise UserError(f"model {model_id!r} has no pre-processing classifiers ({exc}); the region proposals' "
+                        f"merge model needs them: run `scene3d train` first") from exc
+    models = train_object_models(_TrainImages(ds, ids), cfg or ObjectTrainConfig(), progress=progress,
+                                 preprocess_models=trained.preprocess_models, preprocess_cfg=trained.preprocess_cfg)
     models.report = _clean({**models.report, "dataset": dataset, "split": "train", "model_id": model_id,
                             "seconds": round(time.perf_counter() - t0, 2)})
     for name, (arrays, meta) in models.to_parts().items():

@@ -1,10 +1,11 @@
-"""Region proposals: randomized Prim's recovers a planted object; annotated mode."""
+"""Region proposals: randomized Prim's with merge probabilities recovers a planted object, ranking,
+3D proposals; annotated mode."""
 
 import numpy as np
 import pytest
 
-from scenelib.regions import (RegionConfig, RegionProposals, annotated_regions, merging_costs,
-                              propose_regions)
+from scenelib.regions import (CANDIDATE_FEATURE_NAMES, RegionConfig, RegionProposals, annotated_regions,
+                              candidate_pool, components_3d, propose_regions, select_regions)
 
 
 def grid_graph(H=60, W=80, cell=10):
@@ -32,9 +33,10 @@ def planted_scene():
     inside[obj_sp] = True
     objectness = np.where(inside, 0.9, 0.0)
     objectness[rows * cols - 1] = 0.5          # one weakly object-like superpixel elsewhere
-    boundary = np.where(inside[edges[:, 0]] != inside[edges[:, 1]], 0.9, 0.1)
+    # merge probability: low across the object's outline, high elsewhere
+    merge = np.where(inside[edges[:, 0]] != inside[edges[:, 1]], 0.1, 0.9)
     truth = inside[sp]
-    return sp, edges, boundary, objectness, sizes, truth
+    return sp, edges, merge, objectness, sizes, truth
 
 
 def test_prim_recovers_planted_object_and_seeds_avoid_layout():
@@ -68,28 +70,61 @@ def test_deterministic_under_seeded_rng_and_differs_across_seeds():
                 and (a.seeds == c.seeds).all())
 
 
-def test_merging_cost_formula():
-    edges = np.array([[0, 1]])
-    c = merging_costs(edges, np.array([0.2]), np.array([1.0, 0.5]))
-    # adding 1 (objectness 0.5) to a region holding 0: 1 - 0.8*0.5 = 0.6; reverse: 1 - 0.8*1 = 0.2
-    np.testing.assert_allclose(c, [[0.6, 0.2]])
+def test_planted_object_is_ranked_first_and_ranker_orders_the_list():
+    sp, edges, merge, objectness, sizes, truth = planted_scene()
+    props = propose_regions(sp, edges, merge, objectness, sizes, RegionConfig(num_proposals=10), rng=0)
+    m0 = props.mask(0)
+    assert (m0 & truth).sum() / (m0 | truth).sum() == 1.0      # the exact object, best ranked
+    assert np.all(np.diff(props.scores) <= 1e-12)              # best first
+    # a ranker that prefers small regions puts the smallest first
+    small = propose_regions(sp, edges, merge, objectness, sizes, RegionConfig(num_proposals=10), rng=0,
+                            ranker=lambda f: -f[:, CANDIDATE_FEATURE_NAMES.index("log_area")])
+    counts = small.pixel_counts()
+    assert counts[0] == counts.min()
+
+
+def test_candidate_pool_features_and_components():
+    sp, edges, merge, objectness, sizes, truth = planted_scene()
+    cands, seeds, feats = candidate_pool(sp, edges, merge, objectness, sizes, RegionConfig(prim_draws=5), rng=0)
+    assert feats.shape == (len(cands), len(CANDIDATE_FEATURE_NAMES))
+    assert len(np.unique(np.packbits(cands, axis=1), axis=0)) == len(cands)   # distinct
+    obj_sp = np.unique(sp[truth])
+    exact = [(c.nonzero()[0].tolist() == obj_sp.tolist()) for c in cands]
+    assert any(exact)
+    f = feats[int(np.argmax(exact))]
+    assert f[CANDIDATE_FEATURE_NAMES.index("outer_merge_mean")] == pytest.approx(0.1)
+    assert f[CANDIDATE_FEATURE_NAMES.index("inner_merge_mean")] == pytest.approx(0.9)
+    assert f[CANDIDATE_FEATURE_NAMES.index("bbox_fill")] == pytest.approx(1.0)
+
+
+def test_select_regions_suppresses_near_duplicates():
+    cands = np.array([[1, 1, 1, 0], [1, 1, 1, 1], [0, 0, 0, 1]], bool)
+    sizes = np.array([10, 10, 10, 1])
+    keep = select_regions(cands, np.array([0.5, 0.9, 0.1]), sizes, 3, 0.9)
+    assert keep.tolist() == [1, 2]      # 0 duplicates 1 (IoU 30/31)
+    keep = select_regions(cands, np.array([0.5, 0.9, 0.1]), sizes, 1, 0.99)
+    assert keep.tolist() == [1]
 
 
 def test_no_object_superpixels_gives_empty_typed_result():
-    sp, edges, boundary, objectness, sizes, _ = planted_scene()
-    props = propose_regions(sp, edges, boundary, np.zeros_like(objectness), sizes, rng=0)
+    sp, edges, merge, objectness, sizes, _ = planted_scene()
+    props = propose_regions(sp, edges, merge, np.zeros_like(objectness), sizes, rng=0)
     assert len(props) == 0 and props.membership.shape == (0, len(sizes))
     assert props.masks().shape == (0,) + sp.shape
 
 
 def test_invalid_inputs_raise():
-    sp, edges, boundary, objectness, sizes, _ = planted_scene()
-    with pytest.raises(ValueError, match="boundary"):
-        propose_regions(sp, edges, boundary[:-1], objectness, sizes)
+    sp, edges, merge, objectness, sizes, _ = planted_scene()
+    with pytest.raises(ValueError, match="merge_prob"):
+        propose_regions(sp, edges, merge[:-1], objectness, sizes)
+    with pytest.raises(ValueError, match="merge probabilities"):
+        propose_regions(sp, edges, merge * 2, objectness, sizes)
     with pytest.raises(ValueError, match="superpixels"):
-        propose_regions(sp.astype(float), edges, boundary, objectness, sizes)
+        propose_regions(sp.astype(float), edges, merge, objectness, sizes)
     with pytest.raises(ValueError, match="objectness"):
-        propose_regions(sp, edges, boundary, objectness * 2, sizes)
+        propose_regions(sp, edges, merge, objectness * 2, sizes)
+    with pytest.raises(ValueError, match="extra"):
+        propose_regions(sp, edges, merge, objectness, sizes, extra=np.zeros((2, 3), bool))
 
 
 def test_store_round_trip_and_annotated_mode():
@@ -106,3 +141,49 @@ def test_store_round_trip_and_annotated_mode():
     back = RegionProposals.from_store(arrays, attrs)
     np.testing.assert_array_equal(back.masks(), m)
     assert back.mode == "annotated" and list(back.instance_ids) == [2, 5]
+
+
+class _Graph:
+    """A minimal stand-in of scenelib.region_learning.RegionGraph for the 3D proposals."""
+
+    def __init__(self, pts, nrm, sp, floor_y=0.0):
+        self.points_room, self.normals_room, self.superpixels = pts, nrm, sp
+        self.valid = np.ones(sp.shape, bool)
+        self.floor_y = floor_y
+
+    @property
+    def n_superpixels(self):
+        return int(self.superpixels.max()) + 1
+
+
+def test_components_3d_separates_objects_and_splits_at_a_support_height():
+    # 1 px = one point; three superpixels: a table top (0.7 m, facing up), a box standing on it
+    # and, far away, a chair seat
+    h, w = 20, 60
+    pts = np.zeros((h, w, 3))
+    nrm = np.zeros((h, w, 3))
+    nrm[..., 1] = 1.0
+    sp = np.zeros((h, w), np.int32)
+    r, c = np.mgrid[0:h, 0:w]
+    # table top: x 0..1 m, z 0..0.5 m at y 0.7 (columns 0..29)
+    top = c < 30
+    pts[top] = np.stack([c[top] / 30.0, np.full(top.sum(), 0.7), r[top] / 40.0], -1)
+    # box on the table: columns 30..39, a vertical face from 0.71 to 0.9 m right above the table
+    box = (c >= 30) & (c < 40)
+    pts[box] = np.stack([0.4 + (c[box] - 30) / 100.0, 0.71 + r[box] / 100.0, np.full(box.sum(), 0.25)], -1)
+    nrm[box] = [0.0, 0.0, 1.0]
+    sp[box] = 1
+    # chair seat: far from both
+    seat = c >= 40
+    pts[seat] = np.stack([3.0 + (c[seat] - 40) / 40.0, np.full(seat.sum(), 0.45), r[seat] / 40.0], -1)
+    sp[seat] = 2
+    g = _Graph(pts, nrm, sp)
+    cfg = RegionConfig(voxel_sizes=(0.05,), support_min_pixels=50)
+    regs = components_3d(g, np.array([0.9, 0.9, 0.9]), cfg)
+    sets = {tuple(np.flatnonzero(m)) for m in regs}
+    assert (0, 1) in sets            # table + box touch: one component
+    assert (2,) in sets              # the seat alone
+    assert (1,) in sets and (0,) in sets   # split at the table's height: the box, the table
+    # layout (low P_object) superpixels are never part of a 3D proposal
+    regs = components_3d(g, np.array([0.9, 0.1, 0.9]), cfg)
+    assert not regs[:, 1].any()
