@@ -353,8 +353,10 @@ class ProposalsEval:
 def proposals_eval_stage(frame: Frame, regions: RegionProposals,
                          cfg: ProposalsEvalConfig = ProposalsEvalConfig()) -> ProposalsEval:
     """``recall_iou50``, ``recall_iou70``, ``mean_best_iou`` of the GT instance masks over the regions
-    (:func:`scenelib.evaluation.proposals.proposal_counts`), pooled over GT objects via num / den."""
-    from .evaluation.proposals import proposal_best_iou, proposal_counts
+    (:func:`scenelib.evaluation.proposals.proposal_counts`), pooled over GT objects via num / den;
+    also for objects ≥ 0.5 % / ≥ 1 % of the image (``_ge05pct`` / ``_ge1pct``) and over the first
+    10 / 25 / 50 / 100 / 200 regions in rank order (``_at{N}``, the recall-vs-number curve)."""
+    from .evaluation.proposals import CURVE_COUNTS, proposal_best_iou, proposal_counts
 
     if frame.instances is None:
         raise ValueError(f"image {frame.image_id!r} has no instance map: proposal recall needs GT instances")
@@ -363,5 +365,5 @@ def proposals_eval_stage(frame: Frame, regions: RegionProposals,
     ids, best = proposal_best_iou(inst, masks)
     method = "ours_annotated" if cfg.proposals == "annotated" else "ours_auto"
     rows = [{"method": method, "family": "proposals", "metric": k, "value": r.value, "num": r.num, "den": r.den}
-            for k, r in proposal_counts(inst, masks).items()]
+            for k, r in proposal_counts(inst, masks, curve=CURVE_COUNTS).items()]
     return ProposalsEval(ids, best, rows)

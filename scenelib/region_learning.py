@@ -59,7 +59,8 @@ class RegionSegConfig:
     scale : int
         Integer subsampling of the full image (2: 640×480 → 320×240).
     n_segments, compactness : int, float
-        SLIC settings at that resolution.
+        SLIC settings: ``n_segments`` superpixels for a 640×480 image, scaled with the
+        image's area (so the superpixels cover the same share of any image).
     depth_weight, normal_weight : float
         Weights of log-depth and of the unit normal in the SLIC feature image
         (Lab colour has weight 1 per 10 units).
@@ -146,7 +147,9 @@ def _slic(lab: np.ndarray, depth: np.ndarray, normals: np.ndarray, cfg: RegionSe
     feat = np.concatenate([lab / 10.0, cfg.depth_weight * logd[..., None], cfg.normal_weight * normals],
                           axis=-1).astype(np.float64)
     span = float(feat.max() - feat.min()) or 1.0
-    seg = slic(feat, n_segments=cfg.n_segments, compactness=cfg.compactness / span, channel_axis=-1,
+    H, W = lab.shape[0] * cfg.scale, lab.shape[1] * cfg.scale
+    n_seg = max(16, int(round(cfg.n_segments * H * W / (640 * 480))))
+    seg = slic(feat, n_segments=n_seg, compactness=cfg.compactness / span, channel_axis=-1,
                convert2lab=False, start_label=0, enforce_connectivity=True)
     _, inv = np.unique(seg, return_inverse=True)
     return inv.reshape(seg.shape).astype(np.int32)

@@ -54,6 +54,10 @@ class RegionConfig:
     cost_noise : float
         Amplitude of the uniform noise added to every edge's merging cost per
         proposal, which randomises the merge order (Manen et al.).
+    seed_balance : float
+        Fraction of the seed distribution spread evenly over the segments of the
+        graph cut at merge cost 0.5 (the rest is proportional to objectness), so
+        that small objects are seeded as often as large ones.
     prim_draws : int
         Randomized Prim's proposals drawn (before ranking; independent of
         ``num_proposals``, so the first N of a longer list are the N-list).
@@ -75,16 +79,19 @@ class RegionConfig:
         needs to count as a support surface (table top, seat, shelf).
     support_margin : float
         Points higher than a support surface by more than this (m) are "on" it.
+    max_supports : int
+        Support heights used at most (the most supported ones).
     """
 
     num_proposals: int = 100
     min_seed_objectness: float = 0.2
-    dup_iou: float = 0.9
+    dup_iou: float = 0.7
     size_range: tuple[float, float] = (0.0003, 0.35)
     threshold_range: tuple[float, float] = (0.3, 0.95)
     cost_noise: float = 0.15
     prim_draws: int = 300
-    component_thresholds: tuple[float, ...] = (0.2, 0.35, 0.5, 0.65, 0.8)
+    seed_balance: float = 0.5
+    component_thresholds: tuple[float, ...] = (0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95)
     min_pixels: int = 20
     max_fraction: float = 0.6
     proposals_3d: bool = True
@@ -92,6 +99,7 @@ class RegionConfig:
     voxel_sizes: tuple[float, ...] = (0.03, 0.06, 0.12)
     support_min_pixels: int = 150
     support_margin: float = 0.02
+    max_supports: int = 4
 
 
 @dataclass
@@ -253,6 +261,13 @@ def _prim_candidates(e, cost, obj, sz, eligible, cfg: "RegionConfig", rng) -> tu
     total_px = float(sz.sum())
     lo, hi = np.log(cfg.size_range[0]), np.log(cfg.size_range[1])
     p_seed = obj[eligible] / obj[eligible].sum()
+    if cfg.seed_balance > 0 and len(e):
+        # spread part of the seeds evenly over the segments of the graph cut at cost 0.5, so that
+        # objects made of few superpixels are seeded as often as large ones
+        seg = _components(e, cost, S, 0.5)[eligible]
+        per_seg = np.bincount(seg)[seg].astype(np.float64)
+        p_bal = obj[eligible] / per_seg
+        p_seed = (1 - cfg.seed_balance) * p_seed + cfg.seed_balance * p_bal / p_bal.sum()
     seeds = rng.choice(eligible, size=int(cfg.prim_draws), p=p_seed)
     targets = np.ceil(np.exp(rng.uniform(lo, hi, int(cfg.prim_draws))) * total_px)
     thresholds = rng.uniform(*cfg.threshold_range, int(cfg.prim_draws))
@@ -268,16 +283,21 @@ def _prim_candidates(e, cost, obj, sz, eligible, cfg: "RegionConfig", rng) -> tu
     return out, used
 
 
-def _component_candidates(e, cost, S: int, thresholds) -> list:
+def _components(e, cost, S: int, t: float) -> np.ndarray:
+    """(S,) component label of every superpixel in the graph restricted to edges of cost ≤ t."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
+    keep = cost <= t
+    g = coo_matrix((np.ones(int(keep.sum())), (e[keep, 0], e[keep, 1])), shape=(S, S))
+    return connected_components(g, directed=False)[1]
+
+
+def _component_candidates(e, cost, S: int, thresholds) -> list:
     out = []
     for t in thresholds:
-        keep = cost <= t
-        g = coo_matrix((np.ones(int(keep.sum())), (e[keep, 0], e[keep, 1])), shape=(S, S))
-        n, lab = connected_components(g, directed=False)
-        out.append(lab[None, :] == np.arange(n)[:, None])
+        lab = _components(e, cost, S, t)
+        out.append(lab[None, :] == np.arange(int(lab.max()) + 1)[:, None])
     return [m for block in out for m in block]
 
 
@@ -440,19 +460,24 @@ def select_regions(cands: np.ndarray, score: np.ndarray, sizes: np.ndarray, num:
     """Indices of the best ``num`` candidates by ``score``, greedily skipping any whose pixel IoU
     with a kept one exceeds ``dup_iou`` (near-duplicates), best first."""
     order = np.argsort(-np.asarray(score, np.float64), kind="stable")
-    szf = np.asarray(sizes, np.float32)
-    cf = cands[order].astype(np.float32)
-    area = cf @ szf
-    inter = (cf * szf) @ cf.T
-    iou = inter / np.maximum(area[:, None] + area[None, :] - inter, 1e-12)
+    szf = np.asarray(sizes, np.float64)
     kept: list[int] = []
-    for k in range(len(order)):
+    kept_w = np.zeros((max(int(num), 0), cands.shape[1]))   # kept regions, pixel-weighted
+    kept_area = np.zeros(max(int(num), 0))
+    for k in order:
         if len(kept) >= num:
             break
-        if kept and iou[k, kept].max() > dup_iou:
-            continue
-        kept.append(k)
-    return order[np.asarray(kept, np.int64)]
+        m = cands[k]
+        area = float(szf[m].sum())
+        if kept:
+            n = len(kept)
+            inter = kept_w[:n, m].sum(axis=1)
+            if (inter / np.maximum(kept_area[:n] + area - inter, 1e-12)).max() > dup_iou:
+                continue
+        kept_w[len(kept)] = np.where(m, szf, 0.0)
+        kept_area[len(kept)] = area
+        kept.append(int(k))
+    return np.asarray(kept, np.int64)
 
 
 def propose_regions(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.ndarray,
@@ -521,7 +546,8 @@ def propose_regions(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.n
 
 
 def _support_heights(h: np.ndarray, up: np.ndarray, min_pixels: int, bin_size: float = 0.02) -> np.ndarray:
-    """Heights of horizontal upward-facing surfaces among non-layout points (histogram peaks)."""
+    """Heights of horizontal upward-facing surfaces among non-layout points (histogram peaks),
+    most supported first."""
     hs = h[up]
     if len(hs) < min_pixels:
         return np.empty(0)
@@ -532,12 +558,14 @@ def _support_heights(h: np.ndarray, up: np.ndarray, min_pixels: int, bin_size: f
     sm[1:] += cnt[:-1]
     sm[:-1] += cnt[1:]
     peaks = [k for k in range(len(sm)) if sm[k] >= min_pixels and sm[k] == sm[max(k - 1, 0):k + 2].max()]
-    heights = []
+    heights, support = [], []
     for k in peaks:
         hk = lo + (k + 0.5) * bin_size
         if not heights or hk - heights[-1] > 2 * bin_size:
             heights.append(hk)
-    return np.asarray(heights)
+            support.append(sm[k])
+    order = np.argsort(-np.asarray(support), kind="stable")
+    return np.asarray(heights)[order] if heights else np.empty(0)
 
 
 def components_3d(graph, objectness: np.ndarray, cfg: RegionConfig = RegionConfig()) -> np.ndarray:
@@ -584,7 +612,7 @@ def components_3d(graph, objectness: np.ndarray, cfg: RegionConfig = RegionConfi
         return np.zeros((0, S), bool)
     pts, hp, lab = P[idx], h[idx], sp[idx]
     per_sp = np.bincount(lab, minlength=S).astype(np.float64)
-    supports = _support_heights(hp, N[idx, 1] > 0.95, cfg.support_min_pixels)
+    supports = _support_heights(hp, N[idx, 1] > 0.95, cfg.support_min_pixels)[: cfg.max_supports]
     # point subsets: all; above / at-or-below each support height
     subsets = [np.ones(len(idx), bool)]
     for hs in supports:

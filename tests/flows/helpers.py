@@ -78,11 +78,14 @@ def synth_workspace(ws, n: int, *, size: int = 160, seed: int = 0, model_id: str
         s = generate_scene(seed, i, cfg)
         ds.write_image(image_id_of(i), s.frame, split=s.split, gt=s.gt, extra=s.extra(), attrs=s.attrs)
     train = [(ds.read_frame(i), ds.read_gt(i)) for i in ds.image_ids("train")]
-    for name, (arrays, meta) in train_models(train).to_parts().items():
+    tm = train_models(train)
+    for name, (arrays, meta) in tm.to_parts().items():
         ws.save_model(model_id, name, arrays, meta)
     # the object stages' models (codebook, CCA metrics, exemplar library), small codebook for speed
     from scenelib.training_objects import ObjectTrainConfig, train_object_models
 
-    for name, (arrays, meta) in train_object_models(train, ObjectTrainConfig(codebook_k=16)).to_parts().items():
+    objects = train_object_models(train, ObjectTrainConfig(codebook_k=16), preprocess_models=tm.preprocess_models,
+                                  preprocess_cfg=tm.preprocess_cfg)
+    for name, (arrays, meta) in objects.to_parts().items():
         ws.save_model(model_id, name, arrays, meta)
     return ds

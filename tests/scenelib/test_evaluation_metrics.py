@@ -208,3 +208,19 @@ def test_proposal_recall_by_hand():
     assert c["mean_best_iou"].value == pytest.approx((0.75 + 4 / 6) / 2)
     c = proposal_counts(gt, [])
     assert c["recall_iou50"].value == 0.0 and c["mean_best_iou"].den == 2
+
+
+def test_proposal_recall_by_size_and_number():
+    gt = np.zeros((10, 20), int)      # 200 px
+    gt[:5, :4] = 1                    # 20 px = 10 % of the image
+    gt[9, 19] = 2                     # 1 px = 0.5 % of the image
+    big = gt == 1
+    tiny = gt == 2
+    c = proposal_counts(gt, [tiny, big], curve=(1, 2))
+    assert (c["recall_iou50"].num, c["recall_iou50"].den) == (2, 2)
+    assert (c["recall_iou50_ge05pct"].num, c["recall_iou50_ge05pct"].den) == (2, 2)
+    assert (c["recall_iou50_ge1pct"].num, c["recall_iou50_ge1pct"].den) == (1, 1)
+    # the first proposal only: the tiny object
+    assert (c["recall_iou50_at1"].num, c["recall_iou50_at1"].den) == (1, 2)
+    assert c["recall_iou70_ge1pct_at1"].value == 0.0 and c["mean_best_iou_at2"].value == 1.0
+    assert "recall_iou50_at10" not in c

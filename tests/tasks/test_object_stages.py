@@ -30,8 +30,11 @@ def ws(tmp_path_factory):
         ds.write_image(image_id_of(i), s.frame, split=s.split, gt=s.gt, extra=s.extra(), attrs=s.attrs)
     train = [(ds.read_frame(i), ds.read_gt(i)) for i in ds.image_ids("train")]
     assert len(train) >= 2 and ds.image_ids("test")
-    parts = dict(train_models(train).to_parts())
-    parts.update(train_object_models(train, ObjectTrainConfig(codebook_k=16, max_descriptors=3000)).to_parts())
+    tm = train_models(train)
+    parts = dict(tm.to_parts())
+    parts.update(train_object_models(train, ObjectTrainConfig(codebook_k=16, max_descriptors=3000),
+                                     preprocess_models=tm.preprocess_models, preprocess_cfg=tm.preprocess_cfg
+                                     ).to_parts())
     for name, (arrays, meta) in parts.items():
         ws.save_model("default", name, arrays, meta)
     return ws
