@@ -294,10 +294,13 @@ def _components(e, cost, S: int, t: float) -> np.ndarray:
 
 
 def _component_candidates(e, cost, S: int, thresholds) -> list:
+    """Components of at least two superpixels of the graph cut at each threshold (single
+    superpixels are Prim's business: listing every one would swamp the ranking)."""
     out = []
     for t in thresholds:
         lab = _components(e, cost, S, t)
-        out.append(lab[None, :] == np.arange(int(lab.max()) + 1)[:, None])
+        multi = np.flatnonzero(np.bincount(lab) >= 2)
+        out.append(lab[None, :] == multi[:, None])
     return [m for block in out for m in block]
 
 
@@ -343,24 +346,22 @@ def candidate_features(cands: np.ndarray, source: np.ndarray, sp: np.ndarray, e:
     from .preprocess import MISSING
 
     K, S = cands.shape
-    cf = cands.astype(np.float64)
+    cf = cands.astype(np.float32)
     szf = sz.astype(np.float64)
-    area = cf @ szf
-    total = float(szf.sum()) or 1.0
-    mean_obj = (cf @ (obj * szf)) / np.maximum(area, 1e-12)
+    area = (cf @ np.stack([szf, obj * szf], 1).astype(np.float32)).astype(np.float64)
+    area, mean_obj = area[:, 0], area[:, 1] / np.maximum(area[:, 0], 1e-12)
     min_obj = np.where(cands, obj[None, :], 2.0).min(axis=1)
     if len(e):
         ia, ib = cands[:, e[:, 0]], cands[:, e[:, 1]]
-        outer = (ia != ib).astype(np.float64)
         inner = ia & ib
-        lw = outer @ blen
-        ow = np.where(lw > 0, (outer @ (blen * w)) / np.maximum(lw, 1e-12), 0.0)
-        leak = np.where(lw > 0, (outer @ (blen * (w > 0.5))) / np.maximum(lw, 1e-12), 0.0)
-        ni = inner.sum(axis=1)
-        iw = np.where(ni > 0, (inner.astype(np.float64) @ w) / np.maximum(ni, 1), 1.0)
-        iwmin = np.where(inner, w[None, :], 1.0).min(axis=1)
         jump = np.zeros(len(e)) if edge_jump is None else np.clip(np.asarray(edge_jump, np.float64), 0, 1)
-        ojump = np.where(lw > 0, (outer @ (blen * jump)) / np.maximum(lw, 1e-12), 0.0)
+        o = ((ia ^ ib).astype(np.float32)
+             @ np.stack([blen, blen * w, blen * (w > 0.5), blen * jump], 1).astype(np.float32)).astype(np.float64)
+        lw = o[:, 0]
+        ow, leak, ojump = (np.where(lw > 0, o[:, k] / np.maximum(lw, 1e-12), 0.0) for k in (1, 2, 3))
+        i_ = (inner.astype(np.float32) @ np.stack([np.ones(len(e)), w], 1).astype(np.float32)).astype(np.float64)
+        iw = np.where(i_[:, 0] > 0, i_[:, 1] / np.maximum(i_[:, 0], 1), 1.0)
+        iwmin = np.where(inner, w[None, :], 1.0).min(axis=1)
     else:
         lw = ow = leak = ojump = np.zeros(K)
         iw = iwmin = np.ones(K)
@@ -372,7 +373,7 @@ def candidate_features(cands: np.ndarray, source: np.ndarray, sp: np.ndarray, e:
     c1 = np.where(cands, box[None, :, 3], -big).max(axis=1)
     bh, bw = np.maximum(r1 - r0, 1), np.maximum(c1 - c0, 1)
     bfill = area / (bh * bw)
-    bord = cf @ border
+    bord = (cf @ border.astype(np.float32)).astype(np.float64)
     perim = lw + bord
     if sp_height is not None:
         hs = np.asarray(sp_height, np.float64)
@@ -384,6 +385,7 @@ def candidate_features(cands: np.ndarray, source: np.ndarray, sp: np.ndarray, e:
         hmin = hmax = np.full(K, np.nan)
     src = np.zeros((K, len(SOURCES)))
     src[np.arange(K), np.asarray(source, np.int64)] = 1.0
+    total = float(szf.sum()) or 1.0
     F = np.column_stack([mean_obj, min_obj, ow, leak, iw, iwmin, np.log(np.maximum(area, 1) / total),
                          np.log(cands.sum(axis=1).clip(1)), perim / np.sqrt(np.maximum(area, 1)), bfill,
                          bord / np.maximum(perim, 1e-12), np.log(bh / bw), src, ojump, hmin, hmax])
@@ -636,8 +638,7 @@ def components_3d(graph, objectness: np.ndarray, cfg: RegionConfig = RegionConfi
                 continue
             comp = labels[vs[:, 0], vs[:, 1], vs[:, 2]] - 1
             # superpixel x component counts; a superpixel joins the component holding most of its points
-            cont = np.zeros((S, n))
-            np.add.at(cont, (lab[sub], comp), 1.0)
+            cont = np.bincount(lab[sub].astype(np.int64) * n + comp, minlength=S * n).reshape(S, n)
             best = np.argmax(cont, axis=1)
             frac = cont[np.arange(S), best] / np.maximum(per_sp, 1)
             member = frac >= 0.5
