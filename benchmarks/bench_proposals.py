@@ -64,6 +64,8 @@ def main() -> None:
     ap.add_argument("--dataset", default="synthrooms")
     ap.add_argument("--split", default="test")
     ap.add_argument("--model-id", default="default")
+    ap.add_argument("--merge-model-id", default=None,
+                    help="model id of the region merge model (default: --model-id)")
     ap.add_argument("--images", type=int, default=26)
     ap.add_argument("--proposals", type=int, default=200, help="proposals per image (the curve's largest count)")
     ap.add_argument("--png", default=None, help="folder for overlay PNGs")
@@ -88,8 +90,9 @@ def main() -> None:
     try:
         from scenelib.region_learning import MergeModel
 
-        if ws.has_model(args.model_id, MergeModel.PART):
-            merge_model = MergeModel.from_store(*ws.load_model(args.model_id, MergeModel.PART))
+        mid = args.merge_model_id or args.model_id
+        if ws.has_model(mid, MergeModel.PART):
+            merge_model = MergeModel.from_store(*ws.load_model(mid, MergeModel.PART))
     except ImportError:
         pass
     cfg = RegionsStageConfig(num_proposals=args.proposals)
@@ -97,7 +100,7 @@ def main() -> None:
     if args.png:
         Path(args.png).mkdir(parents=True, exist_ok=True)
     totals: dict = {}
-    t_pre, t_reg, n_reg = [], [], []
+    t_pre, t_reg, c_reg, n_reg = [], [], [], []
     for k, image_id in enumerate(ids):
         frame = ds.read_frame(image_id)
         if frame.instances is None:
@@ -106,19 +109,21 @@ def main() -> None:
         pre = preprocess(frame, models.preprocess_models, models.preprocess_cfg)
         t_pre.append(time.perf_counter() - t)
         rng = stage_rng(0, image_id, "regions")
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         if merge_model is not None:
             regions = regions_stage(frame, pre, cfg, rng, merge_model=merge_model)
         else:
             regions = regions_stage(frame, pre, cfg, rng)
         t_reg.append(time.perf_counter() - t)
+        c_reg.append(time.process_time() - c)
         n_reg.append(len(regions))
         masks = regions.masks()
         totals = merge(totals, proposal_counts(frame.instances, masks, curve=curve))
         if args.png and k < args.png_count:
             gids, _, iou = proposal_iou_matrix(frame.instances, masks)
             overlay_png(str(Path(args.png) / f"{image_id}.png"), frame, regions, gids, iou)
-        print(f"  {image_id}: {len(regions)} regions, pre {t_pre[-1]:.2f} s, regions {t_reg[-1]:.2f} s, "
+        print(f"  {image_id}: {len(regions)} regions, pre {t_pre[-1]:.2f} s, regions {t_reg[-1]:.2f} s "
+              f"({c_reg[-1]:.2f} s CPU), "
               f"recall50 so far {totals['recall_iou50'].value:.3f}", flush=True)
     print(f"machine: {machine()}; {len(t_pre)} {args.dataset}/{args.split} images, one thread, "
           f"{args.proposals} proposals ({'learned merge model' if merge_model is not None else 'no merge model'})")
@@ -134,10 +139,12 @@ def main() -> None:
         print(f"    {n:4d}: recall@0.5 {r5.value:.3f}  recall@0.7 {r7.value:.3f}  mean best IoU {mb.value:.3f}"
               f"  (>= 1 %: recall@0.5 {r5b.value:.3f})")
     rows = [("preprocess_s", "s", float(np.median(t_pre))), ("regions_s", "s", float(np.median(t_reg))),
-            ("regions_max_s", "s", float(np.max(t_reg))), ("peak_rss_mb", "MiB", peak_rss_mb())]
+            ("regions_max_s", "s", float(np.max(t_reg))), ("regions_cpu_s", "s", float(np.median(c_reg))),
+            ("regions_cpu_max_s", "s", float(np.max(c_reg))), ("peak_rss_mb", "MiB", peak_rss_mb())]
     for m, unit, v in rows:
         print(f"  {m:16s} {v:8.3f} {unit}")
-    print(f"  regions per image {np.mean(n_reg):.1f}")
+    print(f"  regions per image {np.mean(n_reg):.1f}  (wall-clock seconds on a shared machine are upper bounds; "
+          f"CPU seconds of this one-thread process are the cost)")
     if not args.no_write:
         run = run_id("proposals")
         write_timing(args.workspace, run, rows)

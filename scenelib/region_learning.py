@@ -67,7 +67,7 @@ class RegionSegConfig:
     """
 
     scale: int = 2
-    n_segments: int = 2500
+    n_segments: int = 4000
     compactness: float = 4.0
     depth_weight: float = 30.0
     normal_weight: float = 8.0
