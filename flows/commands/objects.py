@@ -108,6 +108,12 @@ def summary_lines(report: dict) -> list[str]:
     """Human-readable lines of an object training report."""
     out = [f"object models: {report['regions']} exemplars from {report['images']} images, "
            f"{len(report['categories'])} categories (chance top-1 {report['chance_top1']:.3f})"]
+    rm = report.get("region_merge") or {}
+    if rm.get("held_out"):
+        h = rm["held_out"]
+        out.append(f"  region merge weights (pairs of unseen images): accuracy {h['accuracy']:.3f}, precision "
+                   f"{h['precision'] or 0:.3f}, recall {h['recall'] or 0:.3f} ({h['pairs']} pairs); ranking from "
+                   f"{rm.get('ranking', {}).get('candidates', 0)} candidate regions")
     for m, r in report.get("train_retrieval_cv", {}).items():
         if r.get("top1_acc") is None:
             continue
@@ -202,4 +208,5 @@ def train_objects(dataset: str = typer.Option("synthrooms", "--dataset", "-d", h
     report = train_objects_workspace(ws, dataset, model_id, limit=limit, echo=typer.echo)
     for line in summary_lines(report):
         typer.echo(line)
-    typer.echo(f"stored model {model_id!r}: object_codebook, object_library, object_metrics, object_report")
+    typer.echo(f"stored model {model_id!r}: object_codebook, object_library, object_metrics, object_report, "
+               f"region_merge")
