@@ -51,7 +51,9 @@ def train_objects_workspace(ws, dataset: str, model_id: str, *, limit: int | Non
     """Train the object models on ``dataset``'s train split and store them under ``model_id``.
 
     Stores the parts of :class:`scenelib.training_objects.ObjectModels` (``object_codebook``,
-    ``object_library``, ``object_metrics``, ``object_report``) and writes the training
+    ``object_library``, ``object_metrics``, ``object_report`` and the region proposals' learned
+    merge weights and ranking ``region_merge``, which need the model's pre-processing
+    classifiers) and writes the training
     figures to ``reports/train-objects-<model-id>.json``.
 
     Returns
@@ -73,7 +75,15 @@ def train_objects_workspace(ws, dataset: str, model_id: str, *, limit: int | Non
         if k % 25 == 0 or k == len(ids):
             echo(f"  objects/{what}: {k}/{len(ids)} images ({time.perf_counter() - t0:.0f} s)")
 
-    models = train_object_models(_TrainImages(ds, ids), cfg or ObjectTrainConfig(), progress=progress)
+    from scenelib.training import TrainedModels
+
+    try:  # pre-processing's classifiers (trained by `scene3d train`): the region merge model needs them
+        trained = TrainedModels.from_parts(lambda name: ws.load_model(model_id, name))
+    except Exception as exc:  # noqa: BLE001
+        raise UserError(f"model {model_id!r} has no pre-processing classifiers ({exc}); the region proposals' "
+                        f"merge model needs them: run `scene3d train` first") from exc
+    models = train_object_models(_TrainImages(ds, ids), cfg or ObjectTrainConfig(), progress=progress,
+                                 preprocess_models=trained.preprocess_models, preprocess_cfg=trained.preprocess_cfg)
     models.report = _clean({**models.report, "dataset": dataset, "split": "train", "model_id": model_id,
                             "seconds": round(time.perf_counter() - t0, 2)})
     for name, (arrays, meta) in models.to_parts().items():
@@ -98,6 +108,12 @@ def summary_lines(report: dict) -> list[str]:
     """Human-readable lines of an object training report."""
     out = [f"object models: {report['regions']} exemplars from {report['images']} images, "
            f"{len(report['categories'])} categories (chance top-1 {report['chance_top1']:.3f})"]
+    rm = report.get("region_merge") or {}
+    if rm.get("held_out"):
+        h = rm["held_out"]
+        out.append(f"  region merge weights (pairs of unseen images): accuracy {h['accuracy']:.3f}, precision "
+                   f"{h['precision'] or 0:.3f}, recall {h['recall'] or 0:.3f} ({h['pairs']} pairs); ranking from "
+                   f"{rm.get('ranking', {}).get('candidates', 0)} candidate regions")
     for m, r in report.get("train_retrieval_cv", {}).items():
         if r.get("top1_acc") is None:
             continue
@@ -192,4 +208,5 @@ def train_objects(dataset: str = typer.Option("synthrooms", "--dataset", "-d", h
     report = train_objects_workspace(ws, dataset, model_id, limit=limit, echo=typer.echo)
     for line in summary_lines(report):
         typer.echo(line)
-    typer.echo(f"stored model {model_id!r}: object_codebook, object_library, object_metrics, object_report")
+    typer.echo(f"stored model {model_id!r}: object_codebook, object_library, object_metrics, object_report, "
+               f"region_merge")
