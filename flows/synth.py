@@ -29,7 +29,11 @@ def _up_to_date(ds, image_id: str, seed: int, index: int, cfg_kw: dict) -> bool:
     if image_id not in ds:
         return False
     a = ds.image_attrs(image_id)
-    return (a.get("generator") == GENERATOR_VERSION and a.get("seed") == seed and a.get("index") == index
+    version = cfg_kw.get("version", GENERATOR_VERSION)
+    mode = cfg_kw.get("gravity") or ("legacy" if version == "synthrooms/3" else "none")
+    if version != "synthrooms/3" and a.get("gravity_mode", "none") != mode:
+        return False
+    return (a.get("generator") == version and a.get("seed") == seed and a.get("index") == index
             and a.get("difficulty") == cfg_kw["difficulty"]
             and list(a.get("shape", [])) == [cfg_kw["height"], cfg_kw["width"]])
 
@@ -46,8 +50,12 @@ def _synth_scenes(url: str, dataset: str, seed: int, indices: list[int], cfg_kw:
 @flow(name="synth")
 def synth_dataset(scenes: int, seed: int = 0, dataset: str = "synthrooms", size: str = "640x480",
                   difficulty: str = "nyu", start: int = 0, workers: int | None = None,
-                  scheduler: str | None = None, workspace: str | None = None) -> dict:
+                  scheduler: str | None = None, workspace: str | None = None, gravity: str = "none",
+                  version: str | None = None) -> dict:
     """Generate SynthRooms scenes ``start .. start+scenes-1`` into ``dataset``.
+
+    ``gravity`` ("none" | "noisy") and ``version`` (default: the current
+    generator) are :class:`scenelib.synth.SynthConfig`'s.
 
     Returns
     -------
@@ -67,7 +75,12 @@ def synth_dataset(scenes: int, seed: int = 0, dataset: str = "synthrooms", size:
     w, h = parse_size(size)
     url = workspace_url(workspace)
     ds = Workspace(url).dataset(dataset, create=True)
-    cfg_kw = {"width": w, "height": h, "difficulty": difficulty, "prefix": dataset}
+    from scenelib.synth import GENERATOR_VERSION, SynthConfig
+
+    version = version or GENERATOR_VERSION
+    cfg_kw = {"width": w, "height": h, "difficulty": difficulty, "prefix": dataset, "version": version,
+              "gravity": "legacy" if version == "synthrooms/3" else gravity}
+    SynthConfig(**cfg_kw)  # one clear error for a bad version / gravity / difficulty
     todo = [i for i in range(start, start + scenes) if not _up_to_date(ds, image_id_of(i), seed, i, cfg_kw)]
     rows = []
     if todo:

@@ -17,15 +17,24 @@ from ..camera import NYU_CAMERA, Camera
 from ..render import render
 from ..scene import Frame, LayoutSurface, SceneModel, SceneObject, triangulate_surface
 from .library import CATEGORY_ID, TEX
-from .placement import SCENE_TYPES, furnish
+from .placement import SCENE_TYPES, FurnishStyle, furnish
 from .pose import sample_pose, wall_label
 from .room import make_room
 from .sensor import KinectModel, cast, fill_depth, kinect_depth, occluded, shade_rgb, texture
 
-__all__ = ["DIFFICULTIES", "SynthConfig", "SynthScene", "generate_scene", "split_of", "image_id_of",
-           "GENERATOR_VERSION"]
+__all__ = ["DIFFICULTIES", "PRESETS", "VERSIONS", "GRAVITY_MODES", "SynthConfig", "SynthScene", "generate_scene",
+           "split_of", "image_id_of", "GENERATOR_VERSION"]
 
-GENERATOR_VERSION = "synthrooms/3"  # 2: NYU-fitted camera pitch, re-tuned "nyu" preset; 3: lower camera, farther view
+#: 2: NYU-fitted camera pitch, re-tuned "nyu" preset; 3: lower camera, farther view;
+#: 4: NYU-like object visibility (camera close to furniture, furniture in front of
+#: furniture, covered tops, chairs under tables), surface-guided depth fill, Kinect
+#: border bands and coherent far / dark dropout, no gravity stored by default.
+GENERATOR_VERSION = "synthrooms/4"
+#: Generator versions that can still be produced by name (``SynthConfig(version=...)``).
+VERSIONS = ("synthrooms/3", "synthrooms/4")
+#: What a frame stores as its accelerometer "up": nothing (NYU's labelled frames), an
+#: accelerometer-like reading 1-3° off, or (synthrooms/3 only) the old 0.5° reading.
+GRAVITY_MODES = ("none", "noisy", "legacy")
 
 #: Difficulty presets: clutter scales the number of objects, focus the share
 #: placed in view, near_clear (m) the depth in front of the camera kept free,
@@ -39,11 +48,40 @@ GENERATOR_VERSION = "synthrooms/3"  # 2: NYU-fitted camera pitch, re-tuned "nyu"
 #: the wall ahead is 2.5-4.8 m away: a higher camera or a nearer wall leaves the
 #: upper walls bare and the occluded fraction / gap fall below NYU's
 #: (measured, 40 test scenes at 160x120: 0.545 / 0.537 m at 1.0-1.8 m).
-DIFFICULTIES = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_range": (1.8, 4.2)},
+_PRESETS_V3 = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_range": (1.8, 4.2)},
                 "nyu": {"clutter": 2.0, "focus": 0.9, "near_clear": 0.5, "view_range": (2.5, 4.8), "middle": 3.5,
                         "height": (1.0, 1.55)},
                 "hard": {"clutter": 2.8, "focus": 0.95, "near_clear": 0.4, "view_range": (1.2, 2.8), "middle": 4.0,
                          "height": (1.0, 1.55)}}
+
+#: synthrooms/4 presets. Besides the v3 knobs: big_clearance (m) the distance the
+#: photographer keeps from big free-standing furniture (v3: 1.0), front the mean
+#: number of pieces put in front of furniture standing at the walls per unit of
+#: clutter, cover the mean number of extra small things on each support surface in
+#: view, under the probability that a chair at a table or desk is pushed under it.
+_PRESETS_V4 = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_range": (1.8, 4.2)},
+               "nyu": {"clutter": 2.0, "focus": 0.9, "near_clear": 0.3, "view_range": (2.2, 4.6), "middle": 2.5,
+                       "height": (1.0, 1.55), "big_clearance": 0.35, "front": 4.0, "cover": 3.0, "under": 0.6,
+                       "near": 1.0, "big": 2.0},
+               "hard": {"clutter": 2.8, "focus": 0.95, "near_clear": 0.4, "view_range": (1.2, 2.8), "middle": 4.0,
+                         "height": (1.0, 1.55)}}
+
+#: synthrooms/4 presets. Besides the v3 knobs: big_clearance (m) the distance the
+#: photographer keeps from big free-standing furniture (v3: 1.0), front the mean
+#: number of pieces put in front of furniture standing at the walls per unit of
+#: clutter, cover the mean number of extra small things on each support surface in
+#: view, under the probability that a chair at a table or desk is pushed under it.
+_PRESETS_V4 = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_range": (1.8, 4.2)},
+               "nyu": {"clutter": 2.0, "focus": 0.9, "near_clear": 0.3, "view_range": (2.2, 4.6), "middle": 3.5,
+                       "height": (1.0, 1.55), "big_clearance": 0.35, "front": 3.0, "cover": 2.0, "under": 0.6,
+                       "near": 1.0},
+               "hard": {"clutter": 2.8, "focus": 0.95, "near_clear": 0.3, "view_range": (1.2, 2.8), "middle": 4.0,
+                        "height": (1.0, 1.55), "big_clearance": 0.3, "front": 5.0, "cover": 4.0, "under": 0.7,
+                        "near": 1.5, "big": 2.5}}
+#: Difficulty presets of every generator version.
+PRESETS = {"synthrooms/3": _PRESETS_V3, "synthrooms/4": _PRESETS_V4}
+#: The current version's presets.
+DIFFICULTIES = PRESETS[GENERATOR_VERSION]
 
 _ROOM_SIZE = {"bedroom": ((3.0, 5.0), (3.2, 5.5)), "living_room": ((3.8, 7.0), (4.0, 7.0)),
               "kitchen": ((2.5, 4.8), (3.0, 5.5)), "office": ((3.0, 6.5), (3.2, 6.5)),
@@ -64,7 +102,12 @@ class SynthConfig:
     clutter : float, optional, overrides the preset's clutter
     train_fraction : fraction of images in the train split (NYU: 795/1449 ≈ 0.55)
     prefix : exemplar id prefix (``<prefix>/<split>/<image_id>/<object id>``)
-    kinect : KinectModel
+    kinect : KinectModel, optional (default: the version's, ``KinectModel.for_version``)
+    version : generator version (one of ``VERSIONS``); older versions reproduce
+        their scenes exactly
+    gravity : "none" (default: the frame stores no gravity, like NYU's labelled
+        frames) | "noisy" (an accelerometer-like "up" 1-3° off the true one);
+        synthrooms/3 has only its own reading ("legacy", its default)
     """
 
     width: int = 640
@@ -73,11 +116,23 @@ class SynthConfig:
     clutter: float | None = None
     train_fraction: float = 0.55
     prefix: str = "synthrooms"
-    kinect: KinectModel = field(default_factory=KinectModel)
+    kinect: KinectModel | None = None
+    version: str = GENERATOR_VERSION
+    gravity: str | None = None
 
     def __post_init__(self) -> None:
-        if self.difficulty not in DIFFICULTIES:
-            raise ValueError(f"difficulty must be one of {sorted(DIFFICULTIES)}, got {self.difficulty!r}")
+        if self.version not in VERSIONS:
+            raise ValueError(f"version must be one of {list(VERSIONS)}, got {self.version!r}")
+        if self.difficulty not in PRESETS[self.version]:
+            raise ValueError(f"difficulty must be one of {sorted(PRESETS[self.version])}, got {self.difficulty!r}")
+        legacy = self.version == "synthrooms/3"
+        if self.gravity is None:
+            object.__setattr__(self, "gravity", "legacy" if legacy else "none")
+        allowed = ("legacy",) if legacy else ("none", "noisy")
+        if self.gravity not in allowed:
+            raise ValueError(f"gravity must be one of {list(allowed)} for {self.version}, got {self.gravity!r}")
+        if self.kinect is None:
+            object.__setattr__(self, "kinect", KinectModel.for_version(self.version))
         if self.width < 16 or self.height < 12 or self.width * 3 != self.height * 4:
             raise ValueError(f"image size must be 4:3 and at least 16x12 (e.g. 640x480, 160x120), "
                              f"got {self.width}x{self.height}")
@@ -87,8 +142,12 @@ class SynthConfig:
         return NYU_CAMERA if self.width == 640 else NYU_CAMERA.scaled(self.width / 640.0)
 
     @property
+    def preset(self) -> dict:
+        return PRESETS[self.version][self.difficulty]
+
+    @property
     def clutter_level(self) -> float:
-        return DIFFICULTIES[self.difficulty]["clutter"] if self.clutter is None else float(self.clutter)
+        return self.preset["clutter"] if self.clutter is None else float(self.clutter)
 
 
 @dataclass
@@ -166,6 +225,16 @@ def _surface_material(kind: str, rng: np.random.Generator) -> tuple[np.ndarray, 
     return pal[rng.integers(len(pal))] * rng.uniform(0.92, 1.05, 3), int(k)
 
 
+def noisy_gravity(up: np.ndarray, rng: np.random.Generator, error_deg: tuple[float, float] = (1.0, 3.0)) -> np.ndarray:
+    """An accelerometer-like reading of ``up``: tilted by 1-3° about a random axis normal to it."""
+    up = np.asarray(up, float) / np.linalg.norm(up)
+    a = rng.standard_normal(3)
+    a -= (a @ up) * up
+    a /= np.linalg.norm(a)
+    t = np.radians(rng.uniform(*error_deg))
+    return np.cos(t) * up + np.sin(t) * np.cross(a, up)
+
+
 def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> SynthScene:
     """Generate SynthRooms image ``index`` of the benchmark with ``seed``.
 
@@ -185,7 +254,8 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
     cam = cfg.camera
     split = split_of(index, cfg.train_fraction)
     image_id = image_id_of(index)
-    preset = DIFFICULTIES[cfg.difficulty]
+    preset = cfg.preset
+    v4 = cfg.version != "synthrooms/3"
 
     # -- room ----------------------------------------------------------------
     st_rng = rs["style"]
@@ -230,7 +300,9 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
                          [near.min(0), near.max(0)]])
     placed = furnish(room, scene_type, rs["furniture"], clutter=cfg.clutter_level, visible=visible,
                      focus=preset["focus"], obstacles=obstacle, floor_sampler=floor_sampler,
-                     camera_xz=c[[0, 2]], middle=preset.get("middle", 2.0))
+                     camera_xz=c[[0, 2]], middle=preset.get("middle", 2.0),
+                     style=FurnishStyle.from_preset(preset) if v4 else FurnishStyle(),
+                     camera_yaw=np.deg2rad(pose["yaw_deg"]) if v4 else None)
 
     # -- camera-frame geometry ---------------------------------------------------
     T_cw = np.eye(4)
@@ -338,7 +410,8 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
     projector = np.array([cfg.kinect.baseline, 0.0, 0.0])
     proj_shadow = occluded(rscene, hits.points, projector, hit)
     raw = kinect_depth(hits.depth, hits.normal, lum_ir, proj_shadow, cam, dr, cfg.kinect)
-    filled = fill_depth(raw)
+    # NYU's colourisation fill follows colour edges, which are the surfaces' outlines
+    filled = fill_depth(raw, guide=hits.mesh if v4 else None)
 
     # -- ground-truth maps ------------------------------------------------------------
     r = render(gt)
@@ -353,10 +426,15 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
     categories[on_lay] = struct[r.layout[on_lay]]
     instances = (r.instance + 1).astype(np.int32)
     up = R_wc.T @ np.array([0.0, 1.0, 0.0])
-    g = up + rs["pose"].normal(0, 0.008, 3)
+    gravity = None
+    if cfg.gravity == "legacy":
+        g = up + rs["pose"].normal(0, 0.008, 3)
+        gravity = g / np.linalg.norm(g)
+    elif cfg.gravity == "noisy":
+        gravity = noisy_gravity(up, rs["pose"])
     frame = Frame(rgb=rgb, depth=filled, camera=cam, depth_raw=raw, labels=categories.astype(np.int32),
-                  instances=instances, image_id=image_id, gravity=g / np.linalg.norm(g))
-    attrs = {"generator": GENERATOR_VERSION, "seed": int(seed), "index": int(index),
+                  instances=instances, image_id=image_id, gravity=gravity)
+    attrs = {"generator": cfg.version, "seed": int(seed), "index": int(index),
              "scene_type": scene_type, "room_shape": shape, "room_size": [float(size[0]), float(size[1])],
              "ceiling_height": float(room_h), "difficulty": cfg.difficulty, "clutter": cfg.clutter_level,
              "pose": pose, "n_objects": len(objects), "n_placed": len(placed),
@@ -365,5 +443,7 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
              "placed_categories": sorted({p.category for p in placed}),
              "support": [int(new_id[placed[k].support]) if placed[k].support >= 0
                          else int(placed[k].support) for k in keep]}
+    if v4:
+        attrs["gravity_mode"] = cfg.gravity
     return SynthScene(frame=frame, gt=gt, depth_clean=r.depth, categories=categories,
                       layout=lay_only.layout, split=split, attrs=attrs)

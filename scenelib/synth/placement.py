@@ -22,7 +22,7 @@ import numpy as np
 from .library import ObjectShape, build_object
 from .room import Room
 
-__all__ = ["Placed", "Furnisher", "SCENE_TYPES", "furnish"]
+__all__ = ["Placed", "Furnisher", "FurnishStyle", "SCENE_TYPES", "furnish"]
 
 #: Scene types and their frequencies (NYU v2 is dominated by bedrooms, kitchens, living rooms).
 SCENE_TYPES = {"bedroom": 0.25, "living_room": 0.16, "kitchen": 0.16, "office": 0.13,
@@ -53,6 +53,38 @@ def _overlap(a: np.ndarray, b: np.ndarray) -> bool:
     lo = np.maximum(a[:, None, 0], b[None, :, 0])
     hi = np.minimum(a[:, None, 1], b[None, :, 1])
     return bool(np.any(np.all(hi - lo > _TOL, axis=-1)))
+
+
+@dataclass(frozen=True)
+class FurnishStyle:
+    """How densely things overlap in the camera's view (synthrooms/4; the defaults are synthrooms/3).
+
+    Attributes
+    ----------
+    big_clearance : float, metres the photographer keeps from big free-standing furniture
+    front : float, mean number (per unit of clutter) of pieces put in front of the
+        furniture standing at the walls in view (boxes, bags, chairs, stools, baskets …)
+    cover : float, mean number of extra small things on each support surface in view
+        (books, boxes, clothes, bags on tables, counters, dressers and shelves)
+    under : float, probability that a chair at a table or desk is pushed under it
+    near : float, mean number (per unit of clutter) of pieces standing close in front of the
+        camera (0.3-1.6 m), cut by the image border: a hand-held camera is close to furniture
+    big : float, mean number (per unit of clutter) of big pieces standing free in the middle
+        ground, turned any way (sofas and dressers seen from the back, shelving as a room
+        divider, kitchen islands, beds from the side): they hide the furniture at the walls
+    """
+
+    big_clearance: float = 1.0
+    front: float = 0.0
+    cover: float = 0.0
+    under: float = 0.0
+    near: float = 0.0
+    big: float = 0.0
+
+    @classmethod
+    def from_preset(cls, preset: dict) -> "FurnishStyle":
+        return cls(**{k: float(preset[k]) for k in ("big_clearance", "front", "cover", "under", "near", "big")
+                      if k in preset})
 
 
 @dataclass(eq=False)
@@ -115,12 +147,14 @@ class Furnisher:
     """
 
     def __init__(self, room: Room, rng: np.random.Generator, *, visible=None, focus: float = 0.75,
-                 obstacles: np.ndarray | None = None, floor_sampler=None, camera_xz=None):
+                 obstacles: np.ndarray | None = None, floor_sampler=None, camera_xz=None,
+                 style: FurnishStyle = FurnishStyle()):
         self.room = room
+        self.style = style
         self.floor_sampler = floor_sampler
         self.pending_pictures = 0
         self.camera_xz = None if camera_xz is None else np.asarray(camera_xz, float)
-        self.big_clearance = 1.0
+        self.big_clearance = style.big_clearance
         self.rng = rng
         self.visible = visible
         self.focus = focus
@@ -237,6 +271,22 @@ class Furnisher:
                 if np.hypot(*(xz[i] - self.camera_xz)) - r < self.big_clearance:
                     continue
             p = self.try_add(shape, yaw, np.array([xz[i, 0], 0.0, xz[i, 1]]), role=role)
+            if p is not None:
+                return p
+        return None
+
+    def near_camera(self, shape: ObjectShape, camera_yaw: float, *, distance=(0.3, 1.6), spread_deg: float = 35.0,
+                    tries: int = 30, yaw_jitter: float = 0.15) -> Placed | None:
+        """Free-standing on the floor close in front of the camera (its centre ``distance`` m away,
+        within ``spread_deg`` of the view direction), turned to the room's axes."""
+        if self.camera_xz is None:
+            return None
+        for _ in range(tries):
+            r = self.rng.uniform(*distance) + np.linalg.norm(shape.size[[0, 2]]) / 3
+            a = camera_yaw + np.radians(self.rng.uniform(-spread_deg, spread_deg))
+            xz = self.camera_xz + r * np.array([np.sin(a), np.cos(a)])
+            yaw = self.rng.integers(4) * np.pi / 2 + self.rng.uniform(-yaw_jitter, yaw_jitter)
+            p = self.try_add(shape, yaw, np.array([xz[0], 0.0, xz[1]]), role="floor")
             if p is not None:
                 return p
         return None
@@ -383,17 +433,28 @@ def _table_with_chairs(F: Furnisher, rng, centre=None, n_chairs=None, coffee=Fal
     sides = list(rng.permutation(["front", "back", "left", "right"]))[:n]
     kind_rng = np.random.default_rng(rng.integers(2**32))
     for side in sides:
-        F.facing(build_object("chair", kind_rng), t, distance=float(rng.uniform(0.0, 0.25)), side=side,
-                 yaw_jitter=0.35, lateral=float(rng.uniform(-0.2, 0.2)))
+        _chair_at(F, rng, build_object("chair", kind_rng), t, distance=float(rng.uniform(0.0, 0.25)), side=side,
+                  yaw_jitter=0.35, lateral=float(rng.uniform(-0.2, 0.2)))
     return t
+
+
+def _chair_at(F: Furnisher, rng, chair: ObjectShape, anchor: Placed, *, distance: float, side: str = "front",
+              yaw_jitter: float = 0.0, lateral: float = 0.0) -> Placed | None:
+    """A chair at a table or desk: pushed under it (``F.style.under``) or standing out at ``distance``."""
+    if F.style.under > 0 and rng.random() < F.style.under:
+        for d in (-0.38, -0.3, -0.22, -0.14):  # as far under as the seat and the back allow
+            p = F.facing(chair, anchor, distance=d, side=side, lateral=lateral, yaw_jitter=0.08)
+            if p is not None:
+                return p
+    return F.facing(chair, anchor, distance=distance, side=side, yaw_jitter=yaw_jitter, lateral=lateral)
 
 
 def _desk_set(F: Furnisher, rng, walls=None, screens=(1, 2)) -> None:
     d = F.against_wall(build_object("desk", rng), walls=walls)
     if d is None:
         return
-    F.facing(build_object("chair", rng), d, distance=float(rng.uniform(0.0, 0.3)), yaw_jitter=0.5,
-             lateral=float(rng.uniform(-0.3, 0.3)))
+    _chair_at(F, rng, build_object("chair", rng), d, distance=float(rng.uniform(0.0, 0.3)), yaw_jitter=0.5,
+              lateral=float(rng.uniform(-0.3, 0.3)))
     i = F.objects.index(d)
     for _ in range(int(rng.integers(*screens)) if screens[1] > screens[0] else screens[0]):
         F.on(build_object("monitor", rng), i, yaw_jitter=0.3)
@@ -533,7 +594,7 @@ def _classroom(F, rng, c):
         for z in np.linspace(lo[1], hi[1], rows):
             d = F.free(build_object("desk", rng), centre=np.array([x, z]), spread=0.1, tries=6)
             if d is not None:
-                F.facing(build_object("chair", rng), d, distance=float(rng.uniform(0.0, 0.3)), yaw_jitter=0.4)
+                _chair_at(F, rng, build_object("chair", rng), d, distance=float(rng.uniform(0.0, 0.3)), yaw_jitter=0.4)
     F.against_wall(build_object("whiteboard", rng), y=float(rng.uniform(0.8, 1.0)), gap=(0.0, 0.0),
                    role="on_wall")
     for cat, p in (("table", 0.6), ("bookshelf", 0.5), ("cabinet", 0.5), ("cabinet", 0.3)):
@@ -654,12 +715,96 @@ def hang_wall_items(F: Furnisher, rng, cats: list[str], fill: float) -> None:
                                role="on_wall")
 
 
+_FRONT = {  # what stands in front of furniture at the walls
+    "bedroom": ["box", "bag", "chair", "clothes", "night_stand", "box"],
+    "living_room": ["box", "chair", "table", "bag", "night_stand", "box"],
+    "kitchen": ["box", "chair", "bag", "box"],
+    "office": ["chair", "box", "box", "bag", "cabinet"],
+    "bathroom": ["box", "bag", "clothes"],
+    "dining_room": ["chair", "box", "bag", "chair"],
+    "classroom": ["chair", "box", "desk"],
+}
+
+_NEAR = {  # what stands close in front of a hand-held camera
+    "bedroom": ["bed", "chair", "box", "night_stand", "dresser", "desk", "bag"],
+    "living_room": ["sofa", "table", "chair", "box", "sofa", "night_stand"],
+    "kitchen": ["table", "chair", "counter", "box"],
+    "office": ["desk", "chair", "table", "cabinet", "box"],
+    "bathroom": ["box", "bag", "cabinet"],
+    "dining_room": ["table", "chair", "chair", "cabinet"],
+    "classroom": ["desk", "chair", "table"],
+}
+
+_BIG = {  # big free-standing pieces in the middle ground
+    "bedroom": ["bed", "dresser", "bookshelf", "desk", "cabinet"],
+    "living_room": ["sofa", "sofa", "bookshelf", "dresser", "cabinet"],
+    "kitchen": ["counter", "counter", "table", "cabinet"],
+    "office": ["desk", "bookshelf", "cabinet", "table"],
+    "bathroom": ["cabinet"],
+    "dining_room": ["cabinet", "dresser", "sofa", "table"],
+    "classroom": ["desk", "bookshelf", "cabinet"],
+}
+
+_SOFT_MIX = ["pillow", "clothes", "clothes", "bag", "books", "pillow"]  # on beds and sofas
+
+_COVER_MIX = ["books", "box", "books", "box", "bag", "clothes", "bottle", "cup", "books"]
+
+
+def _in_front(F: Furnisher, rng, count: int, cats: list[str]) -> None:
+    """Pieces standing in front of the furniture at the walls in view (they hide its lower front).
+
+    Anchors are drawn by their volume: the big pieces (beds, wardrobes, dressers,
+    counters, sofas) are the ones NYU's rooms show partly hidden.
+    """
+    anchors = [p for p in F.objects if p.role == "wall" and p.shape.size[1] > 0.3]
+    if F.visible is not None and anchors:
+        fronts = np.array([p.pos + _rot_y(p.yaw) @ np.array([0.0, 0.4, p.shape.hi[2] + 0.3]) for p in anchors])
+        anchors = [p for p, v in zip(anchors, F.visible(fronts)) if v]
+    if not anchors:
+        return
+    vol = np.array([np.prod(p.shape.size) for p in anchors])
+    for _ in range(count):
+        a = anchors[int(rng.choice(len(anchors), p=vol / vol.sum()))]
+        cat = str(rng.choice(cats))
+        shape = build_object(cat, rng, coffee=True) if cat == "table" else build_object(cat, rng)
+        if shape.size[1] > 0.9 * a.shape.size[1] + 0.3:
+            continue
+        for _try in range(3):
+            lat = float(rng.uniform(-0.5, 0.5)) * max(a.shape.size[0] - shape.size[0] * 0.5, 0.0)
+            jit = 0.5 if cat in ("box", "bag", "chair", "clothes") else 0.1
+            # facing() keeps half the width free; this piece keeps the anchor's orientation, so its
+            # back (and the corners a turn swings out) must clear the anchor's front
+            turn = np.hypot(*shape.size[[0, 2]]) / 2 * np.sin(jit) if jit > 0.2 else 0.02
+            dist = float(rng.uniform(0.0, 0.5)) + max(0.0, -shape.lo[2] - shape.size[0] / 2) + turn
+            p = F.facing(shape, a, distance=dist, side="front", face_anchor=False, lateral=lat, yaw_jitter=jit)
+            if p is not None:
+                if cat == "box" and rng.random() < 0.5:  # boxes are stacked
+                    F.on(build_object("box", rng), F.objects.index(p), yaw_jitter=0.3)
+                break
+
+
+def _cover_tops(F: Furnisher, rng, parents: list[int], mean: float) -> None:
+    """More things on the support surfaces in view: tops of furniture are seldom bare."""
+    if F.visible is None or not parents:
+        return
+    tops = np.array([[(F.objects[i].lo[0] + F.objects[i].hi[0]) / 2, F.objects[i].hi[1],
+                      (F.objects[i].lo[2] + F.objects[i].hi[2]) / 2] for i in parents])
+    for i, v in zip(parents, F.visible(tops)):
+        if not v:
+            continue
+        soft = F.objects[i].category in ("bed", "sofa")
+        for _ in range(int(rng.poisson(mean * (1.5 if soft else 1.0)))):
+            cat = str(rng.choice(_SOFT_MIX if soft else _COVER_MIX))
+            F.on(build_object(cat, rng), i, along_back=(cat == "books" and F.objects[i].category == "bookshelf"))
+
+
 _SMALL_MIX = ["books", "box", "bottle", "cup", "books", "box", "bottle", "bag", "clothes"]
 
 
 def furnish(room: Room, scene_type: str, rng: np.random.Generator, *, clutter: float = 1.0,
             visible=None, focus: float = 0.75, obstacles: np.ndarray | None = None,
-            floor_sampler=None, camera_xz=None, middle: float = 2.0) -> list[Placed]:
+            floor_sampler=None, camera_xz=None, middle: float = 2.0,
+            style: FurnishStyle = FurnishStyle(), camera_yaw: float | None = None) -> list[Placed]:
     """Furnish ``room`` as a ``scene_type``; returns the placed objects.
 
     Parameters
@@ -677,9 +822,20 @@ def furnish(room: Room, scene_type: str, rng: np.random.Generator, *, clutter: f
         raise ValueError(f"scene type must be one of {sorted(_RECIPES)}, got {scene_type!r}")
     rng = np.random.default_rng(rng)
     F = Furnisher(room, rng, visible=visible, focus=focus, obstacles=obstacles,
-                  floor_sampler=floor_sampler, camera_xz=camera_xz)
+                  floor_sampler=floor_sampler, camera_xz=camera_xz, style=style)
     _RECIPES[scene_type](F, rng, clutter)
     _window_dressing(F, rng, 0.8)
+    if style.near > 0 and camera_yaw is not None:
+        for _ in range(_n(rng, style.near, clutter)):
+            cat = str(rng.choice(_NEAR[scene_type]))
+            shape = build_object(cat, rng, coffee=bool(rng.random() < 0.4)) if cat == "table" else build_object(cat, rng)
+            p = F.near_camera(shape, camera_yaw)
+            if p is not None and cat in ("table", "desk") and rng.random() < 0.7:
+                _chair_at(F, rng, build_object("chair", rng), p, distance=float(rng.uniform(0.0, 0.2)),
+                          side=str(rng.choice(["front", "back", "left", "right"])), yaw_jitter=0.3)
+    for _ in range(_n(rng, style.big, clutter) if style.big > 0 else 0):
+        cat = str(rng.choice(_BIG[scene_type]))
+        F.free(build_object(cat, rng), yaw_jitter=0.15, tries=40)
     # free-standing furniture in the middle ground, where the camera looks
     for _ in range(_n(rng, middle, clutter)):
         cat = str(rng.choice(_MIDDLE[scene_type]))
@@ -696,8 +852,12 @@ def furnish(room: Room, scene_type: str, rng: np.random.Generator, *, clutter: f
             F.against_wall(s)
     fill_walls(F, rng, _WALL_FILL[scene_type], min(1.0, 0.9 * clutter))
     hang_wall_items(F, rng, _WALL_HANG[scene_type], min(1.0, 1.0 * clutter))
+    if style.front > 0:
+        _in_front(F, rng, _n(rng, style.front, clutter), _FRONT[scene_type])
     supports = [i for i, p in enumerate(F.objects) if len(p.shape.supports) and p.role != "on"]
     _small_on(F, rng, supports, _n(rng, 16.0, clutter), _SMALL_MIX)
+    if style.cover > 0:
+        _cover_tops(F, rng, supports, style.cover)
     shelves = [i for i, p in enumerate(F.objects) if p.category == "bookshelf"]
     for i in shelves:
         for _ in range(_n(rng, 5.0, clutter)):

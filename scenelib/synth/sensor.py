@@ -53,6 +53,24 @@ class KinectModel:
     far: tuple[float, float] = (4.0, 8.5)           # depth where dropout rises 0 -> far_max
     far_max: float = 0.85
     blob_px: float = 2.0             # px (at 640), spatial scale of dropout blobs
+    far_blob_px: float = 0.0         # px (at 640), scale of the far / dark dropout blobs (0: blob_px)
+    border_px: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    # px (at 640): the invalid band at the left border drawn in [0, 1], at the right in [2, 3]
+    # (the IR camera's and the colour camera's views do not overlap there)
+
+    @classmethod
+    def for_version(cls, version: str) -> "KinectModel":
+        """The sensor of a generator version (synthrooms/3: the defaults).
+
+        synthrooms/4 (compared with real Kinect v1 frames): dropout on far
+        and dark surfaces in coherent blobs (not salt and pepper on lit
+        walls), dropout on dark surfaces from a higher albedo, far dropout
+        from 4.5 m, and the invalid band at the left and right borders.
+        """
+        if version == "synthrooms/3":
+            return cls()
+        return cls(dark_lum=0.12, far=(4.5, 9.0), far_max=0.9, far_blob_px=10.0,
+                   border_px=(8.0, 36.0, 0.0, 14.0))
 
 
 @dataclass
@@ -171,9 +189,22 @@ def kinect_depth(depth: np.ndarray, normals: np.ndarray, albedo_lum: np.ndarray,
     a0, a1 = model.oblique_deg
     p = np.clip((inc - a0) / (a1 - a0), 0, 1) ** 1.5
     lum = np.asarray(albedo_lum, float)
-    p = np.maximum(p, np.where(lum < 0, 0.9, np.clip(1 - lum / model.dark_lum, 0, 1) * 0.9))
+    p_dark = np.where(lum < 0, 0.9, np.clip(1 - lum / model.dark_lum, 0, 1) * 0.9)
     f0, f1 = model.far
-    p = np.maximum(p, model.far_max * np.clip((z - f0) / (f1 - f0), 0, 1))
+    p_far = model.far_max * np.clip((z - f0) / (f1 - f0), 0, 1)
+    if model.far_blob_px > 0:
+        # far and dark surfaces drop out in coherent patches (dark ones with a little speckle);
+        # black screens stay speckled
+        from scipy.special import ndtr
+        p_patch = np.maximum(np.where(lum < 0, 0.0, p_dark), p_far)
+        v = ndimage.gaussian_filter(rng.random((H, W)), model.far_blob_px * scale + 0.3)
+        v = (v - v.mean()) / max(v.std(), 1e-9)
+        coherent = ndtr(v) < p_patch
+        p = np.maximum(p, np.where(lum < 0, p_dark, 0.25 * np.where(lum < model.dark_lum, p_dark, 0.0)))
+    else:
+        coherent = np.zeros((H, W), bool)
+        p = np.maximum(p, p_dark)
+        p = np.maximum(p, p_far)
     edges = _depth_edges(depth, model.edge_jump)
     edges = edges | (ndimage.binary_dilation(edges) & (rng.random((H, W)) < 0.3))
     p = np.where(edges, np.maximum(p, model.edge_drop), p)
@@ -181,13 +212,38 @@ def kinect_depth(depth: np.ndarray, normals: np.ndarray, albedo_lum: np.ndarray,
     u = ndimage.gaussian_filter(rng.random((H, W)), model.blob_px * scale + 0.3)
     u = (u - u.mean()) / max(u.std(), 1e-9)
     from scipy.special import ndtr
-    drop = ndtr(u) < p
+    drop = (ndtr(u) < p) | coherent
+    if any(model.border_px):
+        left = int(round(rng.uniform(*model.border_px[:2]) * scale))
+        right = int(round(rng.uniform(*model.border_px[2:]) * scale))
+        drop[:, :left] = True
+        if right:
+            drop[:, W - right:] = True
     raw = np.where(valid & ~shadow & ~drop, zn, 0.0)
     raw[(raw < model.min_depth) | (raw > model.max_depth)] = 0.0
     return raw.astype(np.float32)
 
 
-def fill_depth(raw: np.ndarray) -> np.ndarray:
+def _guided_nearest(raw: np.ndarray, miss: np.ndarray, guide: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest measured depth within the same guide segment, and the distance to it (inf: none)."""
+    nn = np.zeros(raw.shape, np.float64)
+    dist = np.full(raw.shape, np.inf)
+    for k in np.unique(guide[miss & (guide >= 0)]):
+        seg = guide == k
+        rows, cols = np.nonzero(seg)
+        sl = (slice(rows.min(), rows.max() + 1), slice(cols.min(), cols.max() + 1))
+        s, m = seg[sl], miss[sl] & seg[sl]
+        meas = s & ~m
+        if not meas.any():
+            continue
+        d, (ii, jj) = ndimage.distance_transform_edt(~meas, return_indices=True)
+        sub_nn = raw[sl][ii, jj]
+        nn[sl][m] = sub_nn[m]
+        dist[sl][m] = d[m]
+    return nn, dist
+
+
+def fill_depth(raw: np.ndarray, guide: np.ndarray | None = None) -> np.ndarray:
     """Fill missing depth (NYU's filled ``depths`` analogue).
 
     Every missing pixel first takes the depth of its nearest measured pixel;
@@ -199,6 +255,12 @@ def fill_depth(raw: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     raw : (H, W) float32, metres, 0 = missing
+    guide : (H, W) int, optional, segment ids (-1 = none). NYU's fill
+        (Levin et al.'s colourisation) propagates depth between pixels of
+        similar colour, i.e. not across the colour edges at the outlines of
+        objects: with a guide, a missing pixel takes the nearest measured
+        depth of its own segment (when that segment has any), and the
+        smoothing only mixes depths of one segment.
 
     Returns
     -------
@@ -210,6 +272,22 @@ def fill_depth(raw: np.ndarray) -> np.ndarray:
         return raw.copy()
     dist, idx = ndimage.distance_transform_edt(miss, return_indices=True)
     nn = raw[idx[0], idx[1]].astype(np.float64)
+    if guide is not None:
+        guide = np.asarray(guide)
+        if guide.shape != raw.shape:
+            raise ValueError(f"fill_depth: guide must be {raw.shape} like the depth, got {guide.shape}")
+        gnn, gdist = _guided_nearest(raw, miss, guide)
+        own = np.isfinite(gdist)
+        nn = np.where(own, gnn, nn)
+        dist = np.where(own, gdist, dist)
+        out = nn.copy()
+        for sigma in (1.0, 3.0, 8.0):
+            band = miss & (dist > sigma / 2)
+            if not band.any():
+                break
+            sm = _segment_smooth(nn, guide, band, sigma)
+            out = np.where(band, sm, out)
+        return np.where(miss, out, raw).astype(np.float32)
     out = nn.copy()
     for sigma in (1.0, 3.0, 8.0):
         band = miss & (dist > sigma / 2)
@@ -219,6 +297,25 @@ def fill_depth(raw: np.ndarray) -> np.ndarray:
         out = np.where(band, sm, out)
     out = np.where(miss, out, raw)
     return out.astype(np.float32)
+
+
+def _segment_smooth(values: np.ndarray, guide: np.ndarray, where: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian smoothing of ``values`` that mixes only pixels of one guide segment, at ``where``."""
+    out = values.copy()
+    pad = int(np.ceil(3 * sigma))
+    H, W = values.shape
+    for k in np.unique(guide[where]):
+        seg = guide == k
+        m = where & seg
+        rows, cols = np.nonzero(m)
+        sl = (slice(max(rows.min() - pad, 0), min(rows.max() + pad + 1, H)),
+              slice(max(cols.min() - pad, 0), min(cols.max() + pad + 1, W)))
+        w = seg[sl].astype(np.float64)
+        num = ndimage.gaussian_filter(values[sl] * w, sigma)
+        den = ndimage.gaussian_filter(w, sigma)
+        sub = np.where(den > 1e-6, num / np.maximum(den, 1e-12), values[sl])
+        out[sl][m[sl]] = sub[m[sl]]
+    return out
 
 
 # -- RGB ----------------------------------------------------------------------------

@@ -15,6 +15,13 @@ official metrics (with tolerances, pooled rows) live in
   surfaces (which implies inside the GT layout, the camera being inside the
   room); free = scope minus the solid voxelisation of the GT objects;
   sensor-free = scope voxels in front of the observed depth at their pixel.
+
+:func:`evaluation_stats` computes the same figures with the project's
+evaluation code (``scenelib.evaluation``: the voxel scope of
+``evaluation.voxels``, the ``sensor`` and ``bbox`` baselines of
+``scenelib.baselines``) plus what only it measures: the ``bbox`` baseline's
+occupancy precision / recall (NYU 0.537 / 0.262; with ε 0.754 / 0.536) and
+the number of layout surfaces seen per image (NYU: typically 4-8).
 """
 
 from __future__ import annotations
@@ -25,7 +32,12 @@ from ..render import render
 from ..scene import SceneModel
 from ..voxel import VoxelGrid, voxelize_objects
 
-__all__ = ["image_stats", "freespace_recall", "summarize"]
+__all__ = ["image_stats", "freespace_recall", "evaluation_stats", "summarize", "NYU_STATS"]
+
+#: NYU v2's figures, read off the paper's tables (sensor and bbox rows).
+NYU_STATS = {"occluded_frac": 0.66, "gap_m": 0.74, "visible_err_m": 0.059, "freespace_recall": 0.804,
+             "layout_surfaces": (4, 8), "bbox_precision": 0.537, "bbox_recall": 0.262,
+             "bbox_precision_eps": 0.754, "bbox_recall_eps": 0.536}
 
 
 def freespace_recall(gt: SceneModel, observed: np.ndarray, *, voxel: float = 0.03,
@@ -107,6 +119,47 @@ def image_stats(gt: SceneModel, observed: np.ndarray, *, freespace: bool = True)
     return out
 
 
+def evaluation_stats(frame, gt: SceneModel) -> dict:
+    """The calibration figures of one image from the project's evaluation code.
+
+    Parameters
+    ----------
+    frame : Frame, the observed frame (filled depth, GT instance map; its
+        gravity, if any, is the only prior the ``bbox`` baseline's room frame gets)
+    gt : SceneModel, the complete ground truth
+
+    Returns
+    -------
+    dict of sums (pooled by :func:`summarize`): ``bbox_<metric>_num`` /
+    ``_den`` for precision, recall, precision_eps, recall_eps (occupancy of
+    the ``bbox`` baseline), ``sensor_free_num`` / ``_den`` (the ``sensor``
+    baseline's freespace recall), ``sensor_visible_num`` / ``_den`` (its
+    layout depth error on visible pixels, m), ``layout_surfaces`` (GT layout
+    surfaces seen in the image) and ``bbox_frame_err_deg`` (the room frame the
+    ``bbox`` baseline estimated, against the GT, degrees).
+    """
+    from ..baselines import bbox, sensor
+    from ..evaluation.registry import MethodInputs
+    from ..evaluation.scoring import prepare_ground_truth, score_counts
+
+    g = prepare_ground_truth(frame, gt)
+    out: dict = {}
+    pb = bbox(MethodInputs(frame=frame))
+    occ = score_counts(pb, g)["occupancy"]
+    for k in ("precision", "recall", "precision_eps", "recall_eps"):
+        out[f"bbox_{k}_num"], out[f"bbox_{k}_den"] = float(occ[k].num), float(occ[k].den)
+    from ..evaluation.frame import frame_error_deg
+    out["bbox_frame_err_deg"] = float(frame_error_deg(pb.scene.room_from_camera, gt.room_from_camera,
+                                                      symmetries="vertical"))
+    cs = score_counts(sensor(MethodInputs(frame=frame)), g)
+    fr, ld = cs["freespace"]["recall"], cs["layout_depth"]["err_visible"]
+    out.update(sensor_free_num=float(fr.num), sensor_free_den=float(fr.den),
+               sensor_visible_num=float(ld.num), sensor_visible_den=float(ld.den))
+    surf = render(gt, what="layout").surface
+    out["layout_surfaces"] = int(len(np.unique(surf[surf >= 0])))
+    return out
+
+
 def summarize(rows: list[dict]) -> dict:
     """Pool per-image stats (pixel- and voxel-weighted, like the paper)."""
     if not rows:
@@ -118,4 +171,11 @@ def summarize(rows: list[dict]) -> dict:
            "visible_err_m": s("visible_err_sum") / max(s("visible_px"), 1)}
     if all("free_total" in r for r in rows):
         out["freespace_recall"] = s("free_recalled") / max(s("free_total"), 1)
+    if all("bbox_recall_den" in r for r in rows):
+        for k in ("precision", "recall", "precision_eps", "recall_eps"):
+            out[f"bbox_{k}"] = s(f"bbox_{k}_num") / max(s(f"bbox_{k}_den"), 1)
+        out["sensor_freespace_recall"] = s("sensor_free_num") / max(s("sensor_free_den"), 1)
+        out["sensor_visible_err_m"] = s("sensor_visible_num") / max(s("sensor_visible_den"), 1)
+        out["layout_surfaces"] = s("layout_surfaces") / len(rows)
+        out["bbox_frame_err_deg"] = s("bbox_frame_err_deg") / len(rows)
     return out

@@ -51,11 +51,52 @@ def test_frame_contract(scenes):
         assert (filled > 0).mean() > 0.95           # NYU-like filled depth
         R = s.gt.room_from_camera
         assert np.allclose(R @ R.T, np.eye(3), atol=1e-9) and np.isclose(np.linalg.det(R), 1.0)
-        up = R.T @ np.array([0, 1.0, 0])
-        assert np.degrees(np.arccos(np.clip(up @ f.gravity, -1, 1))) < 3.0
+        assert f.gravity is None                    # NYU's labelled frames carry no gravity
         assert s.split == split_of(int(f.image_id))
         for o in s.gt.objects:
             assert o.exemplar == f"synthrooms/{s.split}/{f.image_id}/{o.id}"
+
+
+def test_noisy_gravity_is_one_to_three_degrees_off():
+    cfg = SynthConfig(width=40, height=30, gravity="noisy")
+    errs = []
+    for i in range(6):
+        s = generate_scene(3, i, cfg)
+        up = s.gt.room_from_camera.T @ np.array([0, 1.0, 0])
+        errs.append(np.degrees(np.arccos(np.clip(up @ s.frame.gravity, -1, 1))))
+        assert s.attrs["gravity_mode"] == "noisy"
+    assert 1.0 - 1e-6 <= min(errs) and max(errs) <= 3.0 + 1e-6, errs
+    assert np.ptp(errs) > 0.2  # a random error, not a fixed offset
+    with pytest.raises(ValueError, match="gravity"):
+        SynthConfig(gravity="exact")
+    with pytest.raises(ValueError, match="version"):
+        SynthConfig(version="synthrooms/1")
+
+
+#: sha256 of scene (3, 1) of synthrooms/3 at 160x120, computed with the generator
+#: before synthrooms/4 existed: the old version must stay reproducible by name.
+_V3_HASHES = {1: "32a1fe893919ad9a54de31bd88e1a3517b5fb4b95af57d81703d191e827f629c"}
+
+
+def _scene_hash(s) -> str:
+    import hashlib
+
+    m = hashlib.sha256()
+    f = s.frame
+    for a in (f.rgb, f.depth, f.depth_raw, f.labels, f.instances, s.depth_clean, s.layout):
+        m.update(np.ascontiguousarray(a).tobytes())
+    m.update(np.asarray(f.gravity if f.gravity is not None else [], np.float64).tobytes())
+    m.update(s.gt.to_json().encode())
+    return m.hexdigest()
+
+
+def test_old_generator_version_reproduces_its_scenes():
+    cfg = SynthConfig(width=160, height=120, version="synthrooms/3")
+    s = generate_scene(3, 1, cfg)
+    assert s.attrs["generator"] == "synthrooms/3" and s.frame.gravity is not None
+    assert _scene_hash(s) == _V3_HASHES[1]
+    new = generate_scene(3, 1, SynthConfig(width=160, height=120))
+    assert new.attrs["generator"] == "synthrooms/4" and _scene_hash(new) != _V3_HASHES[1]
 
 
 def test_gt_render_reproduces_clean_depth_and_maps(scenes):
@@ -374,3 +415,119 @@ def test_ceiling_visible_in_a_share_of_images():
             assert (corners @ s.gt.room_from_camera.T)[:, 1].max() > 0
     assert 0.25 < np.mean(seen) < 0.9, np.mean(seen)
     assert np.mean(nsurf) >= 3.0, nsurf
+
+
+# -- synthrooms/4: object visibility, support, Kinect holes -----------------------------------
+
+def test_truncated_objects_are_truncated_in_their_instance_map(scenes):
+    """Objects cut by the image border keep their in-image pixels (only those) in the instance map."""
+    from scenelib.camera import Camera
+    from scenelib.scene import SceneModel
+
+    n_obj = n_cut = 0
+    for s in scenes:
+        cam = s.gt.camera
+        pad = cam.width // 2  # a wider camera with the same focal length sees past the border
+        big = Camera(cam.width + 2 * pad, cam.height + 2 * pad, cam.fx, cam.fy, cam.cx + pad, cam.cy + pad)
+        for o in s.gt.objects:
+            alone = render(SceneModel(big, s.gt.room_from_camera, [], [o]), big).instance >= 0
+            inside = alone[pad:pad + cam.height, pad:pad + cam.width]
+            mine = s.frame.instances == o.id + 1
+            assert not (mine & ~inside).any()          # no pixel where the object is not
+            if not mine.any():
+                continue                              # a hidden support: in the GT, not in the image
+            n_obj += 1
+            if alone.sum() > inside.sum():             # the object extends past the image border
+                n_cut += 1
+                border = np.zeros(cam.shape, bool)
+                border[0], border[-1], border[:, 0], border[:, -1] = True, True, True, True
+                assert (inside & border).any()
+    # a hand-held camera close to furniture cuts a good share of the objects it sees
+    assert n_cut >= 0.2 * n_obj, (n_cut, n_obj)
+
+
+def test_nothing_below_the_floor_or_floating_v4():
+    """On the 3D GT of more synthrooms/4 scenes: every object is above the floor and supported."""
+    for i in range(4, 8):
+        s = generate_scene(7, i, SynthConfig(width=40, height=30))
+        R = s.gt.room_from_camera
+        floor_y = (np.array([l.polygon for l in s.gt.layouts if l.label == 1][0]) @ R.T)[:, 1].mean()
+        walls = [l for l in s.gt.layouts if l.label >= 3]
+        for o, sup in zip(s.gt.objects, s.attrs["support"]):
+            v = o.camera_vertices() @ R.T
+            assert v[:, 1].min() >= floor_y - 1e-6, o.category
+            if sup == -1:
+                assert v[:, 1].min() == pytest.approx(floor_y, abs=1e-6), o.category
+            elif sup == -2:   # hung on a wall: its back touches a wall plane
+                cv = o.camera_vertices()
+                d = min(np.abs(cv @ w.plane[:3] + w.plane[3]).min() for w in walls)
+                assert d < 0.02, (o.category, d)
+            else:
+                pv = s.gt.objects[sup].camera_vertices() @ R.T
+                assert np.isclose(pv[:, 1], v[:, 1].min(), atol=2e-5).any(), (o.category, s.gt.objects[sup].category)
+
+
+def test_chairs_pushed_under_tables_do_not_interpenetrate():
+    from scenelib.synth.library import build_object
+    from scenelib.synth.placement import Furnisher, FurnishStyle, _chair_at, _overlap
+    from scenelib.synth.room import make_room
+
+    rng = np.random.default_rng(4)
+    room = make_room(rng, shape="rectangle", size=(5.0, 5.0), height=2.6, windows=0, doors=0, shelves=0,
+                     soffit_prob=0.0)
+    F = Furnisher(room, rng, style=FurnishStyle(under=1.0))
+    t = F.free(build_object("table", rng), centre=room.outline.mean(0), spread=0.01)
+    assert t is not None
+    under = 0
+    for side in ("front", "back", "left", "right"):
+        c = _chair_at(F, rng, build_object("chair", rng), t, distance=0.1, side=side)
+        if c is None:
+            continue
+        d = np.hypot(*(c.pos - t.pos)[[0, 2]])
+        reach = np.hypot(*(t.shape.size[[0, 2]])) / 2
+        under += d < reach           # the seat is inside the table's footprint radius
+        others = np.concatenate([p.boxes for p in F.objects if p is not c])
+        assert not _overlap(c.boxes, others)
+    assert under >= 2
+
+
+def test_guided_fill_keeps_object_edges():
+    """A hole at an object's edge is filled from the object, not from the wall behind it."""
+    from scenelib.synth.sensor import fill_depth
+
+    raw = np.full((30, 40), 3.0, np.float32)
+    raw[:, :20] = 1.0                      # an object at 1 m left of a wall at 3 m
+    guide = np.where(np.arange(40) < 20, 1, 0)[None].repeat(30, 0)
+    raw[:, 15:20] = 0                      # the object's right edge is missing
+    raw[:, 20:23] = 0                      # and the wall's first columns (the projector shadow)
+    plain, guided = fill_depth(raw), fill_depth(raw, guide=guide)
+    assert np.allclose(guided[:, 15:20], 1.0) and np.allclose(guided[:, 20:23], 3.0)
+    assert (plain[:, 15:20] > 1.5).any()   # the unguided fill bleeds the wall into the object
+    with pytest.raises(ValueError, match="guide"):
+        fill_depth(raw, guide=guide[:, :10])
+
+
+def test_kinect_v4_holes_are_coherent_and_at_the_borders():
+    """Far surfaces lose depth in patches (not salt and pepper) and the left band is invalid."""
+    cam = NYU_CAMERA.scaled(0.5)
+    normals = np.zeros(cam.shape + (3,), np.float32)
+    normals[..., 2] = -1
+    model = KinectModel.for_version("synthrooms/4")
+    rng = np.random.default_rng(1)
+    near = kinect_depth(np.full(cam.shape, 2.0, np.float32), normals, np.full(cam.shape, 0.6),
+                        np.zeros(cam.shape, bool), cam, rng, model)
+    band = int(model.border_px[0] * 0.5)
+    assert (near[:, :band] == 0).all()
+    assert (near[:, band + 24:-12] > 0).mean() > 0.99   # a flat lit wall at 2 m: no speckle
+    far = kinect_depth(np.full(cam.shape, 7.0, np.float32), normals, np.full(cam.shape, 0.6),
+                       np.zeros(cam.shape, bool), cam, rng, model)
+    from scipy import ndimage
+
+    miss = far[:, 30:-10] == 0
+    assert 0.3 < miss.mean() < 0.9
+    lab, n = ndimage.label(miss)
+    assert miss.sum() / n > 50            # big patches, not isolated pixels
+    old = kinect_depth(np.full(cam.shape, 7.0, np.float32), normals, np.full(cam.shape, 0.6),
+                       np.zeros(cam.shape, bool), cam, rng, KinectModel())
+    lab, n_old = ndimage.label(old == 0)
+    assert (old == 0).sum() / n_old < miss.sum() / n
