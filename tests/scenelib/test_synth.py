@@ -380,21 +380,31 @@ def test_cli_synth_writes_dataset(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_calibrated_to_nyu():
-    """DESIGN §5: at the default difficulty over >= 40 test scenes (see stats.py)."""
-    from scenelib.synth.stats import image_stats, summarize
+    """DESIGN §5: at the default difficulty over >= 40 test scenes (see stats.py).
+
+    The bbox figures are checked against the level synthrooms/4 reaches (precision in
+    NYU's 0.54 ± 0.12; recall well below synthrooms/3's 0.66 but still above NYU's 0.262).
+    """
+    from scenelib.synth.stats import evaluation_stats, image_stats, summarize
 
     cfg = SynthConfig(width=160, height=120)
     rows, i = [], 0
     while len(rows) < 40:
         if split_of(i) == "test":
             s = generate_scene(0, i, cfg)
-            rows.append(image_stats(s.gt, s.frame.depth))
+            r = image_stats(s.gt, s.frame.depth)
+            r.update(evaluation_stats(s.frame, s.gt))
+            rows.append(r)
         i += 1
     sm = summarize(rows)
     print("SynthRooms test split calibration:", sm)
     assert 0.55 <= sm["occluded_frac"] <= 0.75, sm
     assert 0.55 <= sm["gap_m"] <= 0.95, sm
     assert 0.70 <= sm["freespace_recall"] <= 0.90, sm
+    assert abs(sm["freespace_recall"] - sm["sensor_freespace_recall"]) < 1e-6  # stats.py = evaluation code
+    assert 0.01 <= sm["sensor_visible_err_m"] <= 0.08, sm
+    assert 0.42 <= sm["bbox_precision"] <= 0.66, sm
+    assert sm["bbox_recall"] < 0.52, sm
 
 
 @pytest.mark.slow
