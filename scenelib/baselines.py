@@ -9,6 +9,9 @@ method         what it predicts                                            reads
 ``box_layout`` one cuboid room fitted to the depth points (after Zhang et   observed depth (+ gravity
                al. 2013), in a room frame it estimates from the normals     prior if the frame has one)
 ``gt_render``  the GT 3D model rendered (segmentation upper bound)          GT scene
+``cc_segments`` instances = connected components of the pre-processing's    observed frame + trained
+               per-pixel structure-class map (after Gupta et al. 2013's      structure classifier
+               semantic map, paper §4.4)
 =============  ==========================================================  ===========================
 
 Each registers itself in :mod:`scenelib.evaluation.registry`.
@@ -26,7 +29,7 @@ from .evaluation.registry import MethodInputs, register_method
 from .scene import LAYOUT_LABELS, Frame, LayoutSurface, SceneModel, SceneObject
 
 __all__ = ["BaselineConfig", "RoomFrameEstimate", "estimate_room_frame", "fit_box_layout",
-           "segment_boxes", "sensor", "bbox", "box_layout", "gt_render"]
+           "segment_boxes", "class_map_segments", "sensor", "bbox", "box_layout", "gt_render", "cc_segments"]
 
 
 @dataclass(frozen=True)
@@ -349,6 +352,63 @@ def segment_boxes(depth: np.ndarray, instances: np.ndarray, camera: Camera, room
     return out
 
 
+def class_map_segments(classes: np.ndarray, *, connectivity: int = 1, none: int = -1) -> np.ndarray:
+    """Instance map of the connected components of a per-pixel class map.
+
+    Parameters
+    ----------
+    classes : (H, W) int, a class per pixel; ``none`` = unlabelled (never part
+        of a segment)
+    connectivity : 1 (4-neighbours) or 2 (8-neighbours)
+
+    Returns
+    -------
+    (H, W) int64, segment ids 0..n-1 (each a 4- / 8-connected set of pixels of
+    one class), ``-1`` where ``classes == none``.
+    """
+    from skimage.measure import label
+
+    c = np.asarray(classes)
+    if c.ndim != 2 or not np.issubdtype(c.dtype, np.integer):
+        raise ValueError(f"classes must be an (H, W) integer class map, got {c.shape} {c.dtype}")
+    if connectivity not in (1, 2):
+        raise ValueError(f"connectivity must be 1 or 2, got {connectivity}")
+    # skimage labels connected pixels of equal value; shift so that ``none`` is its background 0
+    shifted = np.where(c == none, 0, c.astype(np.int64) - int(c.min()) + 1)
+    return label(shifted, background=0, connectivity=connectivity).astype(np.int64) - 1
+
+
+def structure_class_map(pre) -> np.ndarray:
+    """(H, W) int64 most likely structure class per pixel (index into
+    :data:`scenelib.preprocess.STRUCTURE_CLASSES`), -1 where the class
+    probabilities are undefined."""
+    probs = np.asarray(pre.class_probs(full=True), np.float64)
+    ok = np.isfinite(probs).all(-1)
+    return np.where(ok, np.argmax(np.where(np.isfinite(probs), probs, -1.0), axis=-1), -1).astype(np.int64)
+
+
+def cc_segments_prediction(pre) -> Prediction:
+    """The ``cc_segments`` prediction from a pre-processing result (segmentation family only)."""
+    if not np.isfinite(pre.sp_probs).any():
+        raise ValueError("cc_segments needs structure-class probabilities: pre-process with trained models")
+    inst = class_map_segments(structure_class_map(pre))
+    return Prediction("cc_segments", instances=inst, room_from_camera=pre.R_room,
+                      families=frozenset({"segmentation"}), info={"segments": int(inst.max()) + 1})
+
+
+_TRAINED: dict = {}
+
+
+def _trained_preprocess(loader):
+    from .training import TrainedModels
+
+    hit = _TRAINED.get(id(loader))
+    if hit is None or hit[0] is not loader:
+        _TRAINED.clear()
+        hit = _TRAINED[id(loader)] = (loader, TrainedModels.from_parts(loader))
+    return hit[1]
+
+
 # -- registered methods ---------------------------------------------------------
 
 @register_method("sensor", description="observed depth as layout depth; free space in front of it")
@@ -381,3 +441,13 @@ def box_layout(inputs: MethodInputs) -> Prediction:
 def gt_render(inputs: MethodInputs) -> Prediction:
     """The GT 3D models rendered: the segmentation upper bound ("3D GT")."""
     return Prediction.from_scene(inputs.gt, "gt_render", layout=True, objects=True)
+
+
+@register_method("cc_segments", needs=("models",),
+                 description="connected components of the structure-class map (after Gupta et al.)")
+def cc_segments(inputs: MethodInputs) -> Prediction:
+    """Instances = connected components of the pre-processing's per-pixel structure classes."""
+    from .preprocess import preprocess
+
+    tm = _trained_preprocess(inputs.models)
+    return cc_segments_prediction(preprocess(inputs.frame, tm.preprocess_models, tm.preprocess_cfg))

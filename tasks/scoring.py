@@ -3,13 +3,16 @@
 Scores, against the image's ground truth: the pipeline's full model (the
 composition stage's scene, ``ours_auto`` / ``ours_annotated``), the layout
 stage's proposals alone (``ours_layout``), the structure classifier's
-per-pixel labels of the pre-processing stage (``visible_labeler``) — all from
+per-pixel labels of the pre-processing stage (``visible_labeler``), the connected
+components of its structure-class map (``cc_segments``) — all from
 the stored upstream results, nothing recomputed — and the baselines.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from scenelib.evaluation.prediction import Prediction
 from scenelib.evaluation.scoring import EvalConfig, evaluate_image
@@ -26,8 +29,9 @@ class ScoringConfig:
     Attributes
     ----------
     baselines : tuple of str, registered methods scored beside ours (DESIGN §6)
-    layout_methods : bool, also score ``ours_layout`` (layout stage alone) and
-        ``visible_labeler`` (pre-processing's structure classes), paper Fig. 5
+    layout_methods : bool, also score ``ours_layout`` (layout stage alone),
+        ``visible_labeler`` (pre-processing's structure classes), paper Fig. 5, and
+        ``cc_segments`` (components of the structure-class map), paper Fig. 7
     proposals : {"auto", "annotated"}, names our method ``ours_auto`` / ``ours_annotated``
     voxel_size, eps_rel : see :class:`scenelib.evaluation.scoring.EvalConfig`
     """
@@ -72,6 +76,10 @@ def compute(frame, upstream, models, cfg: ScoringConfig, rng) -> ScoreRows:
         pre = upstream["preprocess"]
         preds["visible_labeler"] = Prediction(method="visible_labeler", layout_labels=visible_layout_labels(pre),
                                               room_from_camera=pre.R_room, families=frozenset({"layout_label"}))
+        if np.isfinite(pre.sp_probs).any():  # pre-processed with the trained structure classifier
+            from scenelib.baselines import cc_segments_prediction
+
+            preds["cc_segments"] = cc_segments_prediction(pre)
     seed = int(rng.integers(2**31))
     rows, errors = evaluate_image(frame, gt, list(cfg.baselines),
                                   cfg=EvalConfig(voxel_size=cfg.voxel_size, eps_rel=cfg.eps_rel),

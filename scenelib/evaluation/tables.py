@@ -20,7 +20,7 @@ __all__ = ["TableSpec", "TABLES", "Table", "summarize", "to_text", "to_markdown"
 
 #: columns appear in this order; other methods follow alphabetically
 METHOD_ORDER = ("ours_auto", "ours_annotated", "ours_layout", "visible_labeler", "box_layout",
-                "sensor", "bbox", "gt_render")
+                "sensor", "bbox", "cc_segments", "gt_render")
 
 
 @dataclass(frozen=True)
