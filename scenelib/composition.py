@@ -16,7 +16,9 @@ region: a greedy search under that constraint.
 
 Every candidate is rendered once (front depth and, for objects, back depth
 from reversed rays) at a working resolution; a selection is evaluated by
-z-buffer compositing of those maps in numpy, incrementally: a move only
+z-buffer compositing of those maps in numpy (objects win against a layout
+surface that is less than the sensor noise in front of them, see
+:func:`compose`), incrementally: a move only
 re-evaluates the pixels of the changed model's window, and cached move deltas
 are invalidated only for candidates whose windows intersect it.
 """
@@ -116,6 +118,7 @@ class _Model:
     rwin: tuple[int, int, int, int] | None      # bbox of the region mask
     region: np.ndarray | None                   # crop (bool)
     region_id: int = -1
+    key: np.ndarray | None = None               # z-test key of the front rendering (0 = miss)
 
     @property
     def box(self):
@@ -178,7 +181,10 @@ def prepare_candidates(depth: np.ndarray, camera: Camera, p_object: np.ndarray,
         v, f = triangulate_surface(s)
         F = ObjectCaster(v, f).cast(np.eye(4), cam).astype(np.float64)
         w = _bbox(F > 0)
-        models.append(_Model(0, i, w, _crop(F, w) if w else None, None, None, None))
+        Fc = _crop(F, w) if w else None
+        # a layout surface hides an object only where it is in front by more than the sensor
+        # noise: an object lying against a wall (within noise of it) is drawn in front of it
+        models.append(_Model(0, i, w, Fc, None, None, None, key=None if Fc is None else Fc * cfg.noise_ratio))
     casters: dict = {}
     for i, (o, m) in enumerate(zip(objects, masks)):
         key = (o.exemplar, len(o.vertices), len(o.faces), float(np.round(o.vertices.sum(), 6)))
@@ -200,7 +206,7 @@ def prepare_candidates(depth: np.ndarray, camera: Camera, p_object: np.ndarray,
                 w = (w[0] + w2[0], w[0] + w2[1], w[2] + w2[2], w[2] + w2[3])
         rm = subsample(m, k).astype(bool)
         rw = _bbox(rm)
-        models.append(_Model(1, i, w, F, B, rw, _crop(rm, rw) if rw else None, int(o.source_region)))
+        models.append(_Model(1, i, w, F, B, rw, _crop(rm, rw) if rw else None, int(o.source_region), key=F))
     return Prepared(k, cam, d, P, models, len(layouts))
 
 
@@ -240,16 +246,18 @@ def selection_cost(prep: Prepared, selected: Sequence[int], cfg: CompositionConf
         working-resolution pixels
     """
     h, w = prep.depth.shape
-    D = np.full((h, w), np.inf)
+    Z = np.full((h, w), np.inf)     # z-test keys
+    D = np.full((h, w), np.inf)     # rendered depth
     obj = np.zeros((h, w), bool)
     C = np.zeros((h, w), np.int64)
     sel = list(selected)
     for i in sel:
         m = prep.models[i]
         if m.win is not None:
-            Dw = _crop(D, m.win)
-            closer = (m.front > 0) & (m.front < Dw)
-            Dw[closer] = m.front[closer]
+            Zw = _crop(Z, m.win)
+            closer = (m.key > 0) & (m.key < Zw)
+            Zw[closer] = m.key[closer]
+            _crop(D, m.win)[closer] = m.front[closer]
             _crop(obj, m.win)[closer] = m.kind == 1
         if m.kind == 1 and m.rwin is not None:
             _crop(C, m.rwin)[m.region] += 1
@@ -269,7 +277,8 @@ class _State:
         self.prep, self.cfg = prep, cfg
         n = len(prep.models)
         h, w = prep.depth.shape
-        self.D = np.full((h, w), np.inf)
+        self.Z = np.full((h, w), np.inf)         # composited z-test keys
+        self.D = np.full((h, w), np.inf)         # composited rendered depth
         self.O = np.full((h, w), -1, np.int64)
         self.C = np.zeros((h, w), np.int64)
         self.sel = np.zeros(n, bool)
@@ -284,7 +293,7 @@ class _State:
     def copy(self) -> "_State":
         s = object.__new__(_State)
         s.__dict__.update(self.__dict__)
-        for k in ("D", "O", "C", "sel", "terms", "ov", "cache"):
+        for k in ("Z", "D", "O", "C", "sel", "terms", "ov", "cache"):
             setattr(s, k, getattr(self, k).copy())
         return s
 
@@ -298,11 +307,12 @@ class _State:
         return float(self.terms @ weights)
 
     # --- deltas
-    def _front_without(self, c: int, win) -> tuple[np.ndarray, np.ndarray]:
-        """Composite front depth / owner in ``win`` of the selection minus c."""
+    def _front_without(self, c: int, win) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Composite z-key / front depth / owner in ``win`` of the selection minus c."""
         r0, r1, c0, c1 = win
-        D = np.full((r1 - r0, c1 - c0), np.inf)
-        O = np.full(D.shape, -1, np.int64)
+        Z = np.full((r1 - r0, c1 - c0), np.inf)
+        D = np.full(Z.shape, np.inf)
+        O = np.full(Z.shape, -1, np.int64)
         for j in np.flatnonzero(self.sel & self.touch[c]):
             if j == c:
                 continue
@@ -310,27 +320,29 @@ class _State:
             w = _inter(m.win, win)
             if w is None:
                 continue
-            F = m.front[w[0] - m.win[0]:w[1] - m.win[0], w[2] - m.win[2]:w[3] - m.win[2]]
-            Dw = D[w[0] - r0:w[1] - r0, w[2] - c0:w[3] - c0]
-            Ow = O[w[0] - r0:w[1] - r0, w[2] - c0:w[3] - c0]
-            closer = (F > 0) & (F < Dw)
+            sub = (slice(w[0] - m.win[0], w[1] - m.win[0]), slice(w[2] - m.win[2], w[3] - m.win[2]))
+            F, K = m.front[sub], m.key[sub]
+            out = (slice(w[0] - r0, w[1] - r0), slice(w[2] - c0, w[3] - c0))
+            Zw, Dw, Ow = Z[out], D[out], O[out]
+            closer = (K > 0) & (K < Zw)
+            Zw[closer] = K[closer]
             Dw[closer] = F[closer]
             Ow[closer] = j
-        return D, O
+        return Z, D, O
 
     def _toggle(self, c: int, apply: bool) -> np.ndarray:
         m = self.prep.models[c]
         delta = np.zeros(4)
         adding = not self.sel[c]
         if m.win is not None:
-            Dw, Ow = _crop(self.D, m.win), _crop(self.O, m.win)
+            Zw, Dw, Ow = _crop(self.Z, m.win), _crop(self.D, m.win), _crop(self.O, m.win)
             if adding:
-                change = (m.front > 0) & (m.front < Dw)
-                newD, newO = m.front[change], c
+                change = (m.key > 0) & (m.key < Zw)
+                newZ, newD, newO = m.key[change], m.front[change], c
             else:
                 change = Ow == c
-                D2, O2 = self._front_without(c, m.win)
-                newD, newO = D2[change], O2[change]
+                Z2, D2, O2 = self._front_without(c, m.win)
+                newZ, newD, newO = Z2[change], D2[change], O2[change]
             if change.any():
                 I = _crop(self.prep.depth, m.win)[change]
                 P = _crop(self.prep.p_object, m.win)[change]
@@ -339,6 +351,7 @@ class _State:
                 new_obj = self.kind[newO] if np.ndim(newO) else np.full(len(P), self.kind[newO])
                 delta[1] = (np.abs(new_obj - P) - np.abs(self.kind[oldO] - P)).sum()
                 if apply:
+                    Zw[change] = newZ
                     Dw[change] = newD
                     Ow[change] = newO
         if m.kind == 1 and m.rwin is not None:
@@ -549,6 +562,14 @@ def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Se
     are taken among models of the same kind as the added one (an object does
     not evict the wall behind it). Pixels where nothing is rendered cost 1 in
     the depth term and count as "not object".
+
+    Compositing puts objects in the room: a layout surface hides an object
+    only where it is in front of it by more than the sensor noise (its depth
+    times ``noise_ratio`` is still smaller than the object's). An object
+    fitted to points on a wall lies partly "behind" the wall plane by noise;
+    with a plain z-buffer the wall would hide half of it, so selecting the wall
+    would raise the object term and the wall, whose depth the object already
+    explains, would be dropped from the scene (and from the layout).
     """
     depth = np.asarray(depth)
     if depth.ndim != 2 or depth.shape != camera.shape or not np.issubdtype(depth.dtype, np.floating):

@@ -9,7 +9,7 @@ from scenelib.fitting import pose_to_camera
 from scenelib.render import render
 from scenelib.scene import SceneModel, SceneObject
 
-from ._objects_scene import CAM, chair_mesh, layouts, planted_scene
+from ._objects_scene import CAM, chair_mesh, layouts, planted_scene, room_from_camera
 
 
 def test_depth_term_noise_floor_and_factor_two_clip():
@@ -104,3 +104,46 @@ def test_invalid_inputs():
     with pytest.raises(ValueError, match="region mask"):
         compose(r.depth, CAM, np.zeros(CAM.shape), scene.layouts,
                 [(scene.objects[0], np.zeros((5, 5), bool))])
+
+
+def _against_wall(gap_m):
+    """A flat panel fitted to wall points: its front ``gap_m`` behind the front wall (room z = -5)."""
+    R = room_from_camera()
+    import trimesh
+
+    m = trimesh.creation.box([2.0, 1.2, 0.2])
+    T = pose_to_camera(R, 1.0, 0.0, np.array([0.0, 0.2, -5.0 - gap_m - 0.1]))
+    obj = SceneObject(np.asarray(m.vertices), np.asarray(m.faces), T, "picture", exemplar="lib/panel",
+                      source_region=0)
+    wall_scene = SceneModel(CAM, R, layouts(R), [])
+    r_wall = render(wall_scene)                                   # observed: the flat wall
+    r_obj = render(SceneModel(CAM, R, [], [obj]))
+    mask = r_obj.instance >= 0
+    return wall_scene, r_wall, obj, mask
+
+
+@pytest.mark.parametrize("gap_m", [0.03, 0.08])
+def test_object_against_wall_within_noise_is_drawn_in_front_and_wall_kept(gap_m):
+    scene, r, obj, mask = _against_wall(gap_m)
+    assert mask.sum() > 1000 and (r.depth[mask] > 0).all()
+    P = np.where(mask, 0.9, 0.05)                                 # the classifier calls the panel an object
+    cfg = CompositionConfig(work_width=80)
+    comp = compose(r.depth, CAM, P, scene.layouts, [(obj, mask)], cfg, room_from_camera=scene.room_from_camera)
+    # the object within sensor noise behind the wall is on the wall: it is selected and not hidden by it,
+    # and the wall (visible around it) stays
+    assert sorted(comp.selected_layouts) == [0, 1]
+    assert list(comp.selected_objects) == [0]
+    prep = prepare_candidates(r.depth, CAM, P, scene.layouts, [obj], [mask], cfg)
+    wall_only, both = selection_cost(prep, [0, 1], cfg), selection_cost(prep, [0, 1, 2], cfg)
+    assert both[1] < wall_only[1] - 0.5 * mask.sum() / 4         # object term: panel pixels count as object
+    assert both[0] <= wall_only[0] + 1e-9                         # depth within noise either way
+
+
+def test_object_far_behind_a_wall_stays_hidden():
+    scene, r, obj, mask = _against_wall(0.6)                      # 12 % behind: outside the room
+    P = np.where(mask, 0.9, 0.05)
+    cfg = CompositionConfig(work_width=80)
+    prep = prepare_candidates(r.depth, CAM, P, scene.layouts, [obj], [mask], cfg)
+    np.testing.assert_allclose(selection_cost(prep, [0, 1, 2], cfg)[:2], selection_cost(prep, [0, 1], cfg)[:2])
+    comp = compose(r.depth, CAM, P, scene.layouts, [(obj, mask)], cfg)
+    assert sorted(comp.selected_layouts) == [0, 1] and len(comp.selected_objects) == 0
