@@ -63,6 +63,11 @@ class CompositionConfig:
         overlaps the added model's.
     tol : float
         Minimum cost decrease that counts as an improvement.
+    closure_weight : float
+        After the search, each pixel that no selected layout surface covers
+        counts this much while unselected layout proposals are added back
+        greedily (see ``_close_room``); 1 = the per-pixel scale of the four
+        terms, 0 = off.
     """
 
     work_width: int = 160
@@ -71,6 +76,7 @@ class CompositionConfig:
     min_thickness: float = 0.02
     phase3_overlap: float = 0.1
     tol: float = 1e-6
+    closure_weight: float = 1.0
 
 
 def depth_term(rendered: np.ndarray, observed: np.ndarray, noise_ratio: float = 1.03) -> np.ndarray:
@@ -131,6 +137,13 @@ class _Model:
         return (min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3]))
 
 
+def _layout_key(front: np.ndarray, cfg: "CompositionConfig") -> np.ndarray:
+    """Z-test key of a layout rendering (0 = miss): its depth times ``noise_ratio``, so that a
+    layout surface hides an object only where it is in front of it by more than the sensor
+    noise (an object fitted to points on a wall is drawn in front of the wall)."""
+    return front * cfg.noise_ratio
+
+
 def _bbox(m: np.ndarray):
     rows = np.flatnonzero(m.any(1))
     cols = np.flatnonzero(m.any(0))
@@ -182,9 +195,7 @@ def prepare_candidates(depth: np.ndarray, camera: Camera, p_object: np.ndarray,
         F = ObjectCaster(v, f).cast(np.eye(4), cam).astype(np.float64)
         w = _bbox(F > 0)
         Fc = _crop(F, w) if w else None
-        # a layout surface hides an object only where it is in front by more than the sensor
-        # noise: an object lying against a wall (within noise of it) is drawn in front of it
-        models.append(_Model(0, i, w, Fc, None, None, None, key=None if Fc is None else Fc * cfg.noise_ratio))
+        models.append(_Model(0, i, w, Fc, None, None, None, key=None if Fc is None else _layout_key(Fc, cfg)))
     casters: dict = {}
     for i, (o, m) in enumerate(zip(objects, masks)):
         key = (o.exemplar, len(o.vertices), len(o.faces), float(np.round(o.vertices.sum(), 6)))
@@ -448,6 +459,47 @@ def _search_auto(st: _State, cfg: CompositionConfig) -> _State:
     return st
 
 
+def _close_room(st: _State, cfg: CompositionConfig) -> _State:
+    """Add back the layout surfaces that close the room for less than they cost.
+
+    The selection cost sees only the front-most rendering: a layout surface
+    hidden behind the selected objects costs nothing and explains nothing, and
+    one that explains nothing the objects do not, but crosses a few pixels of
+    observed free space at its edge, costs a little. Dropping it leaves the
+    room open behind the objects. This pass treats every pixel that no
+    selected layout surface covers (the layout rendered alone) as costing
+    ``closure_weight`` and greedily adds the surface with the largest net
+    decrease, ``delta cost - closure_weight * (open pixels it covers)``, while
+    that is negative or zero. A surface covering only pixels other selected
+    surfaces already cover (a second wall in front of the chosen one) is never
+    added here.
+    """
+    ones = np.ones(4)
+    prep = st.prep
+    covered = np.zeros(prep.depth.shape, bool)       # pixels some selected layout surface covers
+    for c in np.flatnonzero(st.sel[:prep.n_layouts]):
+        m = prep.models[c]
+        if m.win is not None:
+            _crop(covered, m.win)[m.front > 0] = True
+    while True:
+        best, best_gain = -1, cfg.tol
+        for c in range(prep.n_layouts):
+            m = prep.models[c]
+            if st.sel[c] or m.win is None:
+                continue
+            opened = int(((m.front > 0) & ~_crop(covered, m.win)).sum())
+            if opened == 0:
+                continue
+            gain = float(st.delta(c) @ ones) - cfg.closure_weight * opened
+            if gain <= best_gain:
+                best, best_gain = c, gain
+        if best < 0:
+            return st
+        st.toggle(best)
+        m = prep.models[best]
+        _crop(covered, m.win)[m.front > 0] = True
+
+
 def _search_annotated(st: _State, cfg: CompositionConfig) -> _State:
     """Greedy search with exactly one object per region; layouts free."""
     models = st.prep.models
@@ -558,7 +610,10 @@ def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Se
     [front, back] depth intervals divided by the thinner interval (floored at
     ``min_thickness``), so it is a per-pixel cost in [0, 1] like the others.
     Layout surfaces are selectable like objects (``y_i`` for layouts too), have
-    no region and no volume. In phase 3, "models whose renderings overlap"
+    no region and no volume. After the search, dropped layout proposals that
+    close the room behind the objects for less than ``closure_weight`` per
+    covered open pixel are added back (``_close_room``): the cost alone is
+    blind to a surface hidden behind objects and would leave the room open. In phase 3, "models whose renderings overlap"
     are taken among models of the same kind as the added one (an object does
     not evict the wall behind it). Pixels where nothing is rendered cost 1 in
     the depth term and count as "not object".
@@ -587,6 +642,8 @@ def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Se
     prep = prepare_candidates(depth, camera, P, layouts, objects, masks, cfg)
     st = _State(prep, cfg)
     st = _search_annotated(st, cfg) if mode == "annotated" else _search_auto(st, cfg)
+    if cfg.closure_weight > 0:
+        st = _close_room(st, cfg)
     sel = np.flatnonzero(st.sel)
     lay_idx = np.array([prep.models[i].index for i in sel if prep.models[i].kind == 0], np.int64)
     obj_idx = np.array([prep.models[i].index for i in sel if prep.models[i].kind == 1], np.int64)

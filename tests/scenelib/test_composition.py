@@ -147,3 +147,23 @@ def test_object_far_behind_a_wall_stays_hidden():
     np.testing.assert_allclose(selection_cost(prep, [0, 1, 2], cfg)[:2], selection_cost(prep, [0, 1], cfg)[:2])
     comp = compose(r.depth, CAM, P, scene.layouts, [(obj, mask)], cfg)
     assert sorted(comp.selected_layouts) == [0, 1] and len(comp.selected_objects) == 0
+
+
+def test_layout_hidden_behind_selected_objects_is_kept():
+    """A wall entirely behind a selected object leaves the cost unchanged: the room stays complete."""
+    R = room_from_camera()
+    import trimesh
+
+    m = trimesh.creation.box([9.0, 3.6, 0.3])                     # wider and taller than the wall's view
+    T = pose_to_camera(R, 1.0, 0.0, np.array([0.0, 0.5, -4.5]))
+    obj = SceneObject(np.asarray(m.vertices), np.asarray(m.faces), T, "cabinet", exemplar="lib/c", source_region=0)
+    scene = SceneModel(CAM, R, layouts(R), [obj])
+    r = render(scene)
+    wall_px = render(SceneModel(CAM, R, [scene.layouts[1]], [])).depth > 0
+    assert wall_px.any() and (r.instance[wall_px] >= 0).all()     # the wall is nowhere visible
+    P = np.where(r.instance >= 0, 0.9, 0.05)
+    cands = [(obj, r.instance >= 0)]
+    for keep, want in ((0.0, [0]), (1.0, [0, 1])):
+        comp = compose(r.depth, CAM, P, scene.layouts, cands, CompositionConfig(work_width=80, closure_weight=keep))
+        assert list(comp.selected_objects) == [0]
+        assert sorted(comp.selected_layouts) == want
