@@ -11,6 +11,12 @@ Implements the paper's ``selectionCost`` (§3.4) and its 3-phase greedy search:
    overlap it, run the greedy search of phase 2, and keep the result if the
    cost went down.
 
+After the search, layout proposals it left out are added back greedily where
+they close the room behind the objects for less than they cost (each pixel no
+selected layout surface covers counts ``closure_weight``): the cost sees only
+the front-most rendering and cannot tell a room closed behind the objects from
+an open one.
+
 In "annotated" mode (ground-truth regions) there is exactly one object per
 region: a greedy search under that constraint.
 
