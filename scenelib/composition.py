@@ -11,12 +11,20 @@ Implements the paper's ``selectionCost`` (§3.4) and its 3-phase greedy search:
    overlap it, run the greedy search of phase 2, and keep the result if the
    cost went down.
 
+After the search, layout proposals it left out are added back greedily where
+they close the room behind the objects for less than they cost (each pixel no
+selected layout surface covers counts ``closure_weight``): the cost sees only
+the front-most rendering and cannot tell a room closed behind the objects from
+an open one.
+
 In "annotated" mode (ground-truth regions) there is exactly one object per
 region: a greedy search under that constraint.
 
 Every candidate is rendered once (front depth and, for objects, back depth
 from reversed rays) at a working resolution; a selection is evaluated by
-z-buffer compositing of those maps in numpy, incrementally: a move only
+z-buffer compositing of those maps in numpy (objects win against a layout
+surface that is less than the sensor noise in front of them, see
+:func:`compose`), incrementally: a move only
 re-evaluates the pixels of the changed model's window, and cached move deltas
 are invalidated only for candidates whose windows intersect it.
 """
@@ -61,6 +69,11 @@ class CompositionConfig:
         overlaps the added model's.
     tol : float
         Minimum cost decrease that counts as an improvement.
+    closure_weight : float
+        After the search, each pixel that no selected layout surface covers
+        counts this much while unselected layout proposals are added back
+        greedily (see ``_close_room``); 1 = the per-pixel scale of the four
+        terms, 0 = off.
     """
 
     work_width: int = 160
@@ -69,6 +82,7 @@ class CompositionConfig:
     min_thickness: float = 0.02
     phase3_overlap: float = 0.1
     tol: float = 1e-6
+    closure_weight: float = 1.0
 
 
 def depth_term(rendered: np.ndarray, observed: np.ndarray, noise_ratio: float = 1.03) -> np.ndarray:
@@ -116,6 +130,7 @@ class _Model:
     rwin: tuple[int, int, int, int] | None      # bbox of the region mask
     region: np.ndarray | None                   # crop (bool)
     region_id: int = -1
+    key: np.ndarray | None = None               # z-test key of the front rendering (0 = miss)
 
     @property
     def box(self):
@@ -126,6 +141,13 @@ class _Model:
         if b is None:
             return a
         return (min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3]))
+
+
+def _layout_key(front: np.ndarray, cfg: "CompositionConfig") -> np.ndarray:
+    """Z-test key of a layout rendering (0 = miss): its depth times ``noise_ratio``, so that a
+    layout surface hides an object only where it is in front of it by more than the sensor
+    noise (an object fitted to points on a wall is drawn in front of the wall)."""
+    return front * cfg.noise_ratio
 
 
 def _bbox(m: np.ndarray):
@@ -178,7 +200,8 @@ def prepare_candidates(depth: np.ndarray, camera: Camera, p_object: np.ndarray,
         v, f = triangulate_surface(s)
         F = ObjectCaster(v, f).cast(np.eye(4), cam).astype(np.float64)
         w = _bbox(F > 0)
-        models.append(_Model(0, i, w, _crop(F, w) if w else None, None, None, None))
+        Fc = _crop(F, w) if w else None
+        models.append(_Model(0, i, w, Fc, None, None, None, key=None if Fc is None else _layout_key(Fc, cfg)))
     casters: dict = {}
     for i, (o, m) in enumerate(zip(objects, masks)):
         key = (o.exemplar, len(o.vertices), len(o.faces), float(np.round(o.vertices.sum(), 6)))
@@ -200,7 +223,7 @@ def prepare_candidates(depth: np.ndarray, camera: Camera, p_object: np.ndarray,
                 w = (w[0] + w2[0], w[0] + w2[1], w[2] + w2[2], w[2] + w2[3])
         rm = subsample(m, k).astype(bool)
         rw = _bbox(rm)
-        models.append(_Model(1, i, w, F, B, rw, _crop(rm, rw) if rw else None, int(o.source_region)))
+        models.append(_Model(1, i, w, F, B, rw, _crop(rm, rw) if rw else None, int(o.source_region), key=F))
     return Prepared(k, cam, d, P, models, len(layouts))
 
 
@@ -240,16 +263,18 @@ def selection_cost(prep: Prepared, selected: Sequence[int], cfg: CompositionConf
         working-resolution pixels
     """
     h, w = prep.depth.shape
-    D = np.full((h, w), np.inf)
+    Z = np.full((h, w), np.inf)     # z-test keys
+    D = np.full((h, w), np.inf)     # rendered depth
     obj = np.zeros((h, w), bool)
     C = np.zeros((h, w), np.int64)
     sel = list(selected)
     for i in sel:
         m = prep.models[i]
         if m.win is not None:
-            Dw = _crop(D, m.win)
-            closer = (m.front > 0) & (m.front < Dw)
-            Dw[closer] = m.front[closer]
+            Zw = _crop(Z, m.win)
+            closer = (m.key > 0) & (m.key < Zw)
+            Zw[closer] = m.key[closer]
+            _crop(D, m.win)[closer] = m.front[closer]
             _crop(obj, m.win)[closer] = m.kind == 1
         if m.kind == 1 and m.rwin is not None:
             _crop(C, m.rwin)[m.region] += 1
@@ -269,7 +294,8 @@ class _State:
         self.prep, self.cfg = prep, cfg
         n = len(prep.models)
         h, w = prep.depth.shape
-        self.D = np.full((h, w), np.inf)
+        self.Z = np.full((h, w), np.inf)         # composited z-test keys
+        self.D = np.full((h, w), np.inf)         # composited rendered depth
         self.O = np.full((h, w), -1, np.int64)
         self.C = np.zeros((h, w), np.int64)
         self.sel = np.zeros(n, bool)
@@ -284,7 +310,7 @@ class _State:
     def copy(self) -> "_State":
         s = object.__new__(_State)
         s.__dict__.update(self.__dict__)
-        for k in ("D", "O", "C", "sel", "terms", "ov", "cache"):
+        for k in ("Z", "D", "O", "C", "sel", "terms", "ov", "cache"):
             setattr(s, k, getattr(self, k).copy())
         return s
 
@@ -298,11 +324,12 @@ class _State:
         return float(self.terms @ weights)
 
     # --- deltas
-    def _front_without(self, c: int, win) -> tuple[np.ndarray, np.ndarray]:
-        """Composite front depth / owner in ``win`` of the selection minus c."""
+    def _front_without(self, c: int, win) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Composite z-key / front depth / owner in ``win`` of the selection minus c."""
         r0, r1, c0, c1 = win
-        D = np.full((r1 - r0, c1 - c0), np.inf)
-        O = np.full(D.shape, -1, np.int64)
+        Z = np.full((r1 - r0, c1 - c0), np.inf)
+        D = np.full(Z.shape, np.inf)
+        O = np.full(Z.shape, -1, np.int64)
         for j in np.flatnonzero(self.sel & self.touch[c]):
             if j == c:
                 continue
@@ -310,27 +337,29 @@ class _State:
             w = _inter(m.win, win)
             if w is None:
                 continue
-            F = m.front[w[0] - m.win[0]:w[1] - m.win[0], w[2] - m.win[2]:w[3] - m.win[2]]
-            Dw = D[w[0] - r0:w[1] - r0, w[2] - c0:w[3] - c0]
-            Ow = O[w[0] - r0:w[1] - r0, w[2] - c0:w[3] - c0]
-            closer = (F > 0) & (F < Dw)
+            sub = (slice(w[0] - m.win[0], w[1] - m.win[0]), slice(w[2] - m.win[2], w[3] - m.win[2]))
+            F, K = m.front[sub], m.key[sub]
+            out = (slice(w[0] - r0, w[1] - r0), slice(w[2] - c0, w[3] - c0))
+            Zw, Dw, Ow = Z[out], D[out], O[out]
+            closer = (K > 0) & (K < Zw)
+            Zw[closer] = K[closer]
             Dw[closer] = F[closer]
             Ow[closer] = j
-        return D, O
+        return Z, D, O
 
     def _toggle(self, c: int, apply: bool) -> np.ndarray:
         m = self.prep.models[c]
         delta = np.zeros(4)
         adding = not self.sel[c]
         if m.win is not None:
-            Dw, Ow = _crop(self.D, m.win), _crop(self.O, m.win)
+            Zw, Dw, Ow = _crop(self.Z, m.win), _crop(self.D, m.win), _crop(self.O, m.win)
             if adding:
-                change = (m.front > 0) & (m.front < Dw)
-                newD, newO = m.front[change], c
+                change = (m.key > 0) & (m.key < Zw)
+                newZ, newD, newO = m.key[change], m.front[change], c
             else:
                 change = Ow == c
-                D2, O2 = self._front_without(c, m.win)
-                newD, newO = D2[change], O2[change]
+                Z2, D2, O2 = self._front_without(c, m.win)
+                newZ, newD, newO = Z2[change], D2[change], O2[change]
             if change.any():
                 I = _crop(self.prep.depth, m.win)[change]
                 P = _crop(self.prep.p_object, m.win)[change]
@@ -339,6 +368,7 @@ class _State:
                 new_obj = self.kind[newO] if np.ndim(newO) else np.full(len(P), self.kind[newO])
                 delta[1] = (np.abs(new_obj - P) - np.abs(self.kind[oldO] - P)).sum()
                 if apply:
+                    Zw[change] = newZ
                     Dw[change] = newD
                     Ow[change] = newO
         if m.kind == 1 and m.rwin is not None:
@@ -433,6 +463,47 @@ def _search_auto(st: _State, cfg: CompositionConfig) -> _State:
         if trial.cost(unweighted) < st.cost(unweighted) - cfg.tol:
             st = trial
     return st
+
+
+def _close_room(st: _State, cfg: CompositionConfig) -> _State:
+    """Add back the layout surfaces that close the room for less than they cost.
+
+    The selection cost sees only the front-most rendering: a layout surface
+    hidden behind the selected objects costs nothing and explains nothing, and
+    one that explains nothing the objects do not, but crosses a few pixels of
+    observed free space at its edge, costs a little. Dropping it leaves the
+    room open behind the objects. This pass treats every pixel that no
+    selected layout surface covers (the layout rendered alone) as costing
+    ``closure_weight`` and greedily adds the surface with the largest net
+    decrease, ``delta cost - closure_weight * (open pixels it covers)``, while
+    that is negative or zero. A surface covering only pixels other selected
+    surfaces already cover (a second wall in front of the chosen one) is never
+    added here.
+    """
+    ones = np.ones(4)
+    prep = st.prep
+    covered = np.zeros(prep.depth.shape, bool)       # pixels some selected layout surface covers
+    for c in np.flatnonzero(st.sel[:prep.n_layouts]):
+        m = prep.models[c]
+        if m.win is not None:
+            _crop(covered, m.win)[m.front > 0] = True
+    while True:
+        best, best_gain = -1, cfg.tol
+        for c in range(prep.n_layouts):
+            m = prep.models[c]
+            if st.sel[c] or m.win is None:
+                continue
+            opened = int(((m.front > 0) & ~_crop(covered, m.win)).sum())
+            if opened == 0:
+                continue
+            gain = float(st.delta(c) @ ones) - cfg.closure_weight * opened
+            if gain <= best_gain:
+                best, best_gain = c, gain
+        if best < 0:
+            return st
+        st.toggle(best)
+        m = prep.models[best]
+        _crop(covered, m.win)[m.front > 0] = True
 
 
 def _search_annotated(st: _State, cfg: CompositionConfig) -> _State:
@@ -545,10 +616,21 @@ def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Se
     [front, back] depth intervals divided by the thinner interval (floored at
     ``min_thickness``), so it is a per-pixel cost in [0, 1] like the others.
     Layout surfaces are selectable like objects (``y_i`` for layouts too), have
-    no region and no volume. In phase 3, "models whose renderings overlap"
+    no region and no volume. After the search, dropped layout proposals that
+    close the room behind the objects for less than ``closure_weight`` per
+    covered open pixel are added back (``_close_room``): the cost alone is
+    blind to a surface hidden behind objects and would leave the room open. In phase 3, "models whose renderings overlap"
     are taken among models of the same kind as the added one (an object does
     not evict the wall behind it). Pixels where nothing is rendered cost 1 in
     the depth term and count as "not object".
+
+    Compositing puts objects in the room: a layout surface hides an object
+    only where it is in front of it by more than the sensor noise (its depth
+    times ``noise_ratio`` is still smaller than the object's). An object
+    fitted to points on a wall lies partly "behind" the wall plane by noise;
+    with a plain z-buffer the wall would hide half of it, so selecting the wall
+    would raise the object term and the wall, whose depth the object already
+    explains, would be dropped from the scene (and from the layout).
     """
     depth = np.asarray(depth)
     if depth.ndim != 2 or depth.shape != camera.shape or not np.issubdtype(depth.dtype, np.floating):
@@ -566,6 +648,8 @@ def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Se
     prep = prepare_candidates(depth, camera, P, layouts, objects, masks, cfg)
     st = _State(prep, cfg)
     st = _search_annotated(st, cfg) if mode == "annotated" else _search_auto(st, cfg)
+    if cfg.closure_weight > 0:
+        st = _close_room(st, cfg)
     sel = np.flatnonzero(st.sel)
     lay_idx = np.array([prep.models[i].index for i in sel if prep.models[i].kind == 0], np.int64)
     obj_idx = np.array([prep.models[i].index for i in sel if prep.models[i].kind == 1], np.int64)
