@@ -1,4 +1,4 @@
-"""Seconds per 640×480 image of pre-processing and of layout proposals, one core (issue #5).
+"""Seconds per 640×480 image of pre-processing and of layout proposals, one core.
 
     python benchmarks/bench_layout.py [--workspace WS] [--model-id M] [--images 8]
 

@@ -6,7 +6,7 @@ Scene: the 30-chair 6 × 2.7 × 6 m room of bench_render (≈3.6 M voxels in the
 grid). Timed per image: GT preparation (renders, scope, GT voxels, distance
 transforms), scoring ``gt_render`` on every image family (the full metric set
 for one full-scene prediction), and predicting + scoring each baseline.
-Target (issue #4): < 5 s per image on one core, < 1.5 GB.
+Target: < 5 s per image on one core, < 1.5 GB.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Shared helpers of the benchmark harness: machine description and timing rows.
 
 Benchmarks write their figures as metric rows of family ``timing`` into the
-workspace's metrics Parquet (DESIGN §6), so dashboards and `scene3d report`
+workspace's metrics Parquet, so dashboards and `scene3d report`
 see them beside accuracy figures.
 """
 

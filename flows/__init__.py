@@ -1,6 +1,6 @@
 """Prefect flows of scene3d and the ``scene3d`` command line.
 
-Prefect runs quiet and offline unless told otherwise (DESIGN §9): these
+Prefect runs quiet and offline unless told otherwise: these
 defaults are set before any flow starts Prefect's ephemeral API server.
 """
 

@@ -39,7 +39,7 @@ def image_status(outcomes: Iterable) -> dict[str, str]:
 
 def metric_rows(outcomes: list, *, run_id: str, dataset: str, split: str, config_hash: str,
                 code_version: str, method: str) -> list[dict]:
-    """Metric rows of a run (DESIGN §6) from its stage outcomes.
+    """Metric rows of a run from its stage outcomes.
 
     * the scoring stage's rows (``summary["rows"]``: method/family/metric/value/num/den);
     * ``timing``: seconds per stage (``metric`` = stage name) and ``peak_rss_mb``;

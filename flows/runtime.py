@@ -1,6 +1,6 @@
-"""Where flows run: the Prefect API and the Dask cluster (DESIGN §1, §9).
+"""Where flows run: the Prefect API and the Dask cluster.
 
-Two measured pitfalls shape this module (DESIGN §9):
+Two measured pitfalls shape this module:
 
 * with no ``PREFECT_API_URL`` every Dask worker process would start its own
   temporary Prefect server, so :func:`ensure_prefect_api` starts ONE ephemeral
@@ -59,7 +59,7 @@ class RuntimeSettings:
 
 def quiet_prefect_env() -> None:
     """Offline and quiet defaults (unless already set): no telemetry, a long
-    ephemeral-server start timeout (DESIGN §9)."""
+    ephemeral-server start timeout."""
     os.environ.setdefault("DO_NOT_TRACK", "1")
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
     os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")

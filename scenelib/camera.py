@@ -1,6 +1,6 @@
 """Pinhole camera intrinsics, back-projection and per-pixel surface normals.
 
-Conventions (DESIGN §3): camera frame x right, y down, z forward (OpenCV);
+Conventions: camera frame x right, y down, z forward (OpenCV);
 depth in metres, float32, ``0`` = missing.
 """
 

@@ -1,4 +1,4 @@
-"""Stable hashing of frozen stage-config dataclasses (DESIGN §3)."""
+"""Stable hashing of frozen stage-config dataclasses."""
 
 from __future__ import annotations
 
@@ -49,7 +49,7 @@ def _u32(text: str) -> int:
 
 
 def stage_rng(seed: int, image_id: str, stage: str) -> np.random.Generator:
-    """The generator of one (run seed, image, stage): same inputs, same draws (DESIGN §3).
+    """The generator of one (run seed, image, stage): same inputs, same draws.
 
     The one derivation used everywhere — the orchestrated tasks, ``scene3d parse``
     and :func:`scenelib.pipeline.run_pipeline` — so all give identical results.

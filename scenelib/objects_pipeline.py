@@ -323,7 +323,7 @@ def retrieval_eval_stage(frame: Frame, pre: Preprocessed, gt: SceneModel | None,
 # --------------------------------------------------------------------------- proposal recall
 @dataclass(frozen=True)
 class ProposalsEvalConfig:
-    """Region-proposal recall of GT objects (DESIGN §6 ``proposals``).
+    """Region-proposal recall of GT objects (metric family ``proposals``).
 
     Attributes
     ----------

@@ -1,6 +1,6 @@
 """Ray-cast rendering of a :class:`SceneModel` to depth, instance and layout maps.
 
-Uses Open3D's ``RaycastingScene`` (fastest measured here, DESIGN §9). Rays
+Uses Open3D's ``RaycastingScene`` (the fastest ray caster measured, docs/benchmarks.md). Rays
 from ``Camera.rays`` have z = 1, so the hit distance ``t_hit`` is z-depth.
 """
 

@@ -35,7 +35,7 @@ __all__ = [
 ]
 
 SCENE_FORMAT = "scene3d.scene/1"
-#: Layout label ints (DESIGN §3); 0 is none / opening.
+#: Layout label ints; 0 is none / opening.
 LAYOUT_LABELS = {"floor": 1, "ceiling": 2, "left_wall": 3, "right_wall": 4, "front_wall": 5}
 LAYOUT_NAMES = {v: k for k, v in LAYOUT_LABELS.items()}
 #: Display colour (RGB uint8) of each layout label, index = label (0: none); glTF materials and previews.

@@ -8,7 +8,7 @@ here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$here"
 venv="${SCENE3D_VENV:-$here/.venv}"
 
-# System libraries Open3D needs on Debian (DESIGN §9); installed once, as root.
+# System libraries Open3D needs on Debian; installed once, as root.
 need_apt=()
 for lib in libusb-1.0.so.0 libGL.so.1 libEGL.so.1 libX11.so.6 libudev.so.1 libgomp.so.1; do
   ldconfig -p 2>/dev/null | grep -q "$lib" || need_apt+=("$lib")

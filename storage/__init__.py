@@ -1,4 +1,4 @@
-"""Workspace storage of scene3d (DESIGN §6): the only package that knows about
+"""Workspace storage of scene3d: the only package that knows about
 Zarr, Parquet and paths/URLs.
 
 >>> from storage import Workspace

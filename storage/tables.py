@@ -3,8 +3,7 @@
 Each table is a Parquet dataset hive-partitioned by ``run_id``
 (``<table>/run_id=<id>/part-<uuid>.parquet``). Every write is one new file with
 a unique name, written under a temporary name and renamed, so a reader never
-sees half a file and concurrent writers never overwrite each other (DESIGN §9:
-pyarrow's default ``part-0.parquet`` silently overwrites). Re-writing a row
+sees half a file and concurrent writers never overwrite each other (pyarrow's default ``part-0.parquet`` silently overwrites). Re-writing a row
 with the same key appends a newer copy; readers keep the latest
 (``created_at`` / ``updated_at``), and :func:`compact` rewrites a partition
 deduplicated. The ``run_id`` column lives in the folder name only, so DuckDB's

@@ -1,4 +1,4 @@
-"""The scene3d workspace (DESIGN §6): datasets, stage outputs and models in
+"""The scene3d workspace: datasets, stage outputs and models in
 Zarr 3, metric / run / error rows in Parquet, reports as files.
 
 ::

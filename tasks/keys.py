@@ -1,7 +1,7 @@
 """Keys of stage outputs, code versions and per-(image, stage) random generators.
 
-The key of a stage output is the stable hash of everything it depends on
-(DESIGN §6): the stage's config, the keys of its inputs (so a change upstream
+The key of a stage output is the stable hash of everything it depends on:
+the stage's config, the keys of its inputs (so a change upstream
 changes every key downstream), the stage's code version, the image it reads and
 the trained models it uses. A stored output whose marker carries the same key
 is valid and is loaded instead of recomputed.

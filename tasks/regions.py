@@ -1,5 +1,5 @@
 """Task adapters of region proposals (paper §3.3, ``scenelib.objects_pipeline.regions_stage``) and of
-their recall of the GT objects (``proposals_eval``, the DESIGN §6 ``proposals`` rows)."""
+their recall of the GT objects (``proposals_eval``, the ``proposals`` metric rows)."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ def summarize_eval(r: ProposalsEval) -> dict:
     return {"rows": r.rows}
 
 
-#: ``proposals`` metric rows (recall of GT objects by the regions); outside the DESIGN §4 chain
+#: ``proposals`` metric rows (recall of GT objects by the regions); outside the per-image chain
 EVAL_STAGE = register(Stage(
     name="proposals_eval", config_cls=ProposalsEvalConfig, inputs=("regions",), compute=compute_eval,
     result_cls=ProposalsEval, needs_gt=True, code=("scenelib.objects_pipeline", "scenelib.evaluation.proposals"),

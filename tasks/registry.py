@@ -6,10 +6,9 @@ to turn itself into arrays + JSON attrs and back, brief "Stage results <->
 storage"). The orchestration (``tasks.run``, ``flows.evaluate``) is generic over
 stages: it only reads this registry.
 
-Only stages that exist in scenelib are registered (``tasks/preprocess.py``,
-``tasks/layout.py``, ``tasks/scoring.py`` register themselves when their
-scenelib module imports); :func:`missing_stages` lists the pipeline stages of
-DESIGN §4 that are not available.
+Each built-in stage registers itself when its module ``tasks/<stage>.py``
+imports; :func:`missing_stages` lists the pipeline stages that are not
+available.
 """
 
 from __future__ import annotations
@@ -32,7 +31,7 @@ __all__ = [
     "registered",
 ]
 
-#: The per-image pipeline of DESIGN §4, in order.
+#: The per-image pipeline, in order.
 PIPELINE = ("preprocess", "layout", "regions", "retrieval", "fitting", "composition", "scoring")
 
 #: Module that registers each built-in stage (imported lazily).
@@ -164,7 +163,7 @@ def get_stage(name: str) -> Stage:
 
 
 def missing_stages() -> list[str]:
-    """Pipeline stages of DESIGN §4 that no module registers (yet)."""
+    """Pipeline stages that no module registers (yet)."""
     stages = registered()
     return [n for n in PIPELINE if n not in stages]
 

@@ -1,7 +1,7 @@
 """Task adapters of 3D region retrieval (paper §3.3) and of its evaluation (paper §4.2, Fig. 6).
 
 ``retrieval``: features of every region and its k = 10 nearest exemplars under
-the CCA metric. ``retrieval_eval`` (outside the DESIGN §4 chain, needs GT):
+the CCA metric. ``retrieval_eval`` (outside the per-image chain, needs GT):
 1-NN / top-10 category accuracy of the image's GT object regions against the
 training library, for raw and CCA metrics on each feature set — its rows are
 the ``retrieval`` metric family.

@@ -28,7 +28,7 @@ class ScoringConfig:
 
     Attributes
     ----------
-    baselines : tuple of str, registered methods scored beside ours (DESIGN §6)
+    baselines : tuple of str, registered methods scored beside ours
     layout_methods : bool, also score ``ours_layout`` (layout stage alone),
         ``visible_labeler`` (pre-processing's structure classes), paper Fig. 5, and
         ``cc_segments`` (components of the structure-class map), paper Fig. 7

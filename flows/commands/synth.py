@@ -1,4 +1,4 @@
-"""``scene3d synth``: generate the SynthRooms benchmark into the workspace (DESIGN §5, §8)."""
+"""``scene3d synth``: generate the SynthRooms benchmark into the workspace."""
 
 from __future__ import annotations
 

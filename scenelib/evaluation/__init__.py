@@ -2,7 +2,7 @@
 
 Evaluators accumulate mergeable counts (:class:`Ratio`: ``num``/``den``), so a
 dataset figure is Σnum / Σden and a per-image figure is the same computation
-on one image (DESIGN §6, §7). :func:`evaluate_image` is the reusable
+on one image. :func:`evaluate_image` is the reusable
 "predict + score → rows" unit; :mod:`.tables` turns rows into the paper's tables.
 """
 

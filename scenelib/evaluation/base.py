@@ -4,8 +4,8 @@ Every metric of the paper's §4 is a ratio ``num / den`` of counts that add up
 over images: wrong pixels / counted pixels, |Δdepth| sums / pixels, true
 positive voxels / predicted voxels, correct retrievals / queries. A per-image
 task returns counts (:class:`Ratio`); the dataset figure is the reduction
-Σnum / Σden — exactly what the metric rows' ``num`` and ``den`` columns carry
-(DESIGN §6). Where the paper averages per-image values instead (RMRC
+Σnum / Σden — exactly what the metric rows' ``num`` and ``den`` columns carry.
+Where the paper averages per-image values instead (RMRC
 segmentation coverage), the evaluator says so with ``pooling = "mean"``.
 """
 

@@ -1,4 +1,4 @@
-"""Room-frame error modulo the Manhattan symmetries (DESIGN §6 ``frame/err_deg``)."""
+"""Room-frame error modulo the Manhattan symmetries (metric ``frame/err_deg``)."""
 
 from __future__ import annotations
 

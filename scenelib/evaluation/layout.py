@@ -1,4 +1,4 @@
-"""Layout pixel-labelling error and layout depth error (paper §4.1, DESIGN §7)."""
+"""Layout pixel-labelling error and layout depth error (paper §4.1)."""
 
 from __future__ import annotations
 

@@ -10,7 +10,7 @@ from ..scene import SceneModel
 
 __all__ = ["Prediction", "FAMILIES", "IMAGE_FAMILIES"]
 
-#: every metric family of DESIGN §6, in report order
+#: every metric family, in report order
 FAMILIES = ("layout_label", "layout_depth", "frame", "freespace", "occupancy",
             "segmentation", "retrieval", "proposals", "timing", "status")
 #: the families :func:`score_prediction` computes from one image's prediction

@@ -1,4 +1,4 @@
-"""Region-retrieval category accuracy and top-k confusion (paper §4.2, DESIGN §7)."""
+"""Region-retrieval category accuracy and top-k confusion (paper §4.2)."""
 
 from __future__ import annotations
 

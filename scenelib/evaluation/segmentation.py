@@ -1,4 +1,4 @@
-"""Instance-segmentation coverage, RMRC protocol (paper §4.4, DESIGN §7)."""
+"""Instance-segmentation coverage, RMRC protocol (paper §4.4)."""
 
 from __future__ import annotations
 

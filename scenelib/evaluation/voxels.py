@@ -1,4 +1,4 @@
-"""Voxel occupancy and freespace precision / recall (paper §4.3, DESIGN §7).
+"""Voxel occupancy and freespace precision / recall (paper §4.3).
 
 A 0.03 m grid in the GT room frame. The *scope* is the voxels inside the
 camera frustum, in front of the GT layout surfaces (rendered with their holes

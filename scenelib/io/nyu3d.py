@@ -1,6 +1,6 @@
 """Reader of Guo & Hoiem's 3D annotations of NYU Depth v2 (``NYUCAD_3D/mat/``).
 
-What is known of the format (DESIGN §5, from public readers; **untested on the
+What is known of the format (from public readers; **untested on the
 real files** — no copy is available here): one MATLAB v5 ``.mat`` per image,
 named ``<imageId>_<scene>_<NNNN>_<view>.mat``, holding a struct ``model``:
 

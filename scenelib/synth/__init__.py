@@ -1,4 +1,4 @@
-"""SynthRooms: the built-in benchmark with complete 3D ground truth (DESIGN §5).
+"""SynthRooms: the built-in benchmark with complete 3D ground truth.
 
 Procedural Manhattan rooms furnished from a CAD-like part library, seen by a
 hand-held Kinect (NYU intrinsics) with a Kinect v1 noise model. Pure numpy /

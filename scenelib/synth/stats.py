@@ -1,4 +1,4 @@
-"""Calibration statistics of a SynthRooms image against NYU v2 (DESIGN §5).
+"""Calibration statistics of a SynthRooms image against NYU v2.
 
 A small, self-contained implementation for calibrating the generator; the
 official metrics (with tolerances, pooled rows) live in

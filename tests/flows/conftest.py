@@ -1,7 +1,7 @@
 """Flow tests: ONE Prefect test harness for the session, one 2-worker LocalCluster.
 
 Prefect settings are set before Prefect is imported: quiet, offline, a temp
-PREFECT_HOME and a long server start timeout (DESIGN §9).
+PREFECT_HOME and a long server start timeout.
 """
 
 from __future__ import annotations

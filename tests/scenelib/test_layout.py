@@ -1,4 +1,4 @@
-"""Layout proposals (paper §3.2): plane scan, features, NMS, extents, cut-outs (issue #5)."""
+"""Layout proposals (paper §3.2): plane scan, features, NMS, extents, cut-outs."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Training of the layout models, the plane prior, the evaluation methods and `scene3d train` (issue #5)."""
+"""Training of the layout models, the plane prior, the evaluation methods and `scene3d train`."""
 
 from __future__ import annotations
 

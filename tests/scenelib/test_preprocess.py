@@ -1,4 +1,4 @@
-"""Pre-processing: Manhattan frame, floor height, superpixels, classifiers (issue #5)."""
+"""Pre-processing: Manhattan frame, floor height, superpixels, classifiers."""
 
 from __future__ import annotations
 

@@ -380,7 +380,7 @@ def test_cli_synth_writes_dataset(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_calibrated_to_nyu():
-    """DESIGN §5: at the default difficulty over >= 40 test scenes (see stats.py).
+    """At the default difficulty over >= 40 test scenes (see stats.py).
 
     The bbox figures are checked against the level synthrooms/4 reaches (precision near
     NYU's 0.54; recall well below synthrooms/3's 0.66 but still above NYU's 0.262).

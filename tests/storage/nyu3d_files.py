@@ -1,4 +1,4 @@
-"""A small Guo & Hoiem-style 3D annotation file (layout of DESIGN §5), from a known scene.
+"""A small Guo & Hoiem-style 3D annotation file (the documented layout), from a known scene.
 
 The scene is built in the OpenCV camera frame; the file stores it in a y-up
 annotation frame ``p_ann = (F R)^T p_cam`` (F = diag(1, -1, -1)) with

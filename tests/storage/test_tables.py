@@ -36,7 +36,7 @@ def test_metric_rows_schema_and_duckdb(ws):
     assert t.num_rows == 3
     assert ws.read_metrics(["run-b"]).column("value").to_pylist() == [0.75]
     assert ws.read_metrics("run-a").column("image_id").to_pylist() == ["0001", "0002"]
-    # DuckDB reads the hive-partitioned files directly (DESIGN §9).
+    # DuckDB reads the hive-partitioned files directly.
     pattern = os.path.join(ws.root, "metrics", "*", "*.parquet")
     rows = duckdb.sql(f"select run_id, image_id, value from read_parquet('{pattern}', hive_partitioning=true) "
                       "order by run_id, image_id").fetchall()
