@@ -89,9 +89,12 @@ def trained_640(tmp_path_factory):
         sc = generate_scene(0, i, cfg)
         ds.write_image(image_id_of(i), sc.frame, split=sc.split, gt=sc.gt, extra=sc.extra(), attrs=sc.attrs)
     train = [(ds.read_frame(i), ds.read_gt(i)) for i in ds.image_ids()]
-    for name, (arrays, meta) in train_models(train, cfg=TrainConfig(n_trees=20, augment=0)).to_parts().items():
+    tm = train_models(train, cfg=TrainConfig(n_trees=20, augment=0))
+    for name, (arrays, meta) in tm.to_parts().items():
         ws.save_model("default", name, arrays, meta)
-    for name, (arrays, meta) in train_object_models(train, ObjectTrainConfig(codebook_k=16)).to_parts().items():
+    objects = train_object_models(train, ObjectTrainConfig(codebook_k=16), preprocess_models=tm.preprocess_models,
+                                  preprocess_cfg=tm.preprocess_cfg)
+    for name, (arrays, meta) in objects.to_parts().items():
         ws.save_model("default", name, arrays, meta)
     return ws
 
