@@ -1,4 +1,4 @@
-"""Cost and speed-up of the orchestration (issue: orchestrated dataset service).
+"""Cost and speed-up of the orchestration (the orchestrated dataset service).
 
 On the same N SynthRooms test images (default 20, 640×480, the paper's stage configs):
 

@@ -1,4 +1,4 @@
-"""Render time of a 30-object scene at 640×480 and 160×120 (issue: foundation).
+"""Render time of a 30-object scene at 640×480 and 160×120.
 
     python benchmarks/bench_render.py [--workspace WS] [--repeat 20]
 """

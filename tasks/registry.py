@@ -2,8 +2,7 @@
 
 A :class:`Stage` names a scenelib entry point, its frozen config dataclass, the
 upstream stages whose results it consumes and the result type (which knows how
-to turn itself into arrays + JSON attrs and back, brief "Stage results <->
-storage"). The orchestration (``tasks.run``, ``flows.evaluate``) is generic over
+to turn itself into arrays + JSON attrs and back). The orchestration (``tasks.run``, ``flows.evaluate``) is generic over
 stages: it only reads this registry.
 
 Each built-in stage registers itself when its module ``tasks/<stage>.py``

@@ -44,7 +44,7 @@ GRAVITY_MODES = ("none", "noisy", "legacy")
 #: 2 -> 3.5) when the camera pitch moved to NYU's real, near-level
 #: distribution (see ``pose.sample_pose``).
 #: "nyu" (the default) is calibrated to NYU v2; with the near-level
-#: pitch its camera is held at 1.0-1.55 m (a subset of the issue's 1.0-1.8 m) and
+#: pitch its camera is held at 1.0-1.55 m (a subset of a hand-held 1.0-1.8 m) and
 #: the wall ahead is 2.5-4.8 m away: a higher camera or a nearer wall leaves the
 #: upper walls bare and the occluded fraction / gap fall below NYU's
 #: (measured, 40 test scenes at 160x120: 0.545 / 0.537 m at 1.0-1.8 m).

@@ -20,7 +20,7 @@ NYU_PITCH_SKEWNORM = (-1.680, -2.681, 8.052)
 NYU_PITCH_RANGE_DEG = (-28.0, 7.0)
 #: Hand-held roll: normal with this sd (degrees), truncated at ±ROLL_MAX_DEG.
 #: NYU's rotations have |roll| < 0.4° for 90 % of images (the sensor is held
-#: level); we keep a slightly looser hand-held roll as the issue asks.
+#: level); SynthRooms keeps a slightly looser hand-held roll.
 ROLL_SD_DEG = 1.0
 ROLL_MAX_DEG = 2.5
 
@@ -103,7 +103,7 @@ def sample_pose(room: Room, rng: np.random.Generator, *, height: tuple[float, fl
     Camera height is uniform in ``height`` (m). The pitch follows NYU v2's
     real camera rotations (:data:`NYU_PITCH_SKEWNORM`, truncated to
     ``pitch_deg``): median 8° down, 5–95 % between 18.7° down and 1° up.
-    This departs on purpose from the issue's −35°…−5° range: with that range
+    A uniform −35°…−5° pitch was tried first and rejected: with that range
     (median −18.5°) and the Kinect's ±24.8° vertical field of view no image
     ever showed the ceiling (0 of 30), whereas NYU's rotations say cameras are
     held nearly level and a share of NYU images do show the ceiling. The

@@ -202,7 +202,7 @@ def test_pitch_distribution_percentiles():
     expected = np.array([-18.7, -11.9, -8.0, -4.1, 1.0])
     assert np.allclose(np.percentile(p, [5, 25, 50, 75, 95]), expected, atol=0.8)
     assert 0.04 < np.mean(p > 0) < 0.10  # a few cameras look slightly up
-    # the old range (-35..-5) would put the median at -18.5: clearly not this
+    # a uniform -35..-5 range would put the median at -18.5: clearly not this
     assert np.median(p) > -10
 
 
