@@ -89,28 +89,19 @@ def plain_loop(url: str, ids: list[str], configs: dict, model_id: str = "default
     """
     from flows.evaluate import build_spec
     from storage import Workspace
-    from scenelib.config import stage_rng
+    from tasks.frame import run_frame, stage_models
 
     ws = Workspace(url)
     ds = ws.dataset("synthrooms")
     spec = build_spec(workspace=url, dataset="synthrooms", run_id="plain", configs=configs, model_id=model_id)
-    models = {}
     for s in spec.stages:  # loading models is per worker in the flow too: not timed
-        if s.load_models is not None:
-            models[s.name] = s.load_models(ws, model_id)
+        stage_models(s, ws, model_id)
 
     def run(image_id, per_stage):
-        frame = ds.read_frame(image_id)
-        gt = ds.read_gt(image_id)
-        results = {}
-        for s in spec.stages:
-            up = {n: results[n] for n in s.inputs}
-            if s.needs_gt:
-                up["gt"] = gt
-            t = time.perf_counter()
-            results[s.name] = s.compute(frame, up, models.get(s.name), spec.configs[s.name],
-                                        stage_rng(0, image_id, s.name))
-            per_stage[s.name] += time.perf_counter() - t
+        res = run_frame(ds.read_frame(image_id), spec.stages, spec.configs, workspace=ws, model_id=model_id,
+                        seed=0, gt=ds.read_gt(image_id))
+        for name, sec in res.seconds.items():
+            per_stage[name] += sec
 
     if warmup and ids:
         run(ids[0], defaultdict(float))

@@ -55,29 +55,10 @@ def build_spec(*, workspace: str, dataset: str, run_id: str, stages: list[str] |
     proposals : {"auto", "annotated"}
         Sets the ``proposals`` field of every stage config that has one.
     """
-    if proposals not in ("auto", "annotated"):
-        raise ValueError(f"--proposals must be 'auto' or 'annotated', got {proposals!r}")
-    names = list(stages) if stages else default_stages()
-    chosen: dict[str, Any] = {}
-    todo = list(names)
-    while todo:
-        n = todo.pop()
-        if n not in chosen:
-            chosen[n] = get_stage(n)
-            todo.extend(chosen[n].inputs)
-    ordered = order_stages(chosen.values())
-    configs = dict(configs or {})
-    unknown = sorted(set(configs) - set(chosen))
-    if unknown:
-        raise ValueError(f"config given for stage(s) {unknown} not in this run ({', '.join(chosen)})")
-    cfgs = {}
-    for s in ordered:
-        over = dict(configs.get(s.name) or {})
-        import dataclasses
+    from tasks.frame import plan
 
-        if "proposals" in {f.name for f in dataclasses.fields(s.config_cls)}:
-            over.setdefault("proposals", proposals)
-        cfgs[s.name] = s.make_config(over)
+    ordered, cfgs = plan(stages, configs, proposals)
+    chosen = {s.name for s in ordered}
     forced: set[str] = set()
     for f in ([force] if isinstance(force, str) else list(force or [])):
         if f not in chosen:
@@ -429,9 +410,11 @@ def run_from_cli(workspace: str, *, dataset: str, split: str | None, baselines: 
     from flows.display import live_progress
     from flows.runtime import close_local_cluster, ensure_prefect_api
 
+    from flows.commands.evaluate import PIPELINE_METHODS
+
     configs = parse_settings(settings, config_file)
-    if baselines is not None:
-        configs.setdefault("scoring", {}).setdefault("baselines", list(baselines))
+    if baselines is not None:  # the pipeline's own methods are always scored, from its stages
+        configs.setdefault("scoring", {}).setdefault("baselines", [m for m in baselines if m not in PIPELINE_METHODS])
     if workers is not None and scheduler:
         raise ValueError("give either --workers or --scheduler, not both")
     if workers is not None and workers < 1:

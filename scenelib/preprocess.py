@@ -829,6 +829,17 @@ def _frame_rng(cfg: PreprocessConfig, image_id: str) -> np.random.Generator:
     return np.random.default_rng([cfg.seed, int(stable_hash([image_id, "preprocess"], 8), 16)])
 
 
+#: Working width (pixels) of pre-processing for models that do not record theirs
+#: (160: NYU's 640×480 at 1/4, the paper's setting).
+WORK_WIDTH = 160
+
+
+def work_scale_for(width: int, work_width: int = WORK_WIDTH) -> int:
+    """The subsampling factor giving an image ``width`` pixels wide a working image about
+    ``work_width`` pixels wide (the width the models were trained at), at least 1."""
+    return max(1, int(round(int(width) / max(int(work_width), 1))))
+
+
 def preprocess_features(frame: Frame, cfg: PreprocessConfig = PreprocessConfig()) -> Preprocessed:
     """Pre-processing without the learned classifiers: Manhattan frame,
     floor height, superpixels, adjacency and the classifiers' features.

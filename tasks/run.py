@@ -24,7 +24,8 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from .cache import stored_form, worker_cache
-from .keys import code_version, data_key, stage_key, stage_rng
+from .frame import compute_stage, model_fingerprint, stage_models
+from .keys import code_version, data_key, stage_key
 from .registry import Stage, order_stages
 
 __all__ = ["DETERMINISTIC_ERRORS", "RunSpec", "StageOutcome", "execute_stage", "run_image", "run_stage",
@@ -140,22 +141,12 @@ def _dataset(url: str, name: str):
     return _workspace(url).dataset(name)
 
 
-_MODELS: dict[tuple, Any] = {}
-
-
 def _models(spec: RunSpec, stage: Stage) -> Any:
-    if stage.load_models is None:
-        return None
-    k = (spec.workspace, spec.model_id, stage.name, _model_fingerprint(spec, stage))
-    if k not in _MODELS:
-        _MODELS[k] = stage.load_models(_workspace(spec.workspace), spec.model_id)
-    return _MODELS[k]
+    return stage_models(stage, _workspace(spec.workspace), spec.model_id, _model_fingerprint(spec, stage))
 
 
 def _model_fingerprint(spec: RunSpec, stage: Stage) -> str | None:
-    if stage.model_fingerprint is None:
-        return None if stage.load_models is None else str(spec.model_id)
-    return f"{spec.model_id}:{stage.model_fingerprint(_workspace(spec.workspace), spec.model_id)}"
+    return model_fingerprint(stage, _workspace(spec.workspace), spec.model_id)
 
 
 def _stored_summary(st) -> dict:
@@ -247,7 +238,7 @@ def execute_stage(spec: RunSpec, image_id: str, stage_name: str,
             inputs["gt"] = cache.get(("gt", spec.workspace, spec.dataset, image_id, dkey),
                                      lambda: ds.read_gt(image_id))
         models = _models(spec, stage)
-        result = stage.compute(frame, inputs, models, cfg, stage_rng(spec.seed, image_id, stage_name))
+        result = compute_stage(stage, frame, inputs, models, cfg, spec.seed, image_id)
         arrays, attrs = result.to_store()
         summary = dict(stage.summarize(result)) if stage.summarize else {}
     except DETERMINISTIC_ERRORS as e:

@@ -24,13 +24,6 @@ import typer
 
 from ..app import UserError, WorkspaceOpt, app, workspace_url
 
-#: Stages of the per-image pipeline that produce the model (scoring needs ground truth).
-MODEL_STAGES = ("preprocess", "layout", "regions", "retrieval", "fitting", "composition")
-#: Width (pixels) of pre-processing's working resolution for models that do not record theirs
-#: (160: NYU's 640×480 at 1/4, the paper's setting).
-WORK_WIDTH = 160
-
-
 def _camera(intrinsics: str | None, camera_json: str | None, width: int, height: int):
     """The camera and optional gravity "up" of a ``width`` × ``height`` image."""
     from scenelib.camera import NYU_CAMERA, Camera
@@ -150,66 +143,30 @@ def load_frame_folder(folder: str, intrinsics: str | None = None, depth_scale: f
     return frame
 
 
-def work_scale(camera, work_width: int = WORK_WIDTH) -> int:
-    """Pre-processing's subsampling factor: a working image about ``work_width`` pixels wide
-    (the width the models were trained at), whatever the sensor's resolution."""
-    return max(1, int(round(camera.width / max(int(work_width), 1))))
-
-
-def trained_work_width(ws, model_id: str) -> int:
-    """The working width recorded by ``scene3d train`` (:data:`WORK_WIDTH` for older models)."""
-    try:
-        _, report = ws.load_model(model_id, "training_report")
-    except Exception:  # noqa: BLE001 - an absent / older report: the paper's setting
-        return WORK_WIDTH
-    return int(report.get("work_width") or WORK_WIDTH)
-
-
 def parse_frame(frame, workspace: str, model_id: str = "default", *, seed: int = 0,
                 progress=None, overrides: dict | None = None):
-    """Run the model-producing stages on ``frame`` in memory; returns (SceneModel, seconds per stage).
+    """Run the model-producing stages on ``frame`` in memory (:func:`tasks.frame.run_frame`,
+    the stages and configs the service uses); returns its :class:`tasks.frame.FrameRun`
+    (``.scene`` the model, ``.seconds`` per stage, ``.results`` every stage's result).
 
     The composed scene's objects are then kept inside the room's layout
     (:meth:`SceneModel.confine_objects`: a hidden back or bottom reaching
     through a wall or the floor is compressed onto it).
 
-    ``overrides`` maps a stage name to config fields (e.g. ``{"fitting": {...}}``);
-    pre-processing's ``work_scale`` defaults to the one that gives the frame the
-    working width the models were trained at (:func:`work_scale`).
+    ``overrides`` maps a stage name to config fields (e.g. ``{"fitting": {...}}``).
     """
     from storage import Workspace
-    from scenelib.config import stage_rng
-    from tasks.registry import get_stage, load_builtin_stages, registered
+    from tasks.frame import MODEL_STAGES, plan, run_frame
 
-    load_builtin_stages()
-    reg = registered()
-    missing = [s for s in MODEL_STAGES if s not in reg]
-    if missing:
-        raise UserError(f"pipeline stages not available: {missing}")
-    overrides = {k: dict(v) for k, v in (overrides or {}).items()}
+    stages, configs = plan(MODEL_STAGES, overrides)
     ws = Workspace(workspace, create=False)
-    overrides.setdefault("preprocess", {}).setdefault(
-        "work_scale", work_scale(frame.camera, trained_work_width(ws, model_id)))
-    results: dict = {}
-    seconds: dict[str, float] = {}
-    for name in MODEL_STAGES:
-        stage = get_stage(name)
-        models = stage.load_models(ws, model_id) if stage.load_models is not None else None
-        cfg = stage.make_config(overrides.get(name, {}))
-        t = time.perf_counter()
-        upstream = {n: results[n] for n in stage.inputs}
-        if stage.needs_gt:
-            upstream["gt"] = None
-        results[name] = stage.compute(frame, upstream, models, cfg, stage_rng(seed, frame.image_id, name))
-        seconds[name] = time.perf_counter() - t
-        if progress:
-            progress(name, seconds[name])
-    scene = results["composition"].scene
+    run = run_frame(frame, stages, configs, workspace=ws, model_id=model_id, seed=seed, progress=progress)
+    scene = run.scene
     # the depth constrains what the camera sees of an object, not its hidden back or bottom
     t = time.perf_counter()
     scene.confine_objects()
-    seconds["composition"] += time.perf_counter() - t
-    return scene, seconds
+    run.seconds["composition"] += time.perf_counter() - t
+    return run
 
 
 def _writable(path: str, flag: str) -> None:
@@ -267,8 +224,8 @@ def parse(
     if not ws.has_model(model_id, "structure"):
         raise UserError(f"no trained models {model_id!r} in workspace {ws_url}: run `scene3d train` "
                         f"(or `scene3d demo`) first")
-    scene, secs = parse_frame(frame, ws_url, model_id,
-                              progress=lambda n, s: typer.echo(f"  {n:12s} {s:6.2f} s"))
+    run = parse_frame(frame, ws_url, model_id, progress=lambda n, s: typer.echo(f"  {n:12s} {s:6.2f} s"))
+    scene, secs = run.scene, run.seconds
     scene.save(out)
     if preview:
         from PIL import Image

@@ -11,7 +11,8 @@ from PIL import Image
 
 from flows.app import UserError
 from flows.cli import main
-from flows.commands.parse import load_frame, load_frame_folder, work_scale
+from flows.commands.parse import load_frame, load_frame_folder
+from scenelib.preprocess import work_scale_for
 
 REAL = Path(os.environ.get("SCENE3D_SHARED_DATA") or
             Path(__file__).resolve().parents[2].parent / "shared" / "data") / "real"
@@ -46,7 +47,7 @@ def test_load_frame_png_mm_and_npy_m(tmp_path):
 def test_nyu_default_only_for_640x480(tmp_path):
     rgb, dpng = _write(tmp_path, np.full((480, 640), 2000, np.uint16))
     f = load_frame(rgb, dpng)
-    assert f.camera.fx == pytest.approx(518.8579) and work_scale(f.camera) == 4
+    assert f.camera.fx == pytest.approx(518.8579) and work_scale_for(f.camera.width) == 4
     small = tmp_path / "small"
     small.mkdir()
     srgb, sdep = _write(small, np.full((120, 160), 2000, np.uint16))
@@ -89,7 +90,7 @@ def test_load_real_frames_as_folders():
     assert f.depth.shape == (480, 640) and 0.3 < np.median(f.depth[f.depth > 0]) < 5
     k = load_frame_folder(str(REAL / "sunrgbd_kv2_office"))
     assert k.camera.width == 730 and k.gravity is not None and k.gravity[1] < -0.9
-    assert work_scale(k.camera) == 5
+    assert work_scale_for(k.camera.width) == 5
 
 
 def _run(args, capsys):

@@ -109,7 +109,8 @@ def parsed(trained_640, tmp_path_factory):
     for name in FRAMES:
         frame = load_frame_folder(str(REAL / name))
         t = time.perf_counter()
-        scene, secs = parse_frame(frame, trained_640.url, overrides=FAST)
+        run = parse_frame(frame, trained_640.url, overrides=FAST)
+        scene, secs = run.scene, run.seconds
         print(f"{name}: parsed in {time.perf_counter() - t:.1f} s ({len(scene.layouts)} surfaces, "
               f"{len(scene.objects)} objects)")
         path = tmp / f"{name}.glb"
