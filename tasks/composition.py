@@ -28,5 +28,4 @@ def summarize(c: Composition) -> dict:
 STAGE = register(Stage(
     name="composition", config_cls=CompositionConfig, inputs=("preprocess", "layout", "regions", "fitting"),
     compute=compute, result_cls=Composition, load_models=load_object_models,
-    model_fingerprint=object_models_fingerprint,
-    code=("scenelib.composition", "scenelib.objects_pipeline", "scenelib.scene"), summarize=summarize))
+    model_fingerprint=object_models_fingerprint, summarize=summarize))

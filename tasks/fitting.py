@@ -22,4 +22,4 @@ def summarize(f: FitResults) -> dict:
 STAGE = register(Stage(
     name="fitting", config_cls=FitConfig, inputs=("preprocess", "regions", "retrieval"), compute=compute,
     result_cls=FitResults, load_models=load_object_models, model_fingerprint=object_models_fingerprint,
-    code=("scenelib.fitting", "scenelib.objects_pipeline", "scenelib.render"), summarize=summarize))
+    summarize=summarize))

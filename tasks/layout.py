@@ -21,5 +21,4 @@ def summarize(lay: LayoutProposals) -> dict:
 STAGE = register(Stage(
     name="layout", config_cls=LayoutConfig, inputs=("preprocess",), compute=compute,
     result_cls=LayoutProposals, load_models=load_trained_models,
-    model_fingerprint=trained_models_fingerprint, code=("scenelib.layout", "scenelib.scene"),
-    summarize=summarize))
+    model_fingerprint=trained_models_fingerprint, summarize=summarize))

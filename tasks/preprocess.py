@@ -25,5 +25,4 @@ def summarize(pre: Preprocessed) -> dict:
 
 STAGE = register(Stage(
     name="preprocess", config_cls=PreprocessConfig, inputs=(), compute=compute, result_cls=Preprocessed,
-    load_models=load_trained_models, model_fingerprint=trained_models_fingerprint,
-    code=("scenelib.preprocess", "scenelib.camera", "scenelib.training"), summarize=summarize))
+    load_models=load_trained_models, model_fingerprint=trained_models_fingerprint, summarize=summarize))

@@ -24,7 +24,7 @@ def summarize(r: RegionProposals) -> dict:
 STAGE = register(Stage(
     name="regions", config_cls=RegionsStageConfig, inputs=("preprocess",), compute=compute,
     result_cls=RegionProposals, load_models=load_region_merge, model_fingerprint=region_merge_fingerprint,
-    code=("scenelib.regions", "scenelib.region_learning", "scenelib.objects_pipeline"), summarize=summarize))
+    summarize=summarize))
 
 
 def compute_eval(frame, upstream, models, cfg: ProposalsEvalConfig, rng) -> ProposalsEval:
@@ -38,5 +38,4 @@ def summarize_eval(r: ProposalsEval) -> dict:
 #: ``proposals`` metric rows (recall of GT objects by the regions); outside the per-image chain
 EVAL_STAGE = register(Stage(
     name="proposals_eval", config_cls=ProposalsEvalConfig, inputs=("regions",), compute=compute_eval,
-    result_cls=ProposalsEval, needs_gt=True, code=("scenelib.objects_pipeline", "scenelib.evaluation.proposals"),
-    summarize=summarize_eval))
+    result_cls=ProposalsEval, needs_gt=True, summarize=summarize_eval))

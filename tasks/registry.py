@@ -6,8 +6,9 @@ to turn itself into arrays + JSON attrs and back). The orchestration (``tasks.ru
 stages: it only reads this registry.
 
 Each built-in stage registers itself when its module ``tasks/<stage>.py``
-imports; :func:`missing_stages` lists the pipeline stages that are not
-available.
+imports. A built-in stage module that fails to import is an error
+(:class:`StageImportError`, naming the module), never a stage left out in
+silence; :func:`missing_stages` lists pipeline stages that no module registers.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from typing import Any, Callable, Iterable, Mapping
 __all__ = [
     "PIPELINE",
     "Stage",
+    "StageImportError",
     "default_stages",
     "downstream",
     "get_stage",
@@ -37,7 +39,10 @@ PIPELINE = ("preprocess", "layout", "regions", "retrieval", "fitting", "composit
 _BUILTIN_MODULES = {name: f"tasks.{name}" for name in PIPELINE}
 
 _REGISTRY: dict[str, "Stage"] = {}
-_IMPORT_ERRORS: dict[str, str] = {}
+
+
+class StageImportError(ImportError):
+    """A built-in stage module could not be imported (its stage would be missing)."""
 
 
 @dataclass(frozen=True)
@@ -68,10 +73,14 @@ class Stage:
     needs_gt : bool
         Whether ``compute`` needs the ground-truth scene (``upstream["gt"]``).
     code : tuple of str
-        Modules whose source text is part of the stage's code version (a change
-        to them invalidates the stage's stored outputs).
+        Optional extra modules whose source is part of the stage's code version.
+        Not needed for what the stage imports: the code version covers the source
+        of every project module the stage's own modules import, transitively
+        (:func:`tasks.keys.code_modules`); list here only modules it reaches
+        otherwise (e.g. by a name computed at run time).
     version : str
-        Manual code-version bump.
+        Manual code-version bump (e.g. for a change outside the project's source
+        that alters results).
     summarize : callable, optional
         ``summarize(result) -> dict`` of a few JSON scalars, stored with the
         output and returned to the flow (never large arrays).
@@ -127,18 +136,22 @@ def register(stage: Stage, *, replace: bool = False) -> Stage:
 
 
 def load_builtin_stages() -> None:
-    """Import the ``tasks.<stage>`` modules of the pipeline that exist.
+    """Import the ``tasks.<stage>`` module of every pipeline stage.
 
-    A stage whose scenelib code is not there (ImportError) is left out and
-    reported by :func:`missing_stages`.
+    Raises
+    ------
+    StageImportError
+        naming the module and the error, when one of them fails to import (a
+        broken stage would otherwise vanish from every run).
     """
     for name, mod in _BUILTIN_MODULES.items():
-        if name in _REGISTRY or name in _IMPORT_ERRORS:
+        if name in _REGISTRY:
             continue
         try:
             importlib.import_module(mod)
-        except ImportError as e:
-            _IMPORT_ERRORS[name] = f"{type(e).__name__}: {e}"
+        except Exception as e:  # ImportError, SyntaxError, an error at import time: all fatal
+            raise StageImportError(f"stage module {mod} (stage {name!r}) failed to import: "
+                                   f"{type(e).__name__}: {e}") from e
 
 
 def registered() -> dict[str, Stage]:

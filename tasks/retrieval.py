@@ -17,9 +17,6 @@ from .registry import Stage, register
 
 __all__ = ["STAGE", "EVAL_STAGE", "retrieval_confusion", "retrieval_outcomes"]
 
-_CODE = ("scenelib.retrieval", "scenelib.training_objects", "scenelib.objects_pipeline")
-
-
 def compute(frame, upstream, models, cfg: RetrievalStageConfig, rng) -> Retrievals:
     return retrieval_stage(frame, upstream["preprocess"], upstream["regions"], models, cfg)
 
@@ -39,12 +36,12 @@ def summarize_eval(r: RetrievalEval) -> dict:
 STAGE = register(Stage(
     name="retrieval", config_cls=RetrievalStageConfig, inputs=("preprocess", "regions"), compute=compute,
     result_cls=Retrievals, load_models=load_object_models, model_fingerprint=object_models_fingerprint,
-    code=_CODE, summarize=summarize))
+    summarize=summarize))
 
 EVAL_STAGE = register(Stage(
     name="retrieval_eval", config_cls=RetrievalEvalConfig, inputs=("preprocess",), compute=compute_eval,
     result_cls=RetrievalEval, load_models=load_object_models, model_fingerprint=object_models_fingerprint,
-    needs_gt=True, code=_CODE + ("scenelib.evaluation.retrieval",), summarize=summarize_eval))
+    needs_gt=True, summarize=summarize_eval))
 
 
 def retrieval_outcomes(ws, run_id: str, method: str = "cca:3d+sift", *, image_ids=None) -> dict:

@@ -95,5 +95,4 @@ def summarize(s: ScoreRows) -> dict:
 
 STAGE = register(Stage(
     name="scoring", config_cls=ScoringConfig, inputs=("preprocess", "layout", "composition"), compute=compute, result_cls=ScoreRows,
-    needs_gt=True, code=("scenelib.evaluation", "scenelib.baselines", "scenelib.render", "scenelib.voxel"),
-    summarize=summarize))
+    needs_gt=True, summarize=summarize))
