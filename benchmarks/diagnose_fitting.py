@@ -72,14 +72,15 @@ def _cpu() -> float:
 
 
 def _parse_set(items) -> dict:
+    from scenelib.config import parse_field_text
+
     out = {}
     for it in items or []:
         k, _, v = it.partition("=")
-        if k not in FitConfig.__dataclass_fields__:
-            raise SystemExit(f"--set: {k!r} is not a FitConfig field")
-        out[k] = json.loads(v) if v[:1] in "[{0123456789-.tf" else v
-        if isinstance(out[k], list):
-            out[k] = tuple(out[k])
+        try:
+            out[k] = parse_field_text(FitConfig, k, v, where=f"--set {k}")
+        except ValueError as e:
+            raise SystemExit(str(e)) from None
     return out
 
 

@@ -385,36 +385,15 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
 
 
 def parse_settings(settings: list[str] | None = None, config_file: str | None = None) -> dict[str, dict]:
-    """Config overrides from ``--config FILE.json`` and ``--set stage.field=value`` (JSON values).
+    """Config overrides from ``--config FILE.json`` and ``--set stage.field=value``, each
+    value checked and typed by its field (:func:`tasks.registry.parse_overrides`).
 
-    >>> parse_settings(["layout.nms_dist=0.3", "scoring.baselines=[\"sensor\"]"])
-    {'layout': {'nms_dist': 0.3}, 'scoring': {'baselines': ['sensor']}}
+    >>> parse_settings(["layout.nms_dist=0.3", "scoring.baselines=sensor"])
+    {'layout': {'nms_dist': 0.3}, 'scoring': {'baselines': ('sensor',)}}
     """
-    import json
+    from tasks.registry import parse_overrides
 
-    out: dict[str, dict] = {}
-    if config_file:
-        import fsspec
-
-        with fsspec.open(config_file, "r") as fh:
-            try:
-                data = json.load(fh)
-            except ValueError as e:
-                raise ValueError(f"--config {config_file}: not valid JSON ({e})") from None
-        if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
-            raise ValueError(f"--config {config_file}: must be a JSON object {{stage: {{field: value}}}}")
-        out = {k: dict(v) for k, v in data.items()}
-    for item in settings or []:
-        name, sep, value = item.partition("=")
-        stage, dot, fld = name.partition(".")
-        if not sep or not dot or not stage or not fld:
-            raise ValueError(f"--set {item!r}: expected STAGE.FIELD=VALUE, e.g. layout.nms_dist=0.2")
-        try:
-            v = json.loads(value)
-        except ValueError:
-            v = value  # a bare string
-        out.setdefault(stage, {})[fld] = v
-    return out
+    return parse_overrides(settings, config_file)
 
 
 def run_from_cli(workspace: str, *, dataset: str, split: str | None, baselines: list[str] | None,

@@ -18,6 +18,8 @@ import importlib
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping
 
+from scenelib.config import coerce_config, coerce_field
+
 __all__ = [
     "PIPELINE",
     "Stage",
@@ -28,6 +30,7 @@ __all__ = [
     "load_builtin_stages",
     "missing_stages",
     "order_stages",
+    "parse_overrides",
     "register",
     "registered",
 ]
@@ -114,17 +117,24 @@ class Stage:
         object.__setattr__(self, "code", tuple(self.code))
 
     def make_config(self, overrides: Mapping[str, Any] | None = None) -> Any:
-        """The stage config with ``overrides`` (field -> value) applied.
+        """The stage config with ``overrides`` (field -> value) applied, each value
+        turned into its field's type (:func:`scenelib.config.coerce_field`: ``350`` for a
+        float field is ``350.0``, a list is a tuple).
 
-        Raises ``ValueError`` naming the stage and field for an unknown field.
+        Raises ``ValueError`` naming the stage and field for an unknown field or a
+        value that does not fit the field's type.
         """
         overrides = dict(overrides or {})
-        names = {f.name for f in dataclasses.fields(self.config_cls)}
-        unknown = sorted(set(overrides) - names)
+        self.check_fields(overrides)
+        return self.config_cls(**coerce_config(self.config_cls, overrides, where=self.name))
+
+    def check_fields(self, names: Iterable[str], where: str | None = None) -> None:
+        """``ValueError`` (prefixed by ``where``) unless every name is a field of the config."""
+        fields = {f.name for f in dataclasses.fields(self.config_cls)}
+        unknown = sorted(set(names) - fields)
         if unknown:
-            raise ValueError(f"stage {self.name!r}: unknown config field(s) {unknown} "
-                             f"(fields of {self.config_cls.__name__}: {sorted(names)})")
-        return self.config_cls(**overrides)
+            raise ValueError(f"{where + ': ' if where else ''}stage {self.name!r}: unknown config field(s) "
+                             f"{unknown} (fields of {self.config_cls.__name__}: {', '.join(sorted(fields))})")
 
 
 def register(stage: Stage, *, replace: bool = False) -> Stage:
@@ -216,4 +226,67 @@ def downstream(stages: Iterable[Stage], name: str) -> set[str]:
             if s.name not in out and any(i in out for i in s.inputs):
                 out.add(s.name)
                 changed = True
+    return out
+
+
+def parse_overrides(settings: Iterable[str] | None = None, config_file: str | None = None,
+                    configs: Mapping[str, Mapping[str, Any]] | None = None) -> dict[str, dict]:
+    """Stage config overrides of the command line, checked and typed: the one parser of
+    ``--config FILE.json`` (``{stage: {field: value}}``), ``--set STAGE.FIELD=VALUE``
+    (repeatable; later ones win) and an already-built ``configs`` mapping.
+
+    Each value is turned into its field's type (:func:`scenelib.config.coerce_field`):
+    ``--set layout.nms_dist=0.3``, ``fitting.scales=0.9,1.0,1.1`` or ``[0.9, 1.0]``,
+    ``regions.use_merge_model=false``, ``scoring.baselines=sensor,bbox``.
+
+    Raises
+    ------
+    ValueError
+        one line naming the option, the stage / field and the value, for a malformed
+        item, an unknown stage or field, or a value that does not fit the field's type —
+        before any work is done.
+
+    >>> parse_overrides(["layout.nms_dist=350"])
+    {'layout': {'nms_dist': 350.0}}
+    """
+    import json
+
+    out: dict[str, dict] = {}
+
+    def _stage(name: str, where: str) -> Stage:
+        stages = registered()
+        if name not in stages:
+            raise ValueError(f"{where}: unknown stage {name!r} (stages: {', '.join(stages)})")
+        return stages[name]
+
+    def _add(source: Mapping, what: str) -> None:
+        if not isinstance(source, Mapping) or not all(isinstance(v, Mapping) for v in source.values()):
+            raise ValueError(f"{what}: must be a JSON object {{stage: {{field: value}}}}")
+        for name, fields in source.items():
+            st = _stage(str(name), what)
+            st.check_fields(fields, what)
+            for k, v in fields.items():
+                out.setdefault(st.name, {})[k] = coerce_field(st.config_cls, k, v, where=f"{what}: {name}.{k}")
+
+    if configs:
+        _add(configs, "configs")
+    if config_file:
+        import fsspec
+
+        try:
+            with fsspec.open(config_file, "r") as fh:
+                data = json.load(fh)
+        except FileNotFoundError:
+            raise ValueError(f"--config {config_file}: file not found") from None
+        except ValueError as e:
+            raise ValueError(f"--config {config_file}: not valid JSON ({e})") from None
+        _add(data, f"--config {config_file}")
+    for item in settings or []:
+        name, sep, value = item.partition("=")
+        stage, dot, fld = name.strip().partition(".")
+        if not sep or not dot or not stage or not fld:
+            raise ValueError(f"--set {item!r}: expected STAGE.FIELD=VALUE, e.g. layout.nms_dist=0.2")
+        st = _stage(stage, f"--set {item}")
+        st.check_fields([fld], f"--set {item}")
+        out.setdefault(stage, {})[fld] = coerce_field(st.config_cls, fld, value, text=True, where=f"--set {name}")
     return out
