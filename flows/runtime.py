@@ -78,7 +78,8 @@ def quiet_prefect_env() -> None:
 SERVER_ENV = {"PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_BATCH_SIZE": "200",
               "PREFECT_SERVER_SERVICES_EVENT_PERSISTER_BATCH_SIZE": "200"}
 
-#: Settings of the temporary API server a run starts for itself (:mod:`flows.api_server`):
+#: Settings of the temporary API server a run starts for itself (:mod:`flows.api_server`;
+#: :mod:`flows.patches` checks that Prefect still has each of them):
 #: :data:`SERVER_ENV`, and no automation triggers. Their evaluation loop runs every few
 #: seconds whether or not there are automations (~0.2 % of a core, idle server 1.55-1.68 ->
 #: 1.37 %); nobody can have made automations on a server that lives for one run. A real
@@ -118,7 +119,8 @@ def ensure_prefect_api() -> str:
         if started:
             # Prefect read its settings when it was imported (before the server existed);
             # without this its flow engine starts a server of its own, and so does each
-            # worker, from the settings the flow hands to its tasks (README, Speed)
+            # worker, from the settings the flow hands to its tasks (README, Speed). The
+            # hook is checked with the others of flows.patches.
             from prefect.context import refresh_global_settings_context
 
             refresh_global_settings_context()

@@ -6,7 +6,6 @@ import json
 import os
 import subprocess
 import sys
-from datetime import timedelta
 
 import pytest
 
@@ -73,73 +72,7 @@ def test_the_flow_and_its_workers_use_the_one_server_the_run_started(tmp_path):
     assert any(n.startswith("where") for n in out["task_runs"]), out["task_runs"]
 
 
-def test_quiet_background_worker_lengthens_the_docket_polls(monkeypatch):
-    from docket import Docket, Worker
-    from prefect.server.api import background_workers
-
-    from flows.api_server import DOCKET_POLL, quiet_background_worker
-
-    monkeypatch.setattr(background_workers, "Worker", Worker)
-    assert quiet_background_worker() is True
-    quiet = background_workers.Worker
-    assert issubclass(quiet, Worker) and quiet is not Worker
-    w = quiet(Docket(name="probe", url="memory://"))
-    assert w.minimum_check_interval == DOCKET_POLL == w.scheduling_resolution
-    assert DOCKET_POLL > Worker(Docket(name="probe", url="memory://")).minimum_check_interval
-    # explicit arguments still win, and a second call changes nothing
-    w2 = quiet(Docket(name="probe", url="memory://"), minimum_check_interval=timedelta(seconds=7))
-    assert w2.minimum_check_interval == timedelta(seconds=7)
-    assert quiet_background_worker() is True and background_workers.Worker is quiet
-
-
-def test_quiet_background_worker_leaves_an_unknown_worker_alone(monkeypatch):
-    from prefect.server.api import background_workers
-
-    from flows.api_server import quiet_background_worker
-
-    class Other:  # as if a Prefect release built its worker some other way
-        pass
-
-    monkeypatch.setattr(background_workers, "Worker", Other)
-    assert quiet_background_worker() is False
-    assert background_workers.Worker is Other
-
-
 def test_the_server_module_refuses_a_missing_port():
     p = subprocess.run([sys.executable, "-m", "flows.api_server"], capture_output=True, text=True,
                        timeout=120)
     assert p.returncode == 2 and "--port" in p.stderr
-
-
-def test_the_server_looks_for_its_exit_once_a_second_but_a_signal_stops_it_at_once():
-    """flows.api_server._server_class: uvicorn's 10-per-second exit check, once a second;
-    ``handle_exit`` (what SIGTERM/SIGINT call) wakes the loop, so stopping is not slower."""
-    import asyncio
-    import signal
-
-    import uvicorn
-
-    from flows.api_server import _server_class
-
-    cls = _server_class()
-    assert cls is not uvicorn.Server and issubclass(cls, uvicorn.Server)
-    server = cls(uvicorn.Config(app=None))
-    ticks = []
-
-    async def on_tick(counter):
-        ticks.append(counter)
-        return server.should_exit
-
-    server.on_tick = on_tick
-
-    async def go():
-        loop = asyncio.get_running_loop()
-        loop.call_later(0.3, server.handle_exit, signal.SIGTERM, None)
-        t = loop.time()
-        await asyncio.wait_for(server.main_loop(), timeout=5)
-        return loop.time() - t
-
-    took = asyncio.run(go())
-    # woken by the signal, not by the next one-second tick; counters stay whole seconds
-    assert server.should_exit and took < 0.9, took
-    assert ticks == [0, 10] and all(c % 10 == 0 for c in ticks)
