@@ -95,7 +95,7 @@ class ModuleGraph:
             path = None
             if self.covers(module):
                 base = self.roots[module.split(".", 1)[0]].joinpath(*module.split("."))
-                for cand in (base.with_name(base.name + ".py"), base / "__init__.py"):
+                for cand in (base / "__init__.py", base.with_name(base.name + ".py")):  # as Python: package first
                     if cand.is_file():
                         path = cand
                         break

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from tasks.keys import PROJECT_PACKAGES, ModuleGraph, code_modules, code_version, project_graph
+from tasks.keys import PROJECT_PACKAGES, ModuleGraph, code_modules, code_version
 from tasks.registry import Stage, StageImportError, registered
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -91,6 +91,7 @@ def test_graph_follows_relative_lazy_and_package_imports(tmp_path):
         "lib/layout/__init__.py": "from .proposals import propose\nfrom .select import choose\n",
         "lib/layout/proposals.py": "from ..a import f\n",
         "lib/layout/select.py": "import numpy as np\n",
+        "lib/layout.py": "import lib.d\n",  # shadowed by the package of the same name, as in Python
         "lib/plug.py": "MODS = ['lib.d']\n",  # a module named in a list (importlib.import_module)
         "lib/tc.py": ("from typing import TYPE_CHECKING\nfrom lib import (\n    c,\n    d,\n)\n"),
         "app/__init__.py": "",
@@ -113,14 +114,47 @@ def test_graph_follows_relative_lazy_and_package_imports(tmp_path):
     assert g.imports("numpy") == frozenset()
 
 
-def test_a_stage_defined_outside_the_project_counts_its_own_source():
-    from tests.flows import toy_stages
+def test_a_stage_defined_outside_the_project_counts_its_own_source(tmp_path, monkeypatch):
+    """A stage module of another package (a plugin's, a test's) counts by its own source,
+    and the project modules it imports are followed."""
+    import importlib
 
-    g = project_graph()
-    stage = next(s for s in vars(toy_stages).values() if isinstance(s, Stage))
-    mods = code_modules(stage, g)
-    assert "tests.flows.toy_stages" in mods and "tasks.registry" not in mods
-    assert g.source_hash("tests.flows.toy_stages") != "missing"
+    _write(tmp_path, {"plugin_stage_mod.py": """
+        from dataclasses import dataclass
+
+        from scenelib.render import MeshSet  # noqa: F401
+        from tasks.registry import Stage
+
+
+        @dataclass(frozen=True)
+        class Cfg:
+            k: int = 1
+
+
+        class Result:
+            def to_store(self):
+                return {}, {}
+
+            @classmethod
+            def from_store(cls, arrays, attrs):
+                return cls()
+
+
+        def compute(frame, upstream, models, cfg, rng):
+            return Result()
+
+
+        STAGE = Stage(name="plugin_stage", config_cls=Cfg, inputs=(), compute=compute, result_cls=Result)
+    """})
+    monkeypatch.syspath_prepend(str(tmp_path))
+    mod = importlib.import_module("plugin_stage_mod")
+    g = _graph(ROOT, exclude={"tasks", "tasks.registry"})
+    mods = code_modules(mod.STAGE, g)
+    assert "plugin_stage_mod" in mods and "scenelib.render" in mods and "tasks.registry" not in mods
+    v = code_version(mod.STAGE, g)
+    _touch(tmp_path / "plugin_stage_mod.py")
+    g2 = _graph(ROOT, exclude={"tasks", "tasks.registry"})
+    assert code_version(mod.STAGE, g2) != v
 
 
 def test_code_versions_are_computed_once_per_process():

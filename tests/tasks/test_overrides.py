@@ -97,7 +97,7 @@ def test_make_config_types_values_and_keeps_the_config_hashable():
 def test_parse_overrides_checks_stage_and_field_names():
     assert parse_overrides(["layout.nms_dist=350", "fitting.scales=1,2"]) == {
         "layout": {"nms_dist": 350.0}, "fitting": {"scales": (1.0, 2.0)}}
-    with pytest.raises(ValueError, match=r"--set nostage.x=1: unknown stage 'nostage' \(stages: preprocess"):
+    with pytest.raises(ValueError, match=r"--set nostage.x=1: unknown stage 'nostage' \(stages: .*preprocess, layout"):
         parse_overrides(["nostage.x=1"])
     with pytest.raises(ValueError, match=r"--set layout.bogus=1: stage 'layout': unknown config field\(s\) \['bogus'\]"):
         parse_overrides(["layout.bogus=1"])
