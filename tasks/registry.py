@@ -6,8 +6,9 @@ to turn itself into arrays + JSON attrs and back). The orchestration (``tasks.ru
 stages: it only reads this registry.
 
 Each built-in stage registers itself when its module ``tasks/<stage>.py``
-imports; :func:`missing_stages` lists the pipeline stages that are not
-available.
+imports. A built-in stage module that fails to import is an error
+(:class:`StageImportError`, naming the module), never a stage left out in
+silence; :func:`missing_stages` lists pipeline stages that no module registers.
 """
 
 from __future__ import annotations
@@ -17,15 +18,19 @@ import importlib
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping
 
+from scenelib.config import coerce_config, coerce_field
+
 __all__ = [
     "PIPELINE",
     "Stage",
+    "StageImportError",
     "default_stages",
     "downstream",
     "get_stage",
     "load_builtin_stages",
     "missing_stages",
     "order_stages",
+    "parse_overrides",
     "register",
     "registered",
 ]
@@ -37,7 +42,10 @@ PIPELINE = ("preprocess", "layout", "regions", "retrieval", "fitting", "composit
 _BUILTIN_MODULES = {name: f"tasks.{name}" for name in PIPELINE}
 
 _REGISTRY: dict[str, "Stage"] = {}
-_IMPORT_ERRORS: dict[str, str] = {}
+
+
+class StageImportError(ImportError):
+    """A built-in stage module could not be imported (its stage would be missing)."""
 
 
 @dataclass(frozen=True)
@@ -68,10 +76,14 @@ class Stage:
     needs_gt : bool
         Whether ``compute`` needs the ground-truth scene (``upstream["gt"]``).
     code : tuple of str
-        Modules whose source text is part of the stage's code version (a change
-        to them invalidates the stage's stored outputs).
+        Optional extra modules whose source is part of the stage's code version.
+        Not needed for what the stage imports: the code version covers the source
+        of every project module the stage's own modules import, transitively
+        (:func:`tasks.keys.code_modules`); list here only modules it reaches
+        otherwise (e.g. by a name computed at run time).
     version : str
-        Manual code-version bump.
+        Manual code-version bump (e.g. for a change outside the project's source
+        that alters results).
     summarize : callable, optional
         ``summarize(result) -> dict`` of a few JSON scalars, stored with the
         output and returned to the flow (never large arrays).
@@ -105,17 +117,24 @@ class Stage:
         object.__setattr__(self, "code", tuple(self.code))
 
     def make_config(self, overrides: Mapping[str, Any] | None = None) -> Any:
-        """The stage config with ``overrides`` (field -> value) applied.
+        """The stage config with ``overrides`` (field -> value) applied, each value
+        turned into its field's type (:func:`scenelib.config.coerce_field`: ``350`` for a
+        float field is ``350.0``, a list is a tuple).
 
-        Raises ``ValueError`` naming the stage and field for an unknown field.
+        Raises ``ValueError`` naming the stage and field for an unknown field or a
+        value that does not fit the field's type.
         """
         overrides = dict(overrides or {})
-        names = {f.name for f in dataclasses.fields(self.config_cls)}
-        unknown = sorted(set(overrides) - names)
+        self.check_fields(overrides)
+        return self.config_cls(**coerce_config(self.config_cls, overrides, where=self.name))
+
+    def check_fields(self, names: Iterable[str], where: str | None = None) -> None:
+        """``ValueError`` (prefixed by ``where``) unless every name is a field of the config."""
+        fields = {f.name for f in dataclasses.fields(self.config_cls)}
+        unknown = sorted(set(names) - fields)
         if unknown:
-            raise ValueError(f"stage {self.name!r}: unknown config field(s) {unknown} "
-                             f"(fields of {self.config_cls.__name__}: {sorted(names)})")
-        return self.config_cls(**overrides)
+            raise ValueError(f"{where + ': ' if where else ''}stage {self.name!r}: unknown config field(s) "
+                             f"{unknown} (fields of {self.config_cls.__name__}: {', '.join(sorted(fields))})")
 
 
 def register(stage: Stage, *, replace: bool = False) -> Stage:
@@ -127,18 +146,22 @@ def register(stage: Stage, *, replace: bool = False) -> Stage:
 
 
 def load_builtin_stages() -> None:
-    """Import the ``tasks.<stage>`` modules of the pipeline that exist.
+    """Import the ``tasks.<stage>`` module of every pipeline stage.
 
-    A stage whose scenelib code is not there (ImportError) is left out and
-    reported by :func:`missing_stages`.
+    Raises
+    ------
+    StageImportError
+        naming the module and the error, when one of them fails to import (a
+        broken stage would otherwise vanish from every run).
     """
     for name, mod in _BUILTIN_MODULES.items():
-        if name in _REGISTRY or name in _IMPORT_ERRORS:
+        if name in _REGISTRY:
             continue
         try:
             importlib.import_module(mod)
-        except ImportError as e:
-            _IMPORT_ERRORS[name] = f"{type(e).__name__}: {e}"
+        except Exception as e:  # ImportError, SyntaxError, an error at import time: all fatal
+            raise StageImportError(f"stage module {mod} (stage {name!r}) failed to import: "
+                                   f"{type(e).__name__}: {e}") from e
 
 
 def registered() -> dict[str, Stage]:
@@ -203,4 +226,67 @@ def downstream(stages: Iterable[Stage], name: str) -> set[str]:
             if s.name not in out and any(i in out for i in s.inputs):
                 out.add(s.name)
                 changed = True
+    return out
+
+
+def parse_overrides(settings: Iterable[str] | None = None, config_file: str | None = None,
+                    configs: Mapping[str, Mapping[str, Any]] | None = None) -> dict[str, dict]:
+    """Stage config overrides of the command line, checked and typed: the one parser of
+    ``--config FILE.json`` (``{stage: {field: value}}``), ``--set STAGE.FIELD=VALUE``
+    (repeatable; later ones win) and an already-built ``configs`` mapping.
+
+    Each value is turned into its field's type (:func:`scenelib.config.coerce_field`):
+    ``--set layout.nms_dist=0.3``, ``fitting.scales=0.9,1.0,1.1`` or ``[0.9, 1.0]``,
+    ``regions.use_merge_model=false``, ``scoring.baselines=sensor,bbox``.
+
+    Raises
+    ------
+    ValueError
+        one line naming the option, the stage / field and the value, for a malformed
+        item, an unknown stage or field, or a value that does not fit the field's type —
+        before any work is done.
+
+    >>> parse_overrides(["layout.nms_dist=350"])
+    {'layout': {'nms_dist': 350.0}}
+    """
+    import json
+
+    out: dict[str, dict] = {}
+
+    def _stage(name: str, where: str) -> Stage:
+        stages = registered()
+        if name not in stages:
+            raise ValueError(f"{where}: unknown stage {name!r} (stages: {', '.join(stages)})")
+        return stages[name]
+
+    def _add(source: Mapping, what: str) -> None:
+        if not isinstance(source, Mapping) or not all(isinstance(v, Mapping) for v in source.values()):
+            raise ValueError(f"{what}: must be a JSON object {{stage: {{field: value}}}}")
+        for name, fields in source.items():
+            st = _stage(str(name), what)
+            st.check_fields(fields, what)
+            for k, v in fields.items():
+                out.setdefault(st.name, {})[k] = coerce_field(st.config_cls, k, v, where=f"{what}: {name}.{k}")
+
+    if configs:
+        _add(configs, "configs")
+    if config_file:
+        import fsspec
+
+        try:
+            with fsspec.open(config_file, "r") as fh:
+                data = json.load(fh)
+        except FileNotFoundError:
+            raise ValueError(f"--config {config_file}: file not found") from None
+        except ValueError as e:
+            raise ValueError(f"--config {config_file}: not valid JSON ({e})") from None
+        _add(data, f"--config {config_file}")
+    for item in settings or []:
+        name, sep, value = item.partition("=")
+        stage, dot, fld = name.strip().partition(".")
+        if not sep or not dot or not stage or not fld:
+            raise ValueError(f"--set {item!r}: expected STAGE.FIELD=VALUE, e.g. layout.nms_dist=0.2")
+        st = _stage(stage, f"--set {item}")
+        st.check_fields([fld], f"--set {item}")
+        out.setdefault(stage, {})[fld] = coerce_field(st.config_cls, fld, value, text=True, where=f"--set {name}")
     return out
