@@ -27,6 +27,7 @@ Only the window covering the region and the model's projection is cast.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Sequence
 
 import numpy as np
@@ -178,19 +179,42 @@ class ObjectCaster:
 
     def window_of(self, pose: np.ndarray, camera: Camera) -> tuple[int, int, int, int] | None:
         """Pixel window (r0, r1, c0, c1) bounding the posed mesh's projection, or None."""
-        p = self.vertices @ pose[:3, :3].T + pose[:3, 3]
-        if len(p) == 0 or (p[:, 2] <= 1e-3).all():
-            return None
-        if (p[:, 2] <= 1e-3).any():  # straddles the camera plane: whole image
-            return (0, camera.height, 0, camera.width)
-        uv = camera.project(p)
-        c0, r0 = np.floor(uv.min(0)).astype(int)
-        c1, r1 = np.ceil(uv.max(0)).astype(int) + 1
-        r0, r1 = max(r0, 0), min(r1, camera.height)
-        c0, c1 = max(c0, 0), min(c1, camera.width)
-        if r0 >= r1 or c0 >= c1:
-            return None
-        return (int(r0), int(r1), int(c0), int(c1))
+        return self.windows_of([pose], camera)[0]
+
+    def windows_of(self, poses: Sequence[np.ndarray], camera: Camera) -> list[tuple[int, int, int, int] | None]:
+        """:meth:`window_of` of several poses at once (one vectorised projection of the mesh's vertices).
+
+        The window holds every pixel whose ray can hit the posed mesh: pixels
+        outside it are at least one pixel away from the projection of every
+        vertex (the whole image when the mesh straddles the camera plane).
+        """
+        n = len(poses)
+        if n == 0:
+            return []
+        if len(self.vertices) == 0:
+            return [None] * n
+        P = np.asarray(poses, np.float64).reshape(n, 4, 4)
+        p = np.matmul(self.vertices[None], P[:, :3, :3].transpose(0, 2, 1)) + P[:, None, :3, 3]   # (n, V, 3)
+        z = p[..., 2]
+        behind = z <= 1e-3
+        zz = np.where(np.abs(z) < 1e-12, 1e-12, z)
+        u = camera.fx * p[..., 0] / zz + camera.cx
+        v = camera.fy * p[..., 1] / zz + camera.cy
+        c0 = np.maximum(np.floor(u.min(1)), 0)
+        c1 = np.minimum(np.ceil(u.max(1)) + 1, camera.width)
+        r0 = np.maximum(np.floor(v.min(1)), 0)
+        r1 = np.minimum(np.ceil(v.max(1)) + 1, camera.height)
+        out: list[tuple[int, int, int, int] | None] = []
+        for k in range(n):
+            if behind[k].all():
+                out.append(None)
+            elif behind[k].any():  # straddles the camera plane: whole image
+                out.append((0, camera.height, 0, camera.width))
+            elif r0[k] >= r1[k] or c0[k] >= c1[k]:
+                out.append(None)
+            else:
+                out.append((int(r0[k]), int(r1[k]), int(c0[k]), int(c1[k])))
+        return out
 
     def cast(self, pose: np.ndarray, camera: Camera, window=None, *, back: bool = False) -> np.ndarray:
         """Depth of the posed mesh.
@@ -250,32 +274,68 @@ class ObjectCaster:
         list of (h_i, w_i) float32 z-depth maps (0 on a miss), equal to
         ``[self.cast(p, camera, w) for p, w in zip(poses, windows)]``.
         """
-        import open3d as o3d
-
-        shapes, chunks = [], []
-        for pose, win in zip(poses, windows):
-            if rays is None:
-                d = camera.rays(win).astype(np.float32)
-            else:
-                d = rays[win[0]:win[1], win[2]:win[3]]
-            shapes.append(d.shape[:2])
-            d = d.reshape(-1, 3)
-            Ainv = np.linalg.inv(pose[:3, :3])
-            ray = np.empty((len(d), 6), np.float32)
-            ray[:, :3] = -(Ainv @ pose[:3, 3])
-            ray[:, 3:] = d @ Ainv.T.astype(np.float32)
-            chunks.append(ray)
-        if self.empty or not chunks:
+        shapes = [(int(w[1]) - int(w[0]), int(w[3]) - int(w[2])) for w in windows]
+        if self.empty or not shapes:
             return [np.zeros(sh, np.float32) for sh in shapes]
-        ans = self._scene.cast_rays(o3d.core.Tensor(np.concatenate(chunks)), nthreads=native_threads())
-        th = ans["t_hit"].numpy()
-        hit = np.isfinite(th) & (ans["geometry_ids"].numpy() != _MISS)
-        flat = np.where(hit, th, 0).astype(np.float32)
+        flat = self.cast_flat(poses, camera, windows, rays)
         out, start = [], 0
         for h, w in shapes:
             out.append(flat[start:start + h * w].reshape(h, w))
             start += h * w
         return out
+
+    def cast_flat(self, poses: Sequence[np.ndarray], camera: Camera,
+                  windows: Sequence[tuple[int, int, int, int]], rays: np.ndarray | None = None,
+                  sub: Sequence[tuple[int, int, int, int] | None] | None = None) -> np.ndarray:
+        """:meth:`cast_many`'s depth maps, raveled and concatenated: one (Σ h_i·w_i,) float32 array.
+
+        Parameters
+        ----------
+        sub : sequence of (r0, r1, c0, c1) or None, optional
+            Cast only this sub-window of each window (None: nothing): the
+            returned maps are those of the sub-windows. Each ray is the one
+            :meth:`cast_many` would cast for that pixel of the full window
+            (the directions are transformed for the whole window), so the
+            depths equal the corresponding crop of its maps.
+        """
+        import open3d as o3d
+
+        cw = list(windows) if sub is None else list(sub)
+        sizes = [0 if w is None else (int(w[1]) - int(w[0])) * (int(w[3]) - int(w[2])) for w in cw]
+        total = int(sum(sizes))
+        if self.empty or total == 0:
+            return np.zeros(total, np.float32)
+        P = np.asarray(poses, np.float64).reshape(-1, 4, 4)
+        Ainv = np.linalg.inv(P[:, :3, :3])
+        ray = np.empty((total, 6), np.float32)
+        start = 0
+        for k, (win, n) in enumerate(zip(windows, sizes)):
+            if n == 0:
+                continue
+            if rays is None:
+                d = camera.rays(win).astype(np.float32)
+            else:
+                d = rays[win[0]:win[1], win[2]:win[3]]
+            h, w = d.shape[:2]
+            dirs = d.reshape(-1, 3) @ Ainv[k].T.astype(np.float32)
+            if sub is not None:
+                s = sub[k]
+                dirs = dirs.reshape(h, w, 3)[s[0] - win[0]:s[1] - win[0], s[2] - win[2]:s[3] - win[2]].reshape(-1, 3)
+            ray[start:start + n, :3] = -(Ainv[k] @ P[k, :3, 3])
+            ray[start:start + n, 3:] = dirs
+            start += n
+        ans = self._scene.cast_rays(o3d.core.Tensor.from_numpy(ray), nthreads=native_threads())
+        th = ans["t_hit"].numpy()
+        hit = np.isfinite(th) & (ans["geometry_ids"].numpy() != _MISS)
+        return np.where(hit, th, np.float32(0)).astype(np.float32, copy=False)
+
+
+@lru_cache(maxsize=64)
+def _grid_rays(camera: Camera) -> np.ndarray:
+    """``camera.rays()`` (read-only, cached: the regions of an image share their cameras)."""
+    r = camera.rays().astype(np.float32)
+    r.flags.writeable = False
+    return r
 
 
 # --------------------------------------------------------------------------- cost
@@ -459,12 +519,11 @@ def bottom_hidden(depth: np.ndarray, mask: np.ndarray, *, rows_below: int = 2, r
 
 
 def _prepare_region(depth, camera, region_mask, R, cfg, floor_y=float("nan")) -> _RegionData | None:
-    from .camera import backproject
-
     valid = region_mask & (depth > 0)
     if valid.sum() < cfg.min_points:
         return None
-    pts = backproject(depth, camera)[valid].astype(np.float64)
+    # back-projection of the region's pixels only (float32, as scenelib.camera.backproject)
+    pts = (_grid_rays(camera)[valid] * depth[valid].astype(np.float32)[:, None]).astype(np.float64)
     if len(pts) > cfg.max_points:
         pts = pts[np.linspace(0, len(pts) - 1, cfg.max_points).astype(int)]
     room = pts @ R.T
@@ -493,7 +552,7 @@ def _prepare_region(depth, camera, region_mask, R, cfg, floor_y=float("nan")) ->
             and bottom_hidden(d_w, m_w) >= cfg.hidden_fraction):
         floor = float(floor_y)
     return _RegionData(cam, d_w, m_w, bbox, pts, cKDTree(pts), lo, hi, vxz, int(m_w.sum()), icp_cam,
-                       (k / k0) ** 2, cam.rays().astype(np.float32), icp_cam.rays().astype(np.float32),
+                       (k / k0) ** 2, _grid_rays(cam), _grid_rays(icp_cam),
                        subsample(depth, s_icp).astype(np.float32), subsample(region_mask, s_icp).astype(bool),
                        R, floor)
 
@@ -578,24 +637,64 @@ def _cost(caster, pose, rd: _RegionData, cfg) -> tuple[float, np.ndarray, tuple]
     return _cost_of(d, win, rd, cfg), d, win
 
 
+def _model_costs(caster, poses, rd: _RegionData, cfg) -> list[float]:
+    """FittingCost of each pose, as :func:`_cost` (the same value), casting only the model's window.
+
+    A ray outside the window of the model's projection
+    (:meth:`ObjectCaster.windows_of`) cannot hit it, so those pixels of
+    region ∪ model are misses: region pixels there cost ``c_missing``, other
+    pixels nothing. The terms are summed over the rendered pixels in the same
+    (row-major) order as :func:`fitting_cost` sums them over the larger window.
+    """
+    wins = caster.windows_of(poses, rd.cam)
+    cast = [(p, w) for p, w in zip(poses, wins) if w is not None]
+    flat = None
+    if cast:
+        flat = caster.cast_flat([p for p, _ in cast], rd.cam, [_union(rd.bbox, w) for _, w in cast], rd.rays,
+                                sub=[w for _, w in cast])
+    out, start = [], 0
+    for w in wins:
+        t1 = t3 = 0.0
+        n_rs = 0
+        if w is not None:
+            r0, r1, c0, c1 = w
+            n = (r1 - r0) * (c1 - c0)
+            d = flat[start:start + n].reshape(r1 - r0, c1 - c0)
+            start += n
+            s = d > 0
+            I = rd.depth[r0:r1, c0:c1][s]
+            r = rd.mask[r0:r1, c0:c1][s]
+            diff = I - d[s].astype(np.float64)
+            obs = I > 0
+            t1 = float(np.abs(diff)[r & obs].sum())
+            t3 = float(np.maximum(diff, 0)[~r & obs].sum())
+            n_rs = int(np.count_nonzero(r))
+        t2 = float(cfg.c_missing * (rd.n_mask - n_rs))
+        out.append((t1 + t2 + t3) * rd.unit)
+    return out
+
+
 def _model_points(d: np.ndarray, win, cam, max_points: int, observed: np.ndarray | None = None,
                   region: np.ndarray | None = None, occlusion_tol: float = 0.05) -> np.ndarray:
     """Camera-frame points of a depth map rendered in ``win`` (``cam``: Camera or its full (H, W, 3) rays).
 
     With ``observed`` / ``region`` (full-grid maps), points outside the region
     that lie behind the observed depth by more than ``occlusion_tol`` · depth
-    are dropped (occluded: nothing observed can correspond to them).
+    are dropped (occluded: nothing observed can correspond to them). At most
+    ``max_points``, evenly spaced in row-major order; only those are back-projected.
     """
-    rays = cam.rays(win) if isinstance(cam, Camera) else cam[win[0]:win[1], win[2]:win[3]]
+    r0, r1, c0, c1 = win
     hit = d > 0
     if observed is not None:
-        o = observed[win[0]:win[1], win[2]:win[3]]
-        r = region[win[0]:win[1], win[2]:win[3]]
+        o = observed[r0:r1, c0:c1]
+        r = region[r0:r1, c0:c1]
         hit &= r | (o <= 0) | (d <= o * (1 + occlusion_tol))
-    p = (rays * d[..., None])[hit].astype(np.float64)
-    if len(p) > max_points:
-        p = p[np.linspace(0, len(p) - 1, max_points).astype(int)]
-    return p
+    idx = np.flatnonzero(hit)
+    if len(idx) > max_points:
+        idx = idx[np.linspace(0, len(idx) - 1, max_points).astype(int)]
+    rr, cc = np.divmod(idx, d.shape[1])
+    rays = cam.rays(win) if isinstance(cam, Camera) else cam[r0:r1, c0:c1]
+    return (rays[rr, cc] * d[rr, cc][:, None]).astype(np.float64)
 
 
 def _icp_translation(model_pts: np.ndarray, rd: _RegionData, cfg) -> np.ndarray:
@@ -679,6 +778,8 @@ def _icp_block(P: np.ndarray, valid: np.ndarray, active: np.ndarray, R: np.ndarr
     """Batched translation ICP of hypotheses ``P`` (A, N, 3) (``valid`` (A, N)) against points R (M, 3).
 
     Rows with ``fix`` move only perpendicular to ``up`` (unit, camera frame).
+    Every operation is row-wise, so a hypothesis' translation does not depend
+    on the others in the block.
     """
     A = len(P)
     t = np.zeros((A, 3))
@@ -687,25 +788,46 @@ def _icp_block(P: np.ndarray, valid: np.ndarray, active: np.ndarray, R: np.ndarr
     P32 = P.astype(np.float32)
     R32 = R.astype(np.float32)
     r2 = (R32 ** 2).sum(1)
+    M = len(R)
     md = float(cfg.icp_max_dist)
+    cols = np.arange(M)
     for _ in range(cfg.icp_iterations):
         if not active.any():
             break
         idx = np.flatnonzero(active)
-        Q = P32[idx] + t[idx, None, :].astype(np.float32)     # (a, N, 3)
+        a = len(idx)
+        rows = np.arange(a)[:, None]
+        ti = t[idx]
+        Q = P32[idx] + ti[:, None, :].astype(np.float32)      # (a, N, 3)
         V = valid[idx]
-        D2 = (Q ** 2).sum(2)[:, :, None] + r2[None, None, :] - 2 * (Q @ R32.T)
-        np.maximum(D2, 0, out=D2)
+        # squared distances (a, N, M) = max(|q|² + |r|² − 2 q·r, 0), evaluated as written with fewer passes:
+        # (2q)·r is exactly 2(q·r); |q|² summed left to right as np.sum does over 3 terms; the clip
+        # to 0 is applied where a minimum is negative (it changes the arg-min only there)
+        q2 = Q[..., 0] * Q[..., 0] + Q[..., 1] * Q[..., 1] + Q[..., 2] * Q[..., 2]
+        QR2 = (Q * 2) @ R32.T
+        D2 = q2[:, :, None] + r2[None, None, :]
+        D2 -= QR2
         j1 = np.argmin(D2, axis=2)                             # model -> region (a, N)
-        d1 = np.sqrt(np.take_along_axis(D2, j1[:, :, None], 2)[:, :, 0]).astype(np.float64)
+        m1 = D2[rows, np.arange(D2.shape[1])[None, :], j1]
         i2 = np.argmin(D2, axis=1)                             # region -> model (a, M)
-        d2 = np.sqrt(np.take_along_axis(D2, i2[:, None, :], 1)[:, 0, :]).astype(np.float64)
+        m2 = D2[rows, i2, cols[None, :]]
+        neg1, neg2 = m1 < 0, m2 < 0
+        if neg1.any():   # first index of a clipped zero
+            r_, n_ = np.nonzero(neg1)
+            j1[r_, n_] = np.argmax(D2[r_, n_, :] <= 0, axis=1)
+            m1[neg1] = 0
+        if neg2.any():
+            r_, c_ = np.nonzero(neg2)
+            i2[r_, c_] = np.argmax(D2[r_, :, c_] <= 0, axis=1)
+            m2[neg2] = 0
+        d1 = np.sqrt(m1).astype(np.float64)
+        d2 = np.sqrt(m2).astype(np.float64)
         ok1 = V & (d1 < md)                                    # strict, as cKDTree's distance_upper_bound
         ok2 = np.isfinite(d2) & (d2 < md)
         n_ok = ok1.sum(1) + ok2.sum(1)
-        Qd = P[idx] + t[idx, None, :]
+        Qd = P[idx] + ti[:, None, :]
         res1 = R[j1] - Qd                                      # (a, N, 3)
-        res2 = R[None, :, :] - np.take_along_axis(Qd, i2[:, :, None], 1)   # (a, M, 3)
+        res2 = R[None, :, :] - Qd[rows, i2]                    # (a, M, 3)
         k1 = ok1 & (d1 <= np.maximum(2.5 * _masked_median(d1, ok1), 0.02)[:, None])
         k2 = ok2 & (d2 <= np.maximum(2.5 * _masked_median(d2, ok2), 0.02)[:, None])
         cnt = k1.sum(1) + k2.sum(1)
@@ -785,7 +907,7 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         raise ValueError(f"room_from_camera must be (3, 3), got {R.shape}")
     if len(cfg.scales) == 0 or len(cfg.rotations_deg) == 0:
         raise ValueError("FitConfig needs at least one scale and one rotation")
-    rd = _prepare_region(depth.astype(np.float64), camera, mask.astype(bool), R, cfg, float(floor_y))
+    rd = _prepare_region(depth, camera, mask if mask.dtype == bool else mask.astype(bool), R, cfg, float(floor_y))
     if rd is None or len(candidates) == 0:
         return []
     cache = casters if casters is not None else {}
@@ -803,9 +925,7 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
             s0 = _base_scale(ex.extents, rd, cfg, fl)
             s, c = _initial_pose(ex.extents, rd, 1.0, 0.0, cfg, s0, fl)
             poses.append(pose_to_camera(R, s, 0.0, c))
-        wins = [_union(rd.bbox, cs.window_of(p, rd.cam)) for p in poses]
-        maps = cs.cast_many(poses, rd.cam, wins, rays=rd.rays)
-        costs = [_cost_of(d, w, rd, cfg) for d, w in zip(maps, wins)]
+        costs = _model_costs(cs, poses, rd, cfg)
         j = int(np.argmin(costs))
         # support_both=False: the screening also chooses the support, only the better one is aligned
         init.append((costs[j], k, sup if cfg.support_both else (sup[j],)))
@@ -823,25 +943,29 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
             poses.append(pose_to_camera(R, s, theta, c))
             scales.append(s)
         # the model points ICP needs (≤ max_points) are rendered on a grid twice as coarse
-        wins = [cs.window_of(p, rd.icp_cam) for p in poses]
-        maps = cs.cast_many([p for p, w in zip(poses, wins) if w is not None], rd.icp_cam,
-                            [w for w in wins if w is not None], rays=rd.icp_rays)
-        it = iter(maps)
-        pts = [_model_points(next(it), w, rd.icp_rays, cfg.max_points, rd.icp_depth, rd.icp_mask, cfg.occlusion_tol)
-               if w is not None else np.zeros((0, 3)) for w in wins]
+        wins = cs.windows_of(poses, rd.icp_cam)
+        flat = cs.cast_flat([p for p, w in zip(poses, wins) if w is not None], rd.icp_cam,
+                            [w for w in wins if w is not None], rd.icp_rays)
+        pts, start = [], 0
+        for w in wins:
+            if w is None:
+                pts.append(np.zeros((0, 3)))
+                continue
+            n = (w[1] - w[0]) * (w[3] - w[2])
+            d = flat[start:start + n].reshape(w[1] - w[0], w[3] - w[2])
+            start += n
+            pts.append(_model_points(d, w, rd.icp_rays, cfg.max_points, rd.icp_depth, rd.icp_mask,
+                                     cfg.occlusion_tol))
         T = _icp_translation_batch(pts, rd, cfg, fixed)
         aligned = []
         for p, t in zip(poses, T):
             p = p.copy()
             p[:3, 3] += t
             aligned.append(p)
-        wins = [_union(rd.bbox, cs.window_of(p, rd.cam)) for p in aligned]
-        maps = cs.cast_many(aligned, rd.cam, wins, rays=rd.rays)
         best = None
-        for h, (p, d, w) in enumerate(zip(aligned, maps, wins)):
-            cost = _cost_of(d, w, rd, cfg)
+        for h, cost in enumerate(_model_costs(cs, aligned, rd, cfg)):
             if best is None or cost < best[0] - 1e-12:
-                best = (cost, p, scales[h], hyps[h][1])
+                best = (cost, aligned[h], scales[h], hyps[h][1])
         out.append(FitCandidate(str(ex.id), best[1], float(best[0]), float(best[2]), float(best[3]),
                                 region=int(region), rank=int(k), init_cost=float(init_cost)))
     out.sort(key=lambda f: (f.cost, f.rank))

@@ -86,11 +86,14 @@ def dense_descriptors(image: np.ndarray, *, step: int = 8, cell: int = 4,
     ang = (np.arctan2(gy, gx) % (2 * np.pi)) / (2 * np.pi) * bins
     b0 = np.floor(ang).astype(np.int64) % bins
     frac = ang - np.floor(ang)
+    # each pixel's magnitude split linearly between its two nearest orientation bins
     chans = np.zeros((bins, H, W))
-    for b in range(bins):
-        chans[b] = np.where(b0 == b, mag * (1 - frac), 0) + np.where((b0 + 1) % bins == b, mag * frac, 0)
-    # cell sums: box filter of size `cell`, sampled at cell centres
-    sums = np.stack([ndimage.uniform_filter(c, size=cell, mode="constant") for c in chans]) * cell * cell
+    ii, jj = np.indices((H, W), sparse=True)
+    chans[b0, ii, jj] = mag * (1 - frac)
+    chans[(b0 + 1) % bins, ii, jj] += mag * frac
+    # cell sums: box filter of size `cell` (rows, then columns), sampled at cell centres
+    sums = ndimage.uniform_filter1d(chans, size=cell, axis=1, mode="constant")
+    sums = ndimage.uniform_filter1d(sums, size=cell, axis=2, mode="constant") * cell * cell
     # cell i covers [centre - 2·cell + i·cell, + cell); uniform_filter stores its
     # sum at start + cell // 2 (for odd and even sizes alike)
     offs = -2 * cell + np.arange(4) * cell + cell // 2
@@ -305,13 +308,23 @@ def _hist(x: np.ndarray, bins: int, lo: float, hi: float) -> np.ndarray:
 def _one_region(ctx: ImageContext, mask: np.ndarray) -> np.ndarray:
     H, W = ctx.depth.shape
     k = ctx.codebook_size
-    feats = np.zeros(feature_groups(k)["sift"].stop)
     g = feature_groups(k)
-    if not mask.any():
+    feats = np.zeros(g["sift"].stop)
+    rows_any = mask.any(1)
+    if not rows_any.any():
         return feats
-    valid = mask & (ctx.depth > 0)
+    # everything below reads the region's bounding box only (the same pixels in the same order)
+    r0 = int(np.argmax(rows_any))
+    r1 = H - int(np.argmax(rows_any[::-1]))
+    cols_any = mask[r0:r1].any(0)
+    c0 = int(np.argmax(cols_any))
+    c1 = W - int(np.argmax(cols_any[::-1]))
+    box = (slice(r0, r1), slice(c0, c1))
+    m = mask[box]
+    depth = ctx.depth[box]
+    valid = m & (depth > 0)
     # normals
-    n = ctx.normals_room[mask]
+    n = ctx.normals_room[box][m]
     n = n[np.linalg.norm(n, axis=1) > 0.5]
     if len(n):
         elev = _hist(n[:, 1], _N_ELEV, -1.0, 1.0)
@@ -319,24 +332,26 @@ def _one_region(ctx: ImageContext, mask: np.ndarray) -> np.ndarray:
         horiz = np.hypot(n[:, 0], n[:, 2]) > 0.5
         feats[g["normal"]] = np.concatenate([elev, _hist(azim[horiz], _N_AZIM, 0, np.pi / 2)])
     # 2D box
-    rows, cols = np.nonzero(mask)
+    rows, cols = np.nonzero(m)
+    rows += r0
+    cols += c0
     h2 = (rows.max() - rows.min() + 1) / H
     w2 = (cols.max() - cols.min() + 1) / W
-    area = mask.sum() / (H * W)
+    area = m.sum() / (H * W)
     bb = [h2, w2, area, area / max(h2 * w2, _EPS), rows.mean() / H, cols.mean() / W]
     # 3D box (robust) and relative depth / height
     if valid.sum() >= 3:
-        p = ctx.points_room[valid]
+        p = ctx.points_room[box][valid]
         lo, hi = np.percentile(p, 5, axis=0), np.percentile(p, 95, axis=0)
         ext = hi - lo
         horiz = np.sort([ext[0], ext[2]])[::-1]
-        bb += [ext[1], horiz[0], horiz[1], float(np.prod(ext)) ** (1 / 3), float(np.median(ctx.depth[valid])),
+        bb += [ext[1], horiz[0], horiz[1], float(np.prod(ext)) ** (1 / 3), float(np.median(depth[valid])),
                lo[1] - ctx.floor_y, hi[1] - ctx.floor_y]
     else:
         bb += [0.0] * 7
     feats[g["bbox"]] = bb
     # colour
-    hsv = ctx.hsv[mask]
+    hsv = ctx.hsv[box][m]
     feats[g["color"]] = np.concatenate([_hist(hsv[:, 0], _N_HUE, 0, 1), _hist(hsv[:, 1], _N_SAT, 0, 1),
                                         _hist(hsv[:, 2], _N_VAL, 0, 1)])
     # bag of words (Hellinger: sqrt of L1-normalised counts)
