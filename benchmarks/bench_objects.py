@@ -19,6 +19,13 @@ SynthRooms test image, with pre-processing / layout / object models trained on
 ``stage_<name>_cpu_s`` process CPU seconds per stage (100 proposals, 10 exemplars,
 3 aligned, paper settings), and ``objects_total_s`` (regions → composition).
 
+``--from-run RUN``: the object stages of a workspace's test images (``--workspace``,
+``--dataset``, ``--images``) re-run from that run's stored pre-processing / layout
+(and, for fitting and composition, the stored regions / retrieval / fits, so every
+stage sees the inputs it had in the run): ``stage_<name>_cpu_s`` process CPU
+seconds per image, per stage, as rows per image plus their mean (``image_id`` ``mean``).
+Timings on a machine shared with other work are upper bounds.
+
 Written as ``timing`` metric rows (run id ``bench-objects-<date>``) and printed.
 """
 
@@ -153,6 +160,75 @@ def bench_synth(n_train: int = 6, seed: int = 0, size: int = 640, proposals: int
     return rows, info
 
 
+def bench_from_run(workspace: str, run: str, dataset: str = "synthrooms", images: int = 4, skip: int = 0,
+                   stages=("regions", "retrieval", "fitting", "composition"), model_id: str = "default"):
+    """Per-image process CPU seconds of the object stages on a workspace run's stored upstream outputs.
+
+    Returns
+    -------
+    rows : list of (image_id, metric, seconds)
+    info : str
+    """
+    from scenelib.composition import CompositionConfig
+    from scenelib.config import stage_rng
+    from scenelib.fitting import FitResults
+    from scenelib.layout import LayoutProposals
+    from scenelib.objects_pipeline import (RegionsStageConfig, Retrievals, RetrievalStageConfig, composition_stage,
+                                           fitting_stage, regions_stage, retrieval_stage)
+    from scenelib.preprocess import Preprocessed
+    from scenelib.regions import RegionProposals
+    from scenelib.training_objects import ObjectModels
+    from storage import Workspace
+
+    ws = Workspace(workspace)
+    ds = ws.dataset(dataset)
+    load = lambda name: ws.load_model(model_id, name)  # noqa: E731
+    objects = ObjectModels.from_parts(load)
+    merge = None
+    ids = ds.image_ids(split="test")[skip:skip + images]
+    rows: list[tuple[str, str, float]] = []
+    n_reg = []
+    for image_id in ids:
+        frame = ds.read_frame(image_id)
+        read = lambda name: ws.stage(run, image_id, name).read()  # noqa: E731
+        pre = Preprocessed.from_store(*read("preprocess"))
+        reg = RegionProposals.from_store(*read("regions"))
+        cpu = {}
+        if "regions" in stages:
+            if reg.mode == "auto" and merge is None:
+                from scenelib.region_learning import MergeModel
+                merge = MergeModel.from_store(*load(MergeModel.PART))
+            c0 = time.process_time()
+            regions_stage(frame, pre, RegionsStageConfig(proposals=reg.mode),
+                          stage_rng(0, image_id, "regions"), merge_model=merge)
+            cpu["regions"] = time.process_time() - c0
+        ret = Retrievals.from_store(*read("retrieval"))
+        if "retrieval" in stages:
+            c0 = time.process_time()
+            retrieval_stage(frame, pre, reg, objects, RetrievalStageConfig(method=ret.method))
+            cpu["retrieval"] = time.process_time() - c0
+        if "fitting" in stages:
+            c0 = time.process_time()
+            fitting_stage(frame, pre, reg, ret, objects, FitConfig())
+            cpu["fitting"] = time.process_time() - c0
+        if "composition" in stages:
+            lay = LayoutProposals.from_store(*read("layout"))
+            fits = FitResults.from_store(*read("fitting"))
+            c0 = time.process_time()
+            composition_stage(frame, pre, lay.surfaces, reg, fits, objects, CompositionConfig())
+            cpu["composition"] = time.process_time() - c0
+        n_reg.append(len(reg))
+        rows += [(image_id, f"stage_{k}_cpu_s", v) for k, v in cpu.items()]
+        rows.append((image_id, "objects_total_cpu_s", sum(cpu.values())))
+        print(f"  {image_id}: {len(reg)} regions ({reg.mode}); " + ", ".join(f"{k} {v:.2f} s" for k, v in cpu.items()),
+              flush=True)
+    for metric in dict.fromkeys(m for _, m, _ in rows):
+        rows.append(("mean", metric, float(np.mean([v for _, m, v in rows if m == metric and _ != "mean"]))))
+    info = (f"run {run} of {workspace}: {len(ids)} {dataset} test images, {np.mean(n_reg):.0f} regions each; "
+            f"process CPU seconds")
+    return rows, info
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workspace", default=None)
@@ -161,7 +237,31 @@ def main() -> None:
     ap.add_argument("--synth", action="store_true", help="the real object stages on a 640x480 SynthRooms image")
     ap.add_argument("--train", type=int, default=6, help="--synth: SynthRooms train images")
     ap.add_argument("--proposals", type=int, default=100)
+    ap.add_argument("--from-run", default=None, help="time the object stages on this run's stored upstream outputs")
+    ap.add_argument("--dataset", default="synthrooms")
+    ap.add_argument("--images", type=int, default=4, help="--from-run: test images")
+    ap.add_argument("--skip", type=int, default=0, help="--from-run: skip the first N test images")
+    ap.add_argument("--stages", default="regions,retrieval,fitting,composition", help="--from-run: stages timed")
     args = ap.parse_args()
+    if args.from_run:
+        if not args.workspace:
+            raise SystemExit("--from-run needs --workspace (the workspace holding the run)")
+        rows, info = bench_from_run(args.workspace, args.from_run, args.dataset, args.images, args.skip,
+                                    tuple(args.stages.split(",")))
+        rows.append(("mean", "peak_rss_mb", peak_rss_mb()))
+        print(f"machine: {machine()}\n{info}")
+        for image_id, name, v in rows:
+            if image_id == "mean":
+                print(f"  {name:24s} {v:8.3f}")
+        if not args.no_write:
+            rid = run_id("objects-run")
+            try:
+                for image_id in dict.fromkeys(i for i, _, _ in rows):
+                    write_timing(args.workspace, rid, [(m, "s", v) for i, m, v in rows if i == image_id],
+                                 dataset=args.dataset, image_id=image_id, method=args.from_run)
+            except Exception as exc:  # storage missing or unwritable: figures were printed
+                print(f"(timing rows not written: {exc})")
+        return
     if args.synth:
         rows, info = bench_synth(args.train, proposals=args.proposals)
         rows.append(("peak_rss_mb", "MiB", peak_rss_mb()))

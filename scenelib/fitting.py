@@ -318,11 +318,14 @@ class ObjectCaster:
                 d = rays[win[0]:win[1], win[2]:win[3]]
             h, w = d.shape[:2]
             dirs = d.reshape(-1, 3) @ Ainv[k].T.astype(np.float32)
-            if sub is not None:
-                s = sub[k]
-                dirs = dirs.reshape(h, w, 3)[s[0] - win[0]:s[1] - win[0], s[2] - win[2]:s[3] - win[2]].reshape(-1, 3)
-            ray[start:start + n, :3] = -(Ainv[k] @ P[k, :3, 3])
-            ray[start:start + n, 3:] = dirs
+            blk = ray[start:start + n]
+            blk[:, :3] = -(Ainv[k] @ P[k, :3, 3])
+            if sub is None:
+                blk[:, 3:] = dirs
+            else:
+                s0, s1, s2, s3 = (int(x) for x in sub[k])
+                blk.reshape(s1 - s0, s3 - s2, 6)[..., 3:] = \
+                    dirs.reshape(h, w, 3)[s0 - win[0]:s1 - win[0], s2 - win[2]:s3 - win[2]]
             start += n
         ans = self._scene.cast_rays(o3d.core.Tensor.from_numpy(ray), nthreads=native_threads())
         th = ans["t_hit"].numpy()
@@ -765,8 +768,9 @@ def _icp_translation_batch(model_pts: Sequence[np.ndarray], rd: _RegionData, cfg
     fix = np.zeros(H, bool) if fix_height is None else np.asarray(fix_height, bool)
     # camera-frame room-up direction: its component is removed from the steps of fixed hypotheses
     up = rd.R[1] if rd.R is not None else np.array([0.0, -1.0, 0.0])
-    # chunks of hypotheses whose (chunk, N, M) float32 distance block stays in cache
-    chunk = max(1, int(2_000_000 // max(N * len(rd.pts_cam) * 4, 1)))
+    # chunks of hypotheses whose (chunk, N, M) float32 distance block (~0.6 MB) stays in cache;
+    # the hypotheses are independent, so the chunking changes only the speed
+    chunk = max(1, int(600_000 // max(N * len(rd.pts_cam) * 4, 1)))
     for a in range(0, H, chunk):
         sl = slice(a, min(a + chunk, H))
         t[sl] = _icp_block(P[sl], valid[sl], active[sl].copy(), rd.pts_cam, cfg, fix[sl], up)

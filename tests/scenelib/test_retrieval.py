@@ -149,3 +149,87 @@ def test_exemplar_library_round_trip():
     np.testing.assert_allclose(back.features, lib.features)
     with pytest.raises(ValueError, match="features"):
         lib.add(Exemplar("x", "y", verts, box.faces, ext, np.ones(3)))
+
+
+def _dense_reference(img, step=8, cell=4, bins=8, sigma=1.0, min_contrast=1e-3):
+    """Dense descriptors written plainly: one masked channel per bin, a 2-D box filter."""
+    from scipy import ndimage
+
+    H, W = img.shape
+    half = 2 * cell
+    rs, cs = np.arange(half, H - half + 1, step), np.arange(half, W - half + 1, step)
+    gy, gx = np.gradient(ndimage.gaussian_filter(img, sigma))
+    mag = np.hypot(gx, gy)
+    ang = (np.arctan2(gy, gx) % (2 * np.pi)) / (2 * np.pi) * bins
+    b0 = np.floor(ang).astype(np.int64) % bins
+    frac = ang - np.floor(ang)
+    chans = [np.where(b0 == b, mag * (1 - frac), 0) + np.where((b0 + 1) % bins == b, mag * frac, 0)
+             for b in range(bins)]
+    sums = np.stack([ndimage.uniform_filter(c, size=cell, mode="constant") for c in chans]) * cell * cell
+    offs = -2 * cell + np.arange(4) * cell + cell // 2
+    rr, cc = np.meshgrid(rs, cs, indexing="ij")
+    pos = np.stack([rr.ravel(), cc.ravel()], 1)
+    oi, oj = np.meshgrid(offs, offs, indexing="ij")
+    pr = np.clip(pos[:, 0:1] + oi.ravel()[None], 0, H - 1)
+    pc = np.clip(pos[:, 1:2] + oj.ravel()[None], 0, W - 1)
+    return sums[:, pr, pc].transpose(1, 2, 0).reshape(len(pos), 16 * bins)
+
+
+def test_dense_descriptors_equal_the_per_bin_formula():
+    from scipy import ndimage
+
+    rng = np.random.default_rng(5)
+    img = ndimage.gaussian_filter(rng.random((50, 70)), 2) + (rng.random((50, 70)) > 0.97)
+    pos, desc = dense_descriptors(img)
+    raw = _dense_reference(img)
+    assert len(pos) == len(raw) > 20
+    # the same raw cell sums, hence the same descriptors after normalisation
+    flat = np.linalg.norm(raw, axis=1) < 1e-3 * 16
+    n = np.linalg.norm(raw, axis=1, keepdims=True)
+    d = np.minimum(np.where(n > 1e-9, raw / np.maximum(n, 1e-12), 0), 0.2)
+    n = np.linalg.norm(d, axis=1, keepdims=True)
+    d = np.where(n > 1e-9, d / np.maximum(n, 1e-12), 0)
+    d[flat] = 0
+    np.testing.assert_array_equal(desc, d.astype(np.float32))
+
+
+def _features_reference(ctx, mask, k):
+    """Normal / box / colour groups of one region read from the full-image arrays."""
+    H, W = ctx.depth.shape
+    valid = mask & (ctx.depth > 0)
+    n = ctx.normals_room[mask]
+    n = n[np.linalg.norm(n, axis=1) > 0.5]
+    hist = lambda x, b, lo, hi: np.histogram(x, bins=b, range=(lo, hi))[0] / max(len(x), 1)  # noqa: E731
+    azim = np.arctan2(n[:, 2], n[:, 0]) % (np.pi / 2)
+    normal = np.concatenate([hist(n[:, 1], 8, -1, 1), hist(azim[np.hypot(n[:, 0], n[:, 2]) > 0.5], 6, 0, np.pi / 2)])
+    rows, cols = np.nonzero(mask)
+    h2, w2 = (rows.max() - rows.min() + 1) / H, (cols.max() - cols.min() + 1) / W
+    area = mask.sum() / (H * W)
+    p = ctx.points_room[valid]
+    lo, hi = np.percentile(p, 5, axis=0), np.percentile(p, 95, axis=0)
+    ext = hi - lo
+    bb = [h2, w2, area, area / max(h2 * w2, 1e-12), rows.mean() / H, cols.mean() / W, ext[1],
+          max(ext[0], ext[2]), min(ext[0], ext[2]), float(np.prod(ext)) ** (1 / 3),
+          float(np.median(ctx.depth[valid])), lo[1] - ctx.floor_y, hi[1] - ctx.floor_y]
+    hsv = ctx.hsv[mask]
+    color = np.concatenate([hist(hsv[:, 0], 12, 0, 1), hist(hsv[:, 1], 6, 0, 1), hist(hsv[:, 2], 6, 0, 1)])
+    return np.concatenate([normal, bb, color])
+
+
+def test_region_features_of_irregular_and_border_regions_equal_full_image_formulas():
+    rgb, depth, pts, nrm = _scene_arrays()
+    rng = np.random.default_rng(8)
+    nrm = nrm + rng.normal(size=nrm.shape) * 0.4
+    nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
+    book = learn_codebook([(rgb, depth)], k=8, rng=0)
+    ctx = prepare_image(rgb, depth, pts, nrm, book)
+    H, W = depth.shape
+    v, u = np.mgrid[0:H, 0:W]
+    masks = [(u - 30) ** 2 + (v - 25) ** 2 < 150,          # disc
+             (u < 12) | (v >= H - 5),                       # L along two image borders
+             rng.random((H, W)) > 0.7,                      # scattered pixels over the whole image
+             (u == W - 1) & (v > 10)]                        # one column at the right border
+    got = region_features_batch(ctx, np.stack(masks))
+    stop = feature_groups(8)["color"].stop
+    for m, f in zip(masks, got):
+        np.testing.assert_array_equal(f[:stop], _features_reference(ctx, m, 8))
