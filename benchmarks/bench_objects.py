@@ -180,6 +180,8 @@ def bench_from_run(workspace: str, run: str, dataset: str = "synthrooms", images
     from scenelib.training_objects import ObjectModels
     from storage import Workspace
 
+    import open3d  # noqa: F401  (imported once per worker process: not charged to the first image)
+
     ws = Workspace(workspace)
     ds = ws.dataset(dataset)
     load = lambda name: ws.load_model(model_id, name)  # noqa: E731

@@ -21,7 +21,13 @@ transforming the camera rays into the object frame (origin ``-A⁻¹t``, directi
 ``A⁻¹d``) instead of rebuilding the scene (building one costs ~14 ms, a window
 cast ~1 ms here). With camera directions of z = 1 the hit parameter is z-depth
 (as in :class:`scenelib.render.MeshSet`, whose depth maps this reproduces).
-Only the window covering the region and the model's projection is cast.
+Only the window of the model's projection is cast (a ray outside it cannot hit
+the model); FittingCost charges the region's pixels outside it as missing.
+Each ray is transformed as part of the window covering the region and the
+model (so its float32 direction, hence every depth, cost and fitted pose, is
+the one a cast of that whole window gives). The translation ICP of all
+scale × rotation hypotheses of an exemplar runs batched on brute-force float32
+squared distances.
 """
 
 from __future__ import annotations
@@ -636,6 +642,7 @@ def _cost_of(d: np.ndarray, win, rd: _RegionData, cfg) -> float:
 
 
 def _cost(caster, pose, rd: _RegionData, cfg) -> tuple[float, np.ndarray, tuple]:
+    """FittingCost of one pose from a cast of the whole region ∪ model window (:func:`_model_costs` equals it)."""
     d, win = _render(caster, pose, rd)
     return _cost_of(d, win, rd, cfg), d, win
 
