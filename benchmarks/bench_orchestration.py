@@ -87,7 +87,7 @@ def plain_loop(url: str, ids: list[str], configs: dict, model_id: str = "default
     for lazy imports and caches; the flow's workers are warmed the same way). ``before``,
     if given, is called just before the timed loop starts.
     """
-    from flows.evaluate import build_spec
+    from service.runs import build_spec
     from storage import Workspace
     from tasks.frame import run_frame, stage_models
 

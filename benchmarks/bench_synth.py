@@ -2,7 +2,7 @@
 
     python benchmarks/bench_synth.py [--scenes 40] [--jobs 2] [--size 640x480] [--workspace WS]
 
-Runs ``scene3d synth``'s engine (``flows.commands.synth.run_synth``) into a
+Runs ``scene3d synth``'s engine (``service.synth.run_synth``) into a
 temporary workspace, then writes ``timing`` metric rows (run id
 ``bench-synth-<date>``) into ``--workspace`` and prints them. Target: 40
 scenes in under 2 minutes on a 2-core machine.
@@ -23,7 +23,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine, run_id, write_timing  # noqa: E402
 
-from flows.commands.synth import parse_size, run_synth  # noqa: E402
+from service.synth import parse_size, run_synth  # noqa: E402
 
 
 def _du(path: str) -> int:

@@ -6,10 +6,12 @@ Command modules live in ``flows/commands/`` and register themselves on
 
 from __future__ import annotations
 
-import os
-import sys
-
 import typer
+
+from service.errors import UserError
+from service.workspace import workspace_url
+
+__all__ = ["UserError", "WorkspaceOpt", "app", "fail", "workspace_url"]
 
 app = typer.Typer(name="scene3d", add_completion=False, no_args_is_help=True,
                   help="Complete 3D scene models from single RGB-D images — a dataset service.")
@@ -21,15 +23,6 @@ def _root() -> None:
 
 WorkspaceOpt = typer.Option(None, "--workspace", "-w",
                             help="Workspace folder or fsspec URL (default: $SCENE3D_WORKSPACE or ./workspace).")
-
-
-def workspace_url(value: str | None) -> str:
-    """The workspace location: the option, else $SCENE3D_WORKSPACE, else ./workspace."""
-    return value or os.environ.get("SCENE3D_WORKSPACE") or os.path.abspath("workspace")
-
-
-class UserError(Exception):
-    """A user mistake (bad input): printed as one line, exit code 2, no traceback."""
 
 
 def fail(message: str, code: int = 2) -> "typer.Exit":

@@ -21,7 +21,8 @@ def _load_commands() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .app import UserError
+    from service.errors import UserError
+
     from .runtime import exit_on_sigterm
 
     exit_on_sigterm()  # `kill PID` stops the command's Dask cluster and Prefect server too

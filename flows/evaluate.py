@@ -14,7 +14,6 @@ what had no marker. ``force`` recomputes from a stage on.
 
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Any
 
 from prefect import flow, get_run_logger
@@ -22,101 +21,17 @@ from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.futures import as_completed
 
 from scenelib.config import config_to_dict, stable_hash
+from service.records import (headline_metrics, image_status, metric_rows, run_record, runs_row,
+                             stage_seconds_history, utc_now)
+from service.runs import prepare_run
 from storage import Workspace
 from tasks.keys import run_code_version
-from tasks.registry import default_stages, downstream, get_stage, missing_stages, order_stages, registered
+from tasks.registry import missing_stages
 from tasks.run import RunSpec, StageOutcome, run_image, run_stage, valid_outcomes
 
 from flows.progress import RunProgress
-from flows.records import (headline_metrics, image_status, metric_rows, run_record, runs_row,
-                           stage_seconds_history, utc_now)
 
-__all__ = ["build_spec", "default_run_id", "evaluate_dataset", "evaluate_images", "longest_first", "parse_settings",
-           "resolve_model_id", "run_from_cli"]
-
-
-def default_run_id(dataset: str, split: str | None) -> str:
-    return f"{dataset}-{split or 'all'}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
-
-
-def build_spec(*, workspace: str, dataset: str, run_id: str, stages: list[str] | None = None,
-               configs: dict[str, dict] | None = None, model_id: str | None = None, seed: int = 0,
-               force: str | list[str] | None = None, proposals: str = "auto") -> RunSpec:
-    """Resolve stage names, config overrides and ``force`` into a :class:`RunSpec`.
-
-    Parameters
-    ----------
-    stages : list of str, optional
-        Stages to run (their inputs are added); default every registered stage.
-    configs : dict, optional
-        ``{stage: {field: value}}`` overrides of the stages' default configs.
-    force : str or list of str, optional
-        Recompute these stages and everything downstream of them.
-    proposals : {"auto", "annotated"}
-        Sets the ``proposals`` field of every stage config that has one.
-    """
-    from tasks.frame import plan
-
-    ordered, cfgs = plan(stages, configs, proposals)
-    chosen = {s.name for s in ordered}
-    forced: set[str] = set()
-    for f in ([force] if isinstance(force, str) else list(force or [])):
-        if f not in chosen:
-            raise ValueError(f"--force {f!r}: not a stage of this run ({', '.join(s.name for s in ordered)})")
-        forced |= downstream(ordered, f)
-    return RunSpec(workspace=workspace, dataset=dataset, run_id=run_id, stages=tuple(ordered),
-                   configs=cfgs, model_id=model_id, seed=seed, force=frozenset(forced))
-
-
-def prepare_run(*, workspace: str | None, dataset: str, split: str | None, limit: int | None,
-                image_ids: list[str] | None, run_id: str | None, model_id: str | None,
-                stages: list[str] | None, configs: dict | None, seed: int, force, proposals: str):
-    """Resolve a run's inputs, raising ``ValueError`` for any bad one *before* a flow starts.
-
-    Returns
-    -------
-    (workspace, url, image ids, run id, model id, RunSpec)
-    """
-    from flows.app import workspace_url
-
-    url = workspace_url(workspace)
-    ws = Workspace(url)
-    ds = ws.dataset(dataset)
-    split = split or None
-    ids = list(image_ids) if image_ids else ds.image_ids(split=split)
-    if limit is not None:
-        if limit < 1:
-            raise ValueError(f"--limit must be >= 1, got {limit}")
-        ids = ids[:limit]
-    if not ids:
-        raise ValueError(f"dataset {dataset!r} has no complete images" + (f" in split {split!r}" if split else ""))
-    run_id = run_id or default_run_id(dataset, split)
-    model_id = resolve_model_id(ws, model_id, stages)
-    spec = build_spec(workspace=url, dataset=dataset, run_id=run_id, stages=stages, configs=configs,
-                      model_id=model_id, seed=seed, force=force, proposals=proposals)
-    if model_id and any(s.load_models is not None for s in spec.stages) and model_id not in ws.list_models():
-        raise ValueError(f"model {model_id!r} is not in workspace {url} "
-                         f"(models: {', '.join(ws.list_models()) or 'none'}; train with `scene3d train`)")
-    return ws, url, ids, run_id, model_id, spec
-
-
-def resolve_model_id(ws, model_id: str | None, stages: list[str] | None = None) -> str | None:
-    """The model id to use: the given one, else — when a stage of the run needs
-    trained models — the workspace's only model (or the one named ``default``)."""
-    if model_id:
-        return model_id
-    reg = registered()
-    names = list(stages) if stages else default_stages()
-    if not any(reg[n].load_models is not None for n in names if n in reg):
-        return None
-    models = ws.list_models()
-    if "default" in models:
-        return "default"
-    if len(models) == 1:
-        return models[0]
-    raise ValueError("no --model-id given and the workspace has "
-                     + (f"several models ({', '.join(models)}): pick one" if models
-                        else "no trained models: run `scene3d train` first"))
+__all__ = ["evaluate_dataset", "evaluate_images", "longest_first"]
 
 
 def longest_first(pending: dict[str, list[str]], history: dict[tuple[str, str], float]) -> list[str]:
@@ -126,7 +41,7 @@ def longest_first(pending: dict[str, list[str]], history: dict[tuple[str, str], 
     idle while the other finishes its last image; handing out the longest first (LPT)
     leaves the short ones for the end and shrinks that tail. An image's expected work is
     the sum of the last measured seconds of its stages still to compute
-    (:func:`flows.records.stage_seconds_history`). An image with a stage never measured
+    (:func:`service.records.stage_seconds_history`). An image with a stage never measured
     counts as the longest known (new images go early); ties keep the given order.
 
     Parameters
@@ -363,92 +278,6 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
     return dict(record, headline=headline, statuses=statuses,
                 outcomes=[o.to_dict() for o in outcomes], stages=[s.name for s in spec.stages],
                 missing_stages=missing_stages())
-
-
-def parse_settings(settings: list[str] | None = None, config_file: str | None = None) -> dict[str, dict]:
-    """Config overrides from ``--config FILE.json`` and ``--set stage.field=value`` (JSON values).
-
-    >>> parse_settings(["layout.nms_dist=0.3", "scoring.baselines=[\"sensor\"]"])
-    {'layout': {'nms_dist': 0.3}, 'scoring': {'baselines': ['sensor']}}
-    """
-    import json
-
-    out: dict[str, dict] = {}
-    if config_file:
-        import fsspec
-
-        with fsspec.open(config_file, "r") as fh:
-            try:
-                data = json.load(fh)
-            except ValueError as e:
-                raise ValueError(f"--config {config_file}: not valid JSON ({e})") from None
-        if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
-            raise ValueError(f"--config {config_file}: must be a JSON object {{stage: {{field: value}}}}")
-        out = {k: dict(v) for k, v in data.items()}
-    for item in settings or []:
-        name, sep, value = item.partition("=")
-        stage, dot, fld = name.partition(".")
-        if not sep or not dot or not stage or not fld:
-            raise ValueError(f"--set {item!r}: expected STAGE.FIELD=VALUE, e.g. layout.nms_dist=0.2")
-        try:
-            v = json.loads(value)
-        except ValueError:
-            v = value  # a bare string
-        out.setdefault(stage, {})[fld] = v
-    return out
-
-
-def run_from_cli(workspace: str, *, dataset: str, split: str | None, baselines: list[str] | None,
-                 run_id: str | None, limit: int | None, model_id: str | None, seed: int,
-                 workers: int | None, scheduler: str | None, force: list[str] | None,
-                 proposals: str, settings: list[str] | None = None, config_file: str | None = None,
-                 echo=print, granularity: str = "image") -> dict:
-    """What ``scene3d evaluate`` does: the flow with a live progress display.
-
-    ``baselines`` sets the scoring stage's ``baselines`` (the plain loop's ``--methods``).
-    """
-    from flows.display import live_progress
-    from flows.runtime import close_local_cluster, ensure_prefect_api
-
-    from flows.commands.evaluate import PIPELINE_METHODS
-
-    configs = parse_settings(settings, config_file)
-    if baselines is not None:  # the pipeline's own methods are always scored, from its stages
-        configs.setdefault("scoring", {}).setdefault("baselines", [m for m in baselines if m not in PIPELINE_METHODS])
-    if workers is not None and scheduler:
-        raise ValueError("give either --workers or --scheduler, not both")
-    if workers is not None and workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {workers}")
-    if granularity not in ("image", "stage"):
-        raise ValueError(f"--granularity must be 'image' or 'stage', got {granularity!r}")
-    # bad input -> one clear error before Prefect starts (no flow-failure traceback)
-    *_, run_id, model_id, _ = prepare_run(
-        workspace=workspace, dataset=dataset, split=split, limit=limit, image_ids=None, run_id=run_id,
-        model_id=model_id, stages=None, configs=configs, seed=seed, force=force, proposals=proposals)
-    ensure_prefect_api()
-    try:
-        with live_progress(echo):
-            return evaluate_dataset(dataset=dataset, model_id=model_id, run_id=run_id, limit=limit,
-                                    proposals=proposals, split=split, workers=workers, scheduler=scheduler,
-                                    force=force, configs=configs or None, seed=seed, workspace=workspace,
-                                    granularity=granularity)
-    finally:
-        close_local_cluster()
-
-
-def print_run_summary(res: dict, echo=print) -> None:
-    """A few lines about a finished run (for the CLI)."""
-    echo(f"run {res['run_id']}: {res['images_ok']} ok, {res['images_failed']} failed, "
-         f"{res['images_skipped']} already up to date, of {res['images_total']} images; "
-         f"stages computed {res['stages_computed']}, reused {res['stages_reused']}, "
-         f"failed {res['stages_failed']}, skipped {res['stages_skipped']} ({res['seconds']:.1f} s)")
-    if res.get("missing_stages"):
-        echo(f"stages not implemented yet (not run): {', '.join(res['missing_stages'])}")
-    bad = [o for o in res.get("outcomes", []) if o["status"] == "failed"]
-    for o in bad[:10]:
-        echo(f"  failed {o['image_id']}: {o['message']}")
-    if len(bad) > 10:
-        echo(f"  … and {len(bad) - 10} more (see the errors table)")
 
 
 if __name__ != "flows.evaluate":

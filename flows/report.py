@@ -12,9 +12,8 @@ __all__ = ["report_flow"]
 
 @task(name="build-report", cache_policy=NO_CACHE)
 def build_report_task(url: str, run_ids: list[str], out: str | None) -> dict:
+    from service.report import build_report
     from storage import Workspace
-
-    from .commands.report import build_report
 
     res = build_report(Workspace(url), run_ids, out)
     return {"paths": res["paths"], "text": res["text"]}
@@ -23,7 +22,7 @@ def build_report_task(url: str, run_ids: list[str], out: str | None) -> dict:
 @flow(name="report")
 def report_flow(run_ids: list[str] | None = None, out: str | None = None, workspace: str | None = None) -> dict:
     """Write ``reports/<runs>.html`` (+ .md, .csv) and return the paths and the text tables."""
-    from .app import workspace_url
+    from service.workspace import workspace_url
 
     res = build_report_task(workspace_url(workspace), list(run_ids or []), out)
     key = "report-" + "".join(c if c.isalnum() else "-" for c in "-".join(run_ids or ["latest"]).lower())

@@ -1,8 +1,8 @@
 """The ``synth`` flow: SynthRooms scenes generated in parallel on Dask workers.
 
-One task per scene (``flows.commands.synth.make_one``: generate, then store).
+One task per scene (``service.synth.make_one``: generate, then store).
 Resumable: a scene already stored complete with the same generator version,
-seed, index, difficulty and size is not generated again.
+seed, index, difficulty and size is not generated again (``service.synth._up_to_date``).
 """
 
 from __future__ import annotations
@@ -18,24 +18,9 @@ __all__ = ["synth_dataset", "synth_scene"]
       cache_policy=NO_CACHE)
 def synth_scene(url: str, dataset: str, seed: int, index: int, cfg_kw: dict) -> dict:
     """Generate and store scene ``index``; a small summary back (split, seconds, statistics)."""
-    from .commands.synth import make_one
+    from service.synth import make_one
 
     return make_one(url, dataset, seed, index, cfg_kw)
-
-
-def _up_to_date(ds, image_id: str, seed: int, index: int, cfg_kw: dict) -> bool:
-    from scenelib.synth import GENERATOR_VERSION
-
-    if image_id not in ds:
-        return False
-    a = ds.image_attrs(image_id)
-    version = cfg_kw.get("version", GENERATOR_VERSION)
-    mode = cfg_kw.get("gravity") or ("legacy" if version == "synthrooms/3" else "none")
-    if version != "synthrooms/3" and a.get("gravity_mode", "none") != mode:
-        return False
-    return (a.get("generator") == version and a.get("seed") == seed and a.get("index") == index
-            and a.get("difficulty") == cfg_kw["difficulty"]
-            and list(a.get("shape", [])) == [cfg_kw["height"], cfg_kw["width"]])
 
 
 @flow(name="synth-scenes", validate_parameters=False)
@@ -62,12 +47,11 @@ def synth_dataset(scenes: int, seed: int = 0, dataset: str = "synthrooms", size:
     dict
         ``generated`` and ``skipped`` (already stored) counts and per-split image counts.
     """
+    from scenelib.synth import image_id_of
+    from service.synth import _up_to_date, parse_size
+    from service.workspace import workspace_url
     from storage import Workspace
 
-    from scenelib.synth import image_id_of
-
-    from .app import workspace_url
-    from .commands.synth import parse_size
     from .runtime import task_runner
 
     if scenes < 1:

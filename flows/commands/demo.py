@@ -12,7 +12,10 @@ from pathlib import Path
 
 import typer
 
-from ..app import UserError, WorkspaceOpt, app, workspace_url
+from service.errors import UserError
+from service.workspace import workspace_url
+
+from ..app import WorkspaceOpt, app
 
 
 def _step(title: str, argv: list[str]) -> None:

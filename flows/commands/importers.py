@@ -7,7 +7,9 @@ from typing import Optional
 
 import typer
 
-from ..app import WorkspaceOpt, app, workspace_url
+from service.workspace import workspace_url
+
+from ..app import WorkspaceOpt, app
 
 
 @contextmanager

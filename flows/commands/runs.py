@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import typer
 
-from ..app import WorkspaceOpt, app, workspace_url
+from service.workspace import workspace_url
+
+from ..app import WorkspaceOpt, app
 
 
 @app.command("nightly")
@@ -21,10 +23,12 @@ def nightly_cmd(dataset: str = typer.Option("synthrooms", "--dataset", "-d", hel
     `nightly` deployment of deploy/prefect.yaml runs on its schedule."""
     from datetime import datetime, timezone
 
+    from service.runs import prepare_run
+
     from ..display import live_progress
-    from ..evaluate import prepare_run, print_run_summary
     from ..nightly import nightly
     from ..runtime import close_local_cluster, ensure_prefect_api
+    from .evaluate import print_run_summary
 
     url = workspace_url(workspace)
     run_id = run_id or f"nightly-{dataset}-{datetime.now(timezone.utc):%Y%m%d}"

@@ -7,7 +7,7 @@ import pytest
 from helpers import toy_dataset
 
 from flows.cli import main
-from flows.evaluate import parse_settings
+from service.runs import parse_settings
 from storage import Workspace
 
 

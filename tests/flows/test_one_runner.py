@@ -10,9 +10,9 @@ import pytest
 
 from helpers import FAST
 
-from flows.commands.evaluate import run_plain_evaluation
-from flows.commands.parse import parse_frame
 from flows.evaluate import evaluate_dataset
+from service.frames import parse_frame
+from service.runs import run_plain_evaluation
 from tasks.cache import stored_form
 from tasks.frame import MODEL_STAGES, plan, run_frame
 from tasks.registry import get_stage

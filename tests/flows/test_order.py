@@ -10,7 +10,7 @@ import toy_stages
 from helpers import markers, toy_dataset
 
 from flows.evaluate import evaluate_dataset, longest_first
-from flows.records import stage_seconds_history
+from service.records import stage_seconds_history
 from storage import Workspace
 
 

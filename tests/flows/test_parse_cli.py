@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from flows.app import UserError
 from flows.cli import main
-from flows.commands.parse import load_frame, load_frame_folder
 from scenelib.preprocess import work_scale_for
+from service.errors import UserError
+from service.frames import load_frame, load_frame_folder
 
 REAL = Path(os.environ.get("SCENE3D_SHARED_DATA") or
             Path(__file__).resolve().parents[2].parent / "shared" / "data") / "real"

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from flows.commands.parse import load_frame_folder, parse_frame
+from service.frames import load_frame_folder, parse_frame
 
 SHARED = Path(os.environ.get("SCENE3D_SHARED_DATA") or
               Path(__file__).resolve().parents[2].parent / "shared" / "data")

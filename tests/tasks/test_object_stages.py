@@ -41,7 +41,7 @@ def ws(tmp_path_factory):
 
 
 def _run(ws, run_id, proposals, configs=None):
-    from flows.evaluate import build_spec
+    from service.runs import build_spec
     from tasks.run import execute_stage
 
     configs = dict(configs or {})
@@ -145,7 +145,7 @@ def test_missing_object_models_fail_the_stage_with_a_clear_message(ws, tmp_path)
     import shutil
 
     from storage import Workspace
-    from flows.evaluate import build_spec
+    from service.runs import build_spec
     from tasks.run import execute_stage
 
     dst = tmp_path / "ws2"
@@ -165,8 +165,8 @@ def test_missing_object_models_fail_the_stage_with_a_clear_message(ws, tmp_path)
 def test_report_writes_the_retrieval_confusion(ws, tmp_path):
     from PIL import Image
 
-    from flows.commands.report import build_report
-    from flows.records import metric_rows
+    from service.report import build_report
+    from service.records import metric_rows
 
     spec, image, outs = _run(ws, "auto", "auto", {"regions": {"num_proposals": 8}})
     rows = metric_rows(list(outs.values()), run_id="auto", dataset="synthrooms", split="test", config_hash="x",
@@ -187,7 +187,7 @@ def test_report_writes_the_retrieval_confusion(ws, tmp_path):
 def test_worker_cache_gives_the_same_outputs_as_reading_the_store(ws):
     """Every stage's stored output is identical whether its inputs came from the
     worker's memory (the default) or from Zarr (the cache emptied before each stage)."""
-    from flows.evaluate import build_spec
+    from service.runs import build_spec
     from tasks.cache import worker_cache
     from tasks.run import execute_stage
 
