@@ -131,6 +131,8 @@ class _Model:
     region: np.ndarray | None                   # crop (bool)
     region_id: int = -1
     key: np.ndarray | None = None               # z-test key of the front rendering (0 = miss)
+    dt: np.ndarray | None = None                # depth term of its own front rendering (crop of ``win``)
+    ot: np.ndarray | None = None                # object term |kind - P_object| (crop of ``win``)
 
     @property
     def box(self):
@@ -203,6 +205,7 @@ def prepare_candidates(depth: np.ndarray, camera: Camera, p_object: np.ndarray,
         Fc = _crop(F, w) if w else None
         models.append(_Model(0, i, w, Fc, None, None, None, key=None if Fc is None else _layout_key(Fc, cfg)))
     casters: dict = {}
+    regions: dict = {}
     for i, (o, m) in enumerate(zip(objects, masks)):
         key = (o.exemplar, len(o.vertices), len(o.faces), float(np.round(o.vertices.sum(), 6)))
         if not o.exemplar or key not in casters:
@@ -221,9 +224,16 @@ def prepare_candidates(depth: np.ndarray, camera: Camera, p_object: np.ndarray,
             else:
                 F, B = _crop(F, w2), _crop(B, w2)
                 w = (w[0] + w2[0], w[0] + w2[1], w[2] + w2[2], w[2] + w2[3])
-        rm = subsample(m, k).astype(bool)
-        rw = _bbox(rm)
-        models.append(_Model(1, i, w, F, B, rw, _crop(rm, rw) if rw else None, int(o.source_region), key=F))
+        if id(m) not in regions:             # candidates of one region share its mask
+            rm = subsample(m, k).astype(bool)
+            rw = _bbox(rm)
+            regions[id(m)] = (rw, _crop(rm, rw) if rw else None)
+        rw, rc = regions[id(m)]
+        models.append(_Model(1, i, w, F, B, rw, rc, int(o.source_region), key=F))
+    for m in models:
+        if m.win is not None:
+            m.dt = depth_term(m.front, _crop(d, m.win), cfg.noise_ratio)
+            m.ot = np.abs(float(m.kind) - _crop(P, m.win))
     return Prepared(k, cam, d, P, models, len(layouts))
 
 
@@ -288,29 +298,39 @@ def selection_cost(prep: Prepared, selected: Sequence[int], cfg: CompositionConf
 
 # --------------------------------------------------------------------------- incremental state
 class _State:
-    """A selection with its composited maps, terms and cached move deltas."""
+    """A selection with its composited maps, terms and cached move deltas.
+
+    Besides the z-buffer (``Z`` keys, ``O`` owner) it keeps the per-pixel
+    depth and object terms of the composite (``DT``, ``OT``); every candidate
+    carries its own per-pixel terms (``_Model.dt`` / ``ot``, computed once), so
+    the delta of adding a candidate is a masked difference over the pixels its
+    rendering wins, and removing one re-composites only its window.
+    """
 
     def __init__(self, prep: Prepared, cfg: CompositionConfig):
         self.prep, self.cfg = prep, cfg
         n = len(prep.models)
         h, w = prep.depth.shape
         self.Z = np.full((h, w), np.inf)         # composited z-test keys
-        self.D = np.full((h, w), np.inf)         # composited rendered depth
-        self.O = np.full((h, w), -1, np.int64)
+        self.O = np.full((h, w), -1, np.int64)   # owner (model index, -1 = nothing rendered)
+        self.DT = (prep.depth > 0).astype(np.float64)   # depth term per pixel (nothing rendered: 1)
+        self.OT = prep.p_object.copy()                  # object term per pixel (not object: P)
         self.C = np.zeros((h, w), np.int64)
         self.sel = np.zeros(n, bool)
-        self.kind = np.array([m.kind for m in prep.models] + [0], np.int64)  # [-1] -> 0 (not object)
+        self.is_obj = np.array([m.kind == 1 for m in prep.models], bool)
         self.terms = np.array([float((prep.depth > 0).sum()), float(prep.p_object.sum()), 0.0, 0.0])
         self.ov = np.zeros(n)                    # Σ over selected objects of pair overlap
         self.cache = np.full((n, 4), np.nan)     # delta of toggling each model (w/o overlap)
-        boxes = [m.box for m in prep.models]
-        self.touch = np.array([[_inter(a, b) is not None for b in boxes] for a in boxes], bool).reshape(n, n)
+        B = np.array([m.box if m.box is not None else (0, 0, 0, 0) for m in prep.models], np.int64).reshape(n, 4)
+        self.touch = ((np.maximum(B[:, None, 0], B[None, :, 0]) < np.minimum(B[:, None, 1], B[None, :, 1]))
+                      & (np.maximum(B[:, None, 2], B[None, :, 2]) < np.minimum(B[:, None, 3], B[None, :, 3])))
         self._pairs: dict = {}
+        self._ovrow: dict = {}                   # model -> (objects it touches, their pair overlaps)
 
     def copy(self) -> "_State":
         s = object.__new__(_State)
         s.__dict__.update(self.__dict__)
-        for k in ("Z", "D", "O", "C", "sel", "terms", "ov", "cache"):
+        for k in ("Z", "O", "DT", "OT", "C", "sel", "terms", "ov", "cache"):
             setattr(s, k, getattr(self, k).copy())
         return s
 
@@ -324,12 +344,13 @@ class _State:
         return float(self.terms @ weights)
 
     # --- deltas
-    def _front_without(self, c: int, win) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Composite z-key / front depth / owner in ``win`` of the selection minus c."""
+    def _front_without(self, c: int, win) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Composite z-key / owner / depth term / object term in ``win`` of the selection minus c."""
         r0, r1, c0, c1 = win
         Z = np.full((r1 - r0, c1 - c0), np.inf)
-        D = np.full(Z.shape, np.inf)
         O = np.full(Z.shape, -1, np.int64)
+        DT = (_crop(self.prep.depth, win) > 0).astype(np.float64)
+        OT = _crop(self.prep.p_object, win).copy()
         for j in np.flatnonzero(self.sel & self.touch[c]):
             if j == c:
                 continue
@@ -338,39 +359,40 @@ class _State:
             if w is None:
                 continue
             sub = (slice(w[0] - m.win[0], w[1] - m.win[0]), slice(w[2] - m.win[2], w[3] - m.win[2]))
-            F, K = m.front[sub], m.key[sub]
+            K = m.key[sub]
             out = (slice(w[0] - r0, w[1] - r0), slice(w[2] - c0, w[3] - c0))
-            Zw, Dw, Ow = Z[out], D[out], O[out]
+            Zw, Ow = Z[out], O[out]
             closer = (K > 0) & (K < Zw)
             Zw[closer] = K[closer]
-            Dw[closer] = F[closer]
             Ow[closer] = j
-        return Z, D, O
+            DT[out][closer] = m.dt[sub][closer]
+            OT[out][closer] = m.ot[sub][closer]
+        return Z, O, DT, OT
 
     def _toggle(self, c: int, apply: bool) -> np.ndarray:
         m = self.prep.models[c]
         delta = np.zeros(4)
         adding = not self.sel[c]
         if m.win is not None:
-            Zw, Dw, Ow = _crop(self.Z, m.win), _crop(self.D, m.win), _crop(self.O, m.win)
+            Zw, Ow = _crop(self.Z, m.win), _crop(self.O, m.win)
+            DTw, OTw = _crop(self.DT, m.win), _crop(self.OT, m.win)
             if adding:
                 change = (m.key > 0) & (m.key < Zw)
-                newZ, newD, newO = m.key[change], m.front[change], c
+                if change.any():
+                    newZ, newO, newDT, newOT = m.key[change], c, m.dt[change], m.ot[change]
             else:
                 change = Ow == c
-                Z2, D2, O2 = self._front_without(c, m.win)
-                newZ, newD, newO = Z2[change], D2[change], O2[change]
+                if change.any():
+                    Z2, O2, DT2, OT2 = self._front_without(c, m.win)
+                    newZ, newO, newDT, newOT = Z2[change], O2[change], DT2[change], OT2[change]
             if change.any():
-                I = _crop(self.prep.depth, m.win)[change]
-                P = _crop(self.prep.p_object, m.win)[change]
-                oldO = Ow[change]
-                delta[0] = (depth_term(newD, I, self.cfg.noise_ratio) - depth_term(Dw[change], I, self.cfg.noise_ratio)).sum()
-                new_obj = self.kind[newO] if np.ndim(newO) else np.full(len(P), self.kind[newO])
-                delta[1] = (np.abs(new_obj - P) - np.abs(self.kind[oldO] - P)).sum()
+                delta[0] = (newDT - DTw[change]).sum()
+                delta[1] = (newOT - OTw[change]).sum()
                 if apply:
                     Zw[change] = newZ
-                    Dw[change] = newD
                     Ow[change] = newO
+                    DTw[change] = newDT
+                    OTw[change] = newOT
         if m.kind == 1 and m.rwin is not None:
             Cw = _crop(self.C, m.rwin)
             if adding:
@@ -391,6 +413,14 @@ class _State:
         d[3] = self.ov[c] if not self.sel[c] else -self.ov[c]
         return d
 
+    def gains(self, cand: np.ndarray, weights) -> np.ndarray:
+        """Weighted cost change of toggling each of ``cand`` (``delta(c) @ weights`` for all)."""
+        for c in cand[np.isnan(self.cache[cand, 0])]:
+            self.cache[c] = self._toggle(int(c), apply=False)
+        D = self.cache[cand].copy()
+        D[:, 3] = np.where(self.sel[cand], -self.ov[cand], self.ov[cand])
+        return D @ np.asarray(weights, np.float64)
+
     def toggle(self, c: int) -> None:
         d = self.delta(c)
         self._toggle(c, apply=True)
@@ -399,11 +429,14 @@ class _State:
         self.sel[c] = adding
         touched = self.touch[c]
         self.cache[touched] = np.nan
-        if self.prep.models[c].kind == 1:
-            sign = 1.0 if adding else -1.0
-            for j in np.flatnonzero(touched):
-                if j != c and self.prep.models[j].kind == 1:
-                    self.ov[j] += sign * self.pair(c, j)
+        if self.is_obj[c]:
+            row = self._ovrow.get(c)
+            if row is None:
+                idx = np.flatnonzero(touched & self.is_obj)
+                idx = idx[idx != c]
+                row = (idx, np.array([self.pair(c, int(j)) for j in idx], np.float64))
+                self._ovrow[c] = row
+            self.ov[row[0]] += (1.0 if adding else -1.0) * row[1]
 
 
 # --------------------------------------------------------------------------- search
@@ -415,7 +448,7 @@ def _greedy(st: _State, weights, allowed: np.ndarray, *, remove: bool, second: s
             cand = np.concatenate([cand, np.flatnonzero(st.sel)])
         if len(cand) == 0:
             return st
-        gains = np.array([st.delta(c) @ weights for c in cand])
+        gains = st.gains(cand, weights)
         order = np.argsort(gains, kind="stable")
         best = int(cand[order[0]])
         if second is not None:

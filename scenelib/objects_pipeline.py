@@ -195,6 +195,7 @@ def composition_stage(frame: Frame, pre: Preprocessed, layouts, regions: RegionP
     lib = models.library
     row_of = {eid: i for i, eid in reversed(list(enumerate(lib.ids)))}
     cands = []
+    masks: dict[int, np.ndarray] = {}  # one mask per region, shared by its candidates
     for f in fits.fits:
         j = row_of.get(f.exemplar_id)
         if j is None:
@@ -204,7 +205,9 @@ def composition_stage(frame: Frame, pre: Preprocessed, layouts, regions: RegionP
                              f"but there are {len(regions)} regions")
         obj = SceneObject(lib.vertices[j], lib.faces[j], f.object_to_camera, category=lib.categories[j],
                           exemplar=f.exemplar_id, score=-float(f.cost), source_region=int(f.region))
-        cands.append((obj, regions.mask(f.region)))
+        if f.region not in masks:
+            masks[f.region] = regions.mask(f.region)
+        cands.append((obj, masks[f.region]))
     depth = np.where(np.isfinite(frame.depth), frame.depth, 0).astype(np.float32)
     p_obj = np.clip(np.nan_to_num(pre.p_object(full=True).astype(np.float64), nan=0.0), 0, 1)
     return compose(depth, frame.camera, p_obj, list(layouts), cands, cfg, room_from_camera=pre.R_room,
