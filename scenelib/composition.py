@@ -133,6 +133,11 @@ class _Model:
     key: np.ndarray | None = None               # z-test key of the front rendering (0 = miss)
     dt: np.ndarray | None = None                # depth term of its own front rendering (crop of ``win``)
     ot: np.ndarray | None = None                # object term |kind - P_object| (crop of ``win``)
+    pix: np.ndarray | None = None               # flat image indices of its rendered pixels (row-major)
+    pkey: np.ndarray | None = None              # ``key``, ``dt``, ``ot`` at ``pix``
+    pdt: np.ndarray | None = None
+    pot: np.ndarray | None = None
+    rpix: np.ndarray | None = None              # flat image indices of its region's pixels
 
     @property
     def box(self):
@@ -230,10 +235,17 @@ def prepare_candidates(depth: np.ndarray, camera: Camera, p_object: np.ndarray,
             regions[id(m)] = (rw, _crop(rm, rw) if rw else None)
         rw, rc = regions[id(m)]
         models.append(_Model(1, i, w, F, B, rw, rc, int(o.source_region), key=F))
+    W = d.shape[1]
     for m in models:
         if m.win is not None:
             m.dt = depth_term(m.front, _crop(d, m.win), cfg.noise_ratio)
             m.ot = np.abs(float(m.kind) - _crop(P, m.win))
+            rr, cc = np.nonzero(m.key > 0)
+            m.pix = (rr + m.win[0]) * W + cc + m.win[2]
+            m.pkey, m.pdt, m.pot = m.key[rr, cc], m.dt[rr, cc], m.ot[rr, cc]
+        if m.rwin is not None:
+            rr, cc = np.nonzero(m.region)
+            m.rpix = (rr + m.rwin[0]) * W + cc + m.rwin[2]
     return Prepared(k, cam, d, P, models, len(layouts))
 
 
@@ -304,18 +316,19 @@ class _State:
     depth and object terms of the composite (``DT``, ``OT``); every candidate
     carries its own per-pixel terms (``_Model.dt`` / ``ot``, computed once), so
     the delta of adding a candidate is a masked difference over the pixels its
-    rendering wins, and removing one re-composites only its window.
+    rendering wins, and removing one re-composites only the pixels it owned.
     """
 
     def __init__(self, prep: Prepared, cfg: CompositionConfig):
         self.prep, self.cfg = prep, cfg
         n = len(prep.models)
         h, w = prep.depth.shape
-        self.Z = np.full((h, w), np.inf)         # composited z-test keys
-        self.O = np.full((h, w), -1, np.int64)   # owner (model index, -1 = nothing rendered)
-        self.DT = (prep.depth > 0).astype(np.float64)   # depth term per pixel (nothing rendered: 1)
-        self.OT = prep.p_object.copy()                  # object term per pixel (not object: P)
-        self.C = np.zeros((h, w), np.int64)
+        # flat (row-major) per-pixel maps of the composite
+        self.Z = np.full(h * w, np.inf)                 # z-test keys
+        self.O = np.full(h * w, -1, np.int64)           # owner (model index, -1 = nothing rendered)
+        self.DT = (prep.depth > 0).astype(np.float64).ravel()  # depth term (nothing rendered: 1)
+        self.OT = prep.p_object.astype(np.float64).ravel()     # object term (not object: P)
+        self.C = np.zeros(h * w, np.int64)              # regions of selected objects covering the pixel
         self.sel = np.zeros(n, bool)
         self.is_obj = np.array([m.kind == 1 for m in prep.models], bool)
         self.terms = np.array([float((prep.depth > 0).sum()), float(prep.p_object.sum()), 0.0, 0.0])
@@ -344,65 +357,65 @@ class _State:
         return float(self.terms @ weights)
 
     # --- deltas
-    def _front_without(self, c: int, win) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Composite z-key / owner / depth term / object term in ``win`` of the selection minus c."""
-        r0, r1, c0, c1 = win
-        Z = np.full((r1 - r0, c1 - c0), np.inf)
-        O = np.full(Z.shape, -1, np.int64)
-        DT = (_crop(self.prep.depth, win) > 0).astype(np.float64)
-        OT = _crop(self.prep.p_object, win).copy()
+    def _front_without(self, c: int, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Composite z-key / owner / depth term / object term at flat pixels ``p`` of the selection minus c."""
+        Z = np.full(len(p), np.inf)
+        O = np.full(len(p), -1, np.int64)
+        DT = (self.prep.depth.ravel()[p] > 0).astype(np.float64)
+        OT = self.prep.p_object.ravel()[p]
+        r, q = np.divmod(p, self.prep.depth.shape[1])
         for j in np.flatnonzero(self.sel & self.touch[c]):
             if j == c:
                 continue
             m = self.prep.models[j]
-            w = _inter(m.win, win)
-            if w is None:
+            if m.win is None:
                 continue
-            sub = (slice(w[0] - m.win[0], w[1] - m.win[0]), slice(w[2] - m.win[2], w[3] - m.win[2]))
-            K = m.key[sub]
-            out = (slice(w[0] - r0, w[1] - r0), slice(w[2] - c0, w[3] - c0))
-            Zw, Ow = Z[out], O[out]
-            closer = (K > 0) & (K < Zw)
-            Zw[closer] = K[closer]
-            Ow[closer] = j
-            DT[out][closer] = m.dt[sub][closer]
-            OT[out][closer] = m.ot[sub][closer]
+            w = m.win
+            ii = np.flatnonzero((r >= w[0]) & (r < w[1]) & (q >= w[2]) & (q < w[3]))
+            if len(ii) == 0:
+                continue
+            rr, qq = r[ii] - w[0], q[ii] - w[2]
+            K = m.key[rr, qq]
+            closer = (K > 0) & (K < Z[ii])
+            k = ii[closer]
+            Z[k] = K[closer]
+            O[k] = j
+            DT[k] = m.dt[rr[closer], qq[closer]]
+            OT[k] = m.ot[rr[closer], qq[closer]]
         return Z, O, DT, OT
 
     def _toggle(self, c: int, apply: bool) -> np.ndarray:
         m = self.prep.models[c]
         delta = np.zeros(4)
         adding = not self.sel[c]
-        if m.win is not None:
-            Zw, Ow = _crop(self.Z, m.win), _crop(self.O, m.win)
-            DTw, OTw = _crop(self.DT, m.win), _crop(self.OT, m.win)
+        if m.pix is not None and len(m.pix):
             if adding:
-                change = (m.key > 0) & (m.key < Zw)
-                if change.any():
-                    newZ, newO, newDT, newOT = m.key[change], c, m.dt[change], m.ot[change]
+                ch = m.pkey < self.Z[m.pix]
+                p = m.pix[ch]
+                if len(p):
+                    newZ, newO, newDT, newOT = m.pkey[ch], c, m.pdt[ch], m.pot[ch]
             else:
-                change = Ow == c
-                if change.any():
-                    Z2, O2, DT2, OT2 = self._front_without(c, m.win)
-                    newZ, newO, newDT, newOT = Z2[change], O2[change], DT2[change], OT2[change]
-            if change.any():
-                delta[0] = (newDT - DTw[change]).sum()
-                delta[1] = (newOT - OTw[change]).sum()
+                p = m.pix[self.O[m.pix] == c]
+                if len(p):
+                    newZ, newO, newDT, newOT = self._front_without(c, p)
+            if len(p):
+                delta[0] = (newDT - self.DT[p]).sum()
+                delta[1] = (newOT - self.OT[p]).sum()
                 if apply:
-                    Zw[change] = newZ
-                    Ow[change] = newO
-                    DTw[change] = newDT
-                    OTw[change] = newOT
-        if m.kind == 1 and m.rwin is not None:
-            Cw = _crop(self.C, m.rwin)
+                    self.Z[p] = newZ
+                    self.O[p] = newO
+                    self.DT[p] = newDT
+                    self.OT[p] = newOT
+        if m.kind == 1 and m.rpix is not None:
+            Cr = self.C[m.rpix]
             if adding:
-                delta[2] = float((Cw[m.region] >= 1).sum())
+                delta[2] = float((Cr >= 1).sum())
                 if apply:
-                    Cw[m.region] += 1
+                    self.C[m.rpix] += 1
             else:
-                delta[2] = -float((Cw[m.region] >= 2).sum())
+                delta[2] = -float((Cr >= 2).sum())
                 if apply:
-                    Cw[m.region] -= 1
+                    self.C[m.rpix] -= 1
         return delta
 
     def delta(self, c: int) -> np.ndarray:
