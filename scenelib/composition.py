@@ -20,6 +20,10 @@ an open one.
 In "annotated" mode (ground-truth regions) there is exactly one object per
 region: a greedy search under that constraint.
 
+The selected objects are then kept inside the room the selected layout bounds
+(``CompositionConfig.confine``, :meth:`scenelib.scene.SceneModel.confine_objects`),
+so every consumer of the composed scene (evaluation, export) sees the same one.
+
 Every candidate is rendered once (front depth and, for objects, back depth
 from reversed rays) at a working resolution; a selection is evaluated by
 z-buffer compositing of those maps in numpy (objects win against a layout
@@ -69,6 +73,17 @@ class CompositionConfig:
         overlaps the added model's.
     tol : float
         Minimum cost decrease that counts as an improvement.
+    confine : bool
+        Keep the selected objects inside the room bounded by the selected
+        layout surfaces (:meth:`scenelib.scene.SceneModel.confine_objects`):
+        a fitted exemplar's hidden back or bottom that reaches through a wall
+        or the floor is compressed onto it. The depth constrains only what the
+        camera sees of an object; the selection cost is that of the selected
+        models before confinement.
+    term_weights : (4,) float
+        Weights of the (depth, object, region, overlap3d) terms; the paper
+        weights them uniformly ("uniform weighting to work at least as well
+        as others").
     closure_weight : float
         After the search, each pixel that no selected layout surface covers
         counts this much while unselected layout proposals are added back
@@ -83,6 +98,8 @@ class CompositionConfig:
     phase3_overlap: float = 0.1
     tol: float = 1e-6
     closure_weight: float = 1.0
+    term_weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    confine: bool = True
 
 
 def depth_term(rendered: np.ndarray, observed: np.ndarray, noise_ratio: float = 1.03) -> np.ndarray:
@@ -486,8 +503,8 @@ def _render_overlap(a: _Model, b: _Model) -> float:
 
 def _search_auto(st: _State, cfg: CompositionConfig) -> _State:
     n = len(st.prep.models)
-    unweighted = np.ones(4)
-    w1 = np.array([cfg.depth_weight_init, 1.0, 1.0, 1.0])
+    unweighted = np.asarray(cfg.term_weights, np.float64)
+    w1 = unweighted * np.array([cfg.depth_weight_init, 1.0, 1.0, 1.0])
     everything = np.ones(n, bool)
     second: set = set()
     st = _greedy(st, w1, everything, remove=False, second=second)                 # phase 1
@@ -526,7 +543,7 @@ def _close_room(st: _State, cfg: CompositionConfig) -> _State:
     surfaces already cover (a second wall in front of the chosen one) is never
     added here.
     """
-    ones = np.ones(4)
+    ones = np.asarray(cfg.term_weights, np.float64)
     prep = st.prep
     covered = np.zeros(prep.depth.shape, bool)       # pixels some selected layout surface covers
     for c in np.flatnonzero(st.sel[:prep.n_layouts]):
@@ -555,7 +572,7 @@ def _close_room(st: _State, cfg: CompositionConfig) -> _State:
 def _search_annotated(st: _State, cfg: CompositionConfig) -> _State:
     """Greedy search with exactly one object per region; layouts free."""
     models = st.prep.models
-    ones = np.ones(4)
+    ones = np.asarray(cfg.term_weights, np.float64)
     regions: dict[int, list[int]] = {}
     for i, m in enumerate(models):
         if m.kind == 1:
@@ -597,6 +614,16 @@ def _search_annotated(st: _State, cfg: CompositionConfig) -> _State:
             chosen[args[0]] = args[2]
 
 
+def _region_points(prep: Prepared, i: int) -> np.ndarray | None:
+    """Camera-frame points of the observed depth in model i's region (working resolution)."""
+    m = prep.models[i]
+    if m.rwin is None:
+        return None
+    d = _crop(prep.depth, m.rwin)
+    ok = m.region & (d > 0)
+    return prep.camera.rays(m.rwin)[ok].astype(np.float64) * d[ok][:, None]
+
+
 # --------------------------------------------------------------------------- result
 @dataclass
 class Composition:
@@ -610,6 +637,7 @@ class Composition:
     terms : dict name -> float, the four unweighted selection-cost terms
         (sums over working-resolution pixels) and ``total``
     stride : int, working-resolution subsampling used
+    notes : list of str, what confining the objects to the room changed
     """
 
     scene: SceneModel
@@ -617,18 +645,19 @@ class Composition:
     selected_objects: np.ndarray
     terms: dict = field(default_factory=dict)
     stride: int = 1
+    notes: list = field(default_factory=list)
 
     def to_store(self) -> tuple[dict[str, np.ndarray], dict]:
         return ({"selected_layouts": np.asarray(self.selected_layouts, np.int64),
                  "selected_objects": np.asarray(self.selected_objects, np.int64)},
                 {"scene": self.scene.to_dict(), "terms": {k: float(v) for k, v in self.terms.items()},
-                 "stride": int(self.stride), "format": "scene3d.composition/1"})
+                 "stride": int(self.stride), "notes": list(self.notes), "format": "scene3d.composition/1"})
 
     @classmethod
     def from_store(cls, arrays: dict, attrs: dict) -> "Composition":
         return cls(SceneModel.from_dict(attrs["scene"]), np.asarray(arrays["selected_layouts"], np.int64),
                    np.asarray(arrays["selected_objects"], np.int64), dict(attrs.get("terms", {})),
-                   int(attrs.get("stride", 1)))
+                   int(attrs.get("stride", 1)), list(attrs.get("notes", [])))
 
 
 def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Sequence[LayoutSurface],
@@ -670,6 +699,12 @@ def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Se
     not evict the wall behind it). Pixels where nothing is rendered cost 1 in
     the depth term and count as "not object".
 
+    Finally, with ``cfg.confine``, the scene's objects are confined to the
+    room (``Composition.notes`` lists the changes), each with the observed
+    depth of its region as evidence (a surface never cuts what was observed
+    of the object, see :meth:`SceneModel.confine_objects`); calling
+    :meth:`SceneModel.confine_objects` again on the result changes nothing.
+
     Compositing puts objects in the room: a layout surface hides an object
     only where it is in front of it by more than the sensor noise (its depth
     times ``noise_ratio`` is still smaller than the object's). An object
@@ -706,6 +741,9 @@ def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Se
                                        id=k, score=o.score, source_region=o.source_region))
     R = np.eye(3) if room_from_camera is None else np.asarray(room_from_camera, np.float64)
     scene = SceneModel(camera, R, [layouts[i] for i in lay_idx], out_objects)
+    # the depth constrains what the camera sees of an object, not its hidden back or bottom
+    notes = scene.confine_objects(evidence=[_region_points(prep, prep.n_layouts + int(i)) for i in obj_idx]) \
+        if cfg.confine else []
     terms = dict(zip(TERM_NAMES, (float(x) for x in st.terms)))
     terms["total"] = float(st.terms.sum())
-    return Composition(scene, lay_idx, obj_idx, terms, prep.stride)
+    return Composition(scene, lay_idx, obj_idx, terms, prep.stride, notes)

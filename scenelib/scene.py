@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from typing import Iterable
+from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -315,13 +315,20 @@ def triangulate_surface(surface: LayoutSurface) -> tuple[np.ndarray, np.ndarray]
 
 
 def _confine_pass(o: SceneObject, V: np.ndarray, bounds: list, tol: float, min_factor: float,
-                  notes: list[str]) -> bool:
-    """One pass of :meth:`SceneModel.confine_objects` over the surfaces; edits room-frame ``V`` in place."""
+                  notes: list[str], E: np.ndarray | None = None) -> bool:
+    """One pass of :meth:`SceneModel.confine_objects` over the surfaces; edits room-frame ``V`` in place.
+
+    ``E``: room-frame points observed on the object (or None); a surface is pushed back behind them."""
     changed = False
     for srf, axis, sgn, c, lo, hi, others, holes in bounds:
         inside = np.all((V[:, others] >= lo - 1e-9) & (V[:, others] <= hi + 1e-9), axis=1)
         if not inside.any():
             continue
+        if E is not None and len(E):
+            e_in = np.all((E[:, others] >= lo - 1e-9) & (E[:, others] <= hi + 1e-9), axis=1)
+            if e_in.any():
+                # observed points of the object beyond the surface: the surface is misplaced there
+                c = c + sgn * min(0.0, float((sgn * (E[e_in, axis] - c)).min()))
         u = sgn * (V[:, axis] - c)                                # distance on the room side of the surface
         u_min, u_max, lo_all = float(u[inside].min()), float(u.max()), float(u.min())
         if u_min >= -tol:
@@ -452,7 +459,8 @@ class SceneModel:
                 T[1, 3] = -float(np.min(np.concatenate(pts) @ R[1]))
         return T
 
-    def confine_objects(self, tol: float = 0.02, min_factor: float = 0.3) -> list[str]:
+    def confine_objects(self, tol: float = 0.02, min_factor: float = 0.3,
+                        evidence: Sequence[np.ndarray | None] | None = None) -> list[str]:
         """Keep every object inside the room its layout bounds (floor, walls, ceiling).
 
         A fitted exemplar's hidden parts are not constrained by the depth: its
@@ -469,6 +477,13 @@ class SceneModel:
         seen through an opening, or hidden). Compressing against one surface
         can bring an object's centre in front of another, so the passes repeat
         (at most three). Poses stay rigid: the object-frame vertices change.
+
+        ``evidence`` (optional, one entry per object, in ``objects`` order):
+        (N, 3) camera-frame points observed on the object (e.g. the depth of
+        the region it was fitted to), or None. The depth is right where it is
+        observed: a surface that these points lie behind is misplaced there,
+        so for that object the surface is moved back to the farthest of them
+        before confining (only the parts beyond what was observed are cut).
 
         Returns
         -------
@@ -490,13 +505,18 @@ class SceneModel:
             holes = [((h @ R.T + t)[:, others].min(0), (h @ R.T + t)[:, others].max(0)) for h in srf.holes]
             bounds.append((srf, axis, float(np.sign(n[axis])), float(P[:, axis].mean()),
                            P[:, others].min(0), P[:, others].max(0), others, holes))
-        for o in self.objects:
+        if evidence is not None and len(evidence) != len(self.objects):
+            raise ValueError(f"evidence must have one entry per object ({len(self.objects)}), got {len(evidence)}")
+        for k, o in enumerate(self.objects):
             if len(o.vertices) == 0:
                 continue
             V = o.camera_vertices() @ R.T + t
+            E = None
+            if evidence is not None and evidence[k] is not None:
+                E = np.asarray(evidence[k], np.float64).reshape(-1, 3) @ R.T + t
             changed = False
             for _ in range(3):
-                moved = _confine_pass(o, V, bounds, tol, min_factor, notes)
+                moved = _confine_pass(o, V, bounds, tol, min_factor, notes, E)
                 changed |= moved
                 if not moved:
                     break

@@ -167,3 +167,28 @@ def test_layout_hidden_behind_selected_objects_is_kept():
         comp = compose(r.depth, CAM, P, scene.layouts, cands, CompositionConfig(work_width=80, closure_weight=keep))
         assert list(comp.selected_objects) == [0]
         assert sorted(comp.selected_layouts) == want
+
+
+def test_compose_confines_selected_objects_to_the_room():
+    """A cabinet whose hidden back reaches 0.2 m through the wall is compressed onto it by composition."""
+    R = room_from_camera()
+    import trimesh
+
+    m = trimesh.creation.box([1.0, 1.0, 0.6])
+    T = pose_to_camera(R, 1.0, 0.0, np.array([0.0, -1.3 + 0.5, -4.9]))   # room z from -5.2 to -4.6
+    obj = SceneObject(np.asarray(m.vertices), np.asarray(m.faces), T, "cabinet", exemplar="lib/c", source_region=0)
+    scene = SceneModel(CAM, R, layouts(R), [obj])
+    r = render(scene)
+    P = np.where(r.instance >= 0, 0.9, 0.05)
+    cands = [(obj, r.instance >= 0)]
+    loose = compose(r.depth, CAM, P, scene.layouts, cands, CompositionConfig(work_width=80, confine=False),
+                    room_from_camera=R)
+    comp = compose(r.depth, CAM, P, scene.layouts, cands, CompositionConfig(work_width=80), room_from_camera=R)
+    assert list(comp.selected_objects) == [0] == list(loose.selected_objects)
+    z = lambda c: (c.scene.objects[0].camera_vertices() @ R.T)[:, 2]  # noqa: E731
+    assert z(loose).min() == pytest.approx(-5.2, abs=1e-6) and loose.notes == []
+    assert z(comp).min() == pytest.approx(-5.0, abs=1e-6) and z(comp).max() == pytest.approx(-4.6, abs=1e-6)
+    assert len(comp.notes) == 1 and "front_wall" in comp.notes[0]
+    assert comp.scene.confine_objects() == []                        # confining again (as parse did) is a no-op
+    back = Composition.from_store(*comp.to_store())
+    assert back.notes == comp.notes and back.scene.equals(comp.scene)

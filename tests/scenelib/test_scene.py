@@ -179,3 +179,24 @@ def test_confine_objects_lifts_an_object_under_the_floor():
     assert len(notes) == 1 and "moved 0.30 m" in notes[0]
     V = s.objects[-1].camera_vertices() @ R.T
     assert V[:, 1].min() == pytest.approx(-1.4, abs=1e-9) and np.ptp(V[:, 1]) == pytest.approx(0.4)
+
+
+def test_confine_objects_never_cuts_observed_points():
+    """Observed points of the object beyond a surface: the surface is misplaced there and is moved back."""
+    s = _tilted_scene()
+    R = s.room_from_camera
+    box = trimesh.creation.box([0.6, 0.6, 0.6])
+    T = np.eye(4)
+    T[:3, :3] = R.T
+    T[:3, 3] = R.T @ np.array([0.0, -1.4 + 0.2, -2.0])             # bottom 0.1 m under the floor
+    s.objects.append(SceneObject(box.vertices, box.faces, T, "box", id=7))
+    seen = np.array([[0.0, -1.45, -1.7], [0.2, -1.2, -1.7]]) @ R    # room -> camera; one 5 cm under the floor
+    ev = [None] * (len(s.objects) - 1) + [seen]
+    notes = s.confine_objects(evidence=ev)
+    assert len(notes) == 1 and "floor" in notes[0]
+    V = s.objects[-1].camera_vertices() @ R.T
+    assert V[:, 1].min() == pytest.approx(-1.45, abs=1e-9)           # cut at the observed point, not the floor
+    assert V[:, 1].max() == pytest.approx(-1.4 + 0.5, abs=1e-9)
+    assert s.confine_objects(evidence=ev) == []                      # a second call changes nothing
+    with pytest.raises(ValueError, match="one entry per object"):
+        s.confine_objects(evidence=[seen])
