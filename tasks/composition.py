@@ -22,7 +22,7 @@ def compute(frame, upstream, models, cfg: CompositionConfig, rng) -> Composition
 
 def summarize(c: Composition) -> dict:
     return {"objects": int(len(c.selected_objects)), "layouts": int(len(c.selected_layouts)),
-            "cost": float(c.terms.get("total", float("nan")))}
+            "cost": float(c.terms.get("total", float("nan"))), "confined": len(c.notes)}
 
 
 STAGE = register(Stage(
