@@ -101,6 +101,13 @@ class CompositionConfig:
     term_weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
     confine: bool = True
 
+    def __post_init__(self) -> None:
+        w = tuple(float(x) for x in self.term_weights)
+        if len(w) != 4 or not all(np.isfinite(w)) or min(w) < 0:
+            raise ValueError(f"term_weights must be 4 non-negative numbers (depth, object, region, overlap3d), "
+                             f"got {self.term_weights!r}")
+        object.__setattr__(self, "term_weights", w)
+
 
 def depth_term(rendered: np.ndarray, observed: np.ndarray, noise_ratio: float = 1.03) -> np.ndarray:
     """Per-pixel depth cost of the selection cost, in [0, 1].

@@ -192,3 +192,11 @@ def test_compose_confines_selected_objects_to_the_room():
     assert comp.scene.confine_objects() == []                        # confining again (as parse did) is a no-op
     back = Composition.from_store(*comp.to_store())
     assert back.notes == comp.notes and back.scene.equals(comp.scene)
+
+
+def test_term_weights_validated():
+    assert CompositionConfig(term_weights=[1, 1, 1, 0]).term_weights == (1.0, 1.0, 1.0, 0.0)
+    with pytest.raises(ValueError, match="term_weights"):
+        CompositionConfig(term_weights=(1.0, 1.0, 1.0))
+    with pytest.raises(ValueError, match="term_weights"):
+        CompositionConfig(term_weights=(1.0, -1.0, 1.0, 1.0))
