@@ -20,6 +20,10 @@ an open one.
 In "annotated" mode (ground-truth regions) there is exactly one object per
 region: a greedy search under that constraint.
 
+The selected objects are then kept inside the room the selected layout bounds
+(``CompositionConfig.confine``, :meth:`scenelib.scene.SceneModel.confine_objects`),
+so every consumer of the composed scene (evaluation, export) sees the same one.
+
 Every candidate is rendered once (front depth and, for objects, back depth
 from reversed rays) at a working resolution; a selection is evaluated by
 z-buffer compositing of those maps in numpy (objects win against a layout
@@ -69,6 +73,17 @@ class CompositionConfig:
         overlaps the added model's.
     tol : float
         Minimum cost decrease that counts as an improvement.
+    confine : bool
+        Keep the selected objects inside the room bounded by the selected
+        layout surfaces (:meth:`scenelib.scene.SceneModel.confine_objects`):
+        a fitted exemplar's hidden back or bottom that reaches through a wall
+        or the floor is compressed onto it. The depth constrains only what the
+        camera sees of an object; the selection cost is that of the selected
+        models before confinement.
+    term_weights : (4,) float
+        Weights of the (depth, object, region, overlap3d) terms; the paper
+        weights them uniformly ("uniform weighting to work at least as well
+        as others").
     closure_weight : float
         After the search, each pixel that no selected layout surface covers
         counts this much while unselected layout proposals are added back
@@ -83,6 +98,15 @@ class CompositionConfig:
     phase3_overlap: float = 0.1
     tol: float = 1e-6
     closure_weight: float = 1.0
+    term_weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    confine: bool = True
+
+    def __post_init__(self) -> None:
+        w = tuple(float(x) for x in self.term_weights)
+        if len(w) != 4 or not all(np.isfinite(w)) or min(w) < 0:
+            raise ValueError(f"term_weights must be 4 non-negative numbers (depth, object, region, overlap3d), "
+                             f"got {self.term_weights!r}")
+        object.__setattr__(self, "term_weights", w)
 
 
 def depth_term(rendered: np.ndarray, observed: np.ndarray, noise_ratio: float = 1.03) -> np.ndarray:
@@ -131,6 +155,13 @@ class _Model:
     region: np.ndarray | None                   # crop (bool)
     region_id: int = -1
     key: np.ndarray | None = None               # z-test key of the front rendering (0 = miss)
+    dt: np.ndarray | None = None                # depth term of its own front rendering (crop of ``win``)
+    ot: np.ndarray | None = None                # object term |kind - P_object| (crop of ``win``)
+    pix: np.ndarray | None = None               # flat image indices of its rendered pixels (row-major)
+    pkey: np.ndarray | None = None              # ``key``, ``dt``, ``ot`` at ``pix``
+    pdt: np.ndarray | None = None
+    pot: np.ndarray | None = None
+    rpix: np.ndarray | None = None              # flat image indices of its region's pixels
 
     @property
     def box(self):
@@ -203,6 +234,7 @@ def prepare_candidates(depth: np.ndarray, camera: Camera, p_object: np.ndarray,
         Fc = _crop(F, w) if w else None
         models.append(_Model(0, i, w, Fc, None, None, None, key=None if Fc is None else _layout_key(Fc, cfg)))
     casters: dict = {}
+    regions: dict = {}
     for i, (o, m) in enumerate(zip(objects, masks)):
         key = (o.exemplar, len(o.vertices), len(o.faces), float(np.round(o.vertices.sum(), 6)))
         if not o.exemplar or key not in casters:
@@ -221,9 +253,23 @@ def prepare_candidates(depth: np.ndarray, camera: Camera, p_object: np.ndarray,
             else:
                 F, B = _crop(F, w2), _crop(B, w2)
                 w = (w[0] + w2[0], w[0] + w2[1], w[2] + w2[2], w[2] + w2[3])
-        rm = subsample(m, k).astype(bool)
-        rw = _bbox(rm)
-        models.append(_Model(1, i, w, F, B, rw, _crop(rm, rw) if rw else None, int(o.source_region), key=F))
+        if id(m) not in regions:             # candidates of one region share its mask
+            rm = subsample(m, k).astype(bool)
+            rw = _bbox(rm)
+            regions[id(m)] = (rw, _crop(rm, rw) if rw else None)
+        rw, rc = regions[id(m)]
+        models.append(_Model(1, i, w, F, B, rw, rc, int(o.source_region), key=F))
+    W = d.shape[1]
+    for m in models:
+        if m.win is not None:
+            m.dt = depth_term(m.front, _crop(d, m.win), cfg.noise_ratio)
+            m.ot = np.abs(float(m.kind) - _crop(P, m.win))
+            rr, cc = np.nonzero(m.key > 0)
+            m.pix = (rr + m.win[0]) * W + cc + m.win[2]
+            m.pkey, m.pdt, m.pot = m.key[rr, cc], m.dt[rr, cc], m.ot[rr, cc]
+        if m.rwin is not None:
+            rr, cc = np.nonzero(m.region)
+            m.rpix = (rr + m.rwin[0]) * W + cc + m.rwin[2]
     return Prepared(k, cam, d, P, models, len(layouts))
 
 
@@ -288,29 +334,40 @@ def selection_cost(prep: Prepared, selected: Sequence[int], cfg: CompositionConf
 
 # --------------------------------------------------------------------------- incremental state
 class _State:
-    """A selection with its composited maps, terms and cached move deltas."""
+    """A selection with its composited maps, terms and cached move deltas.
+
+    Besides the z-buffer (``Z`` keys, ``O`` owner) it keeps the per-pixel
+    depth and object terms of the composite (``DT``, ``OT``); every candidate
+    carries its own per-pixel terms (``_Model.dt`` / ``ot``, computed once), so
+    the delta of adding a candidate is a masked difference over the pixels its
+    rendering wins, and removing one re-composites only the pixels it owned.
+    """
 
     def __init__(self, prep: Prepared, cfg: CompositionConfig):
         self.prep, self.cfg = prep, cfg
         n = len(prep.models)
         h, w = prep.depth.shape
-        self.Z = np.full((h, w), np.inf)         # composited z-test keys
-        self.D = np.full((h, w), np.inf)         # composited rendered depth
-        self.O = np.full((h, w), -1, np.int64)
-        self.C = np.zeros((h, w), np.int64)
+        # flat (row-major) per-pixel maps of the composite
+        self.Z = np.full(h * w, np.inf)                 # z-test keys
+        self.O = np.full(h * w, -1, np.int64)           # owner (model index, -1 = nothing rendered)
+        self.DT = (prep.depth > 0).astype(np.float64).ravel()  # depth term (nothing rendered: 1)
+        self.OT = prep.p_object.astype(np.float64).ravel()     # object term (not object: P)
+        self.C = np.zeros(h * w, np.int64)              # regions of selected objects covering the pixel
         self.sel = np.zeros(n, bool)
-        self.kind = np.array([m.kind for m in prep.models] + [0], np.int64)  # [-1] -> 0 (not object)
+        self.is_obj = np.array([m.kind == 1 for m in prep.models], bool)
         self.terms = np.array([float((prep.depth > 0).sum()), float(prep.p_object.sum()), 0.0, 0.0])
         self.ov = np.zeros(n)                    # Σ over selected objects of pair overlap
         self.cache = np.full((n, 4), np.nan)     # delta of toggling each model (w/o overlap)
-        boxes = [m.box for m in prep.models]
-        self.touch = np.array([[_inter(a, b) is not None for b in boxes] for a in boxes], bool).reshape(n, n)
+        B = np.array([m.box if m.box is not None else (0, 0, 0, 0) for m in prep.models], np.int64).reshape(n, 4)
+        self.touch = ((np.maximum(B[:, None, 0], B[None, :, 0]) < np.minimum(B[:, None, 1], B[None, :, 1]))
+                      & (np.maximum(B[:, None, 2], B[None, :, 2]) < np.minimum(B[:, None, 3], B[None, :, 3])))
         self._pairs: dict = {}
+        self._ovrow: dict = {}                   # model -> (objects it touches, their pair overlaps)
 
     def copy(self) -> "_State":
         s = object.__new__(_State)
         s.__dict__.update(self.__dict__)
-        for k in ("Z", "D", "O", "C", "sel", "terms", "ov", "cache"):
+        for k in ("Z", "O", "DT", "OT", "C", "sel", "terms", "ov", "cache"):
             setattr(s, k, getattr(self, k).copy())
         return s
 
@@ -324,63 +381,65 @@ class _State:
         return float(self.terms @ weights)
 
     # --- deltas
-    def _front_without(self, c: int, win) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Composite z-key / front depth / owner in ``win`` of the selection minus c."""
-        r0, r1, c0, c1 = win
-        Z = np.full((r1 - r0, c1 - c0), np.inf)
-        D = np.full(Z.shape, np.inf)
-        O = np.full(Z.shape, -1, np.int64)
+    def _front_without(self, c: int, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Composite z-key / owner / depth term / object term at flat pixels ``p`` of the selection minus c."""
+        Z = np.full(len(p), np.inf)
+        O = np.full(len(p), -1, np.int64)
+        DT = (self.prep.depth.ravel()[p] > 0).astype(np.float64)
+        OT = self.prep.p_object.ravel()[p]
+        r, q = np.divmod(p, self.prep.depth.shape[1])
         for j in np.flatnonzero(self.sel & self.touch[c]):
             if j == c:
                 continue
             m = self.prep.models[j]
-            w = _inter(m.win, win)
-            if w is None:
+            if m.win is None:
                 continue
-            sub = (slice(w[0] - m.win[0], w[1] - m.win[0]), slice(w[2] - m.win[2], w[3] - m.win[2]))
-            F, K = m.front[sub], m.key[sub]
-            out = (slice(w[0] - r0, w[1] - r0), slice(w[2] - c0, w[3] - c0))
-            Zw, Dw, Ow = Z[out], D[out], O[out]
-            closer = (K > 0) & (K < Zw)
-            Zw[closer] = K[closer]
-            Dw[closer] = F[closer]
-            Ow[closer] = j
-        return Z, D, O
+            w = m.win
+            ii = np.flatnonzero((r >= w[0]) & (r < w[1]) & (q >= w[2]) & (q < w[3]))
+            if len(ii) == 0:
+                continue
+            rr, qq = r[ii] - w[0], q[ii] - w[2]
+            K = m.key[rr, qq]
+            closer = (K > 0) & (K < Z[ii])
+            k = ii[closer]
+            Z[k] = K[closer]
+            O[k] = j
+            DT[k] = m.dt[rr[closer], qq[closer]]
+            OT[k] = m.ot[rr[closer], qq[closer]]
+        return Z, O, DT, OT
 
     def _toggle(self, c: int, apply: bool) -> np.ndarray:
         m = self.prep.models[c]
         delta = np.zeros(4)
         adding = not self.sel[c]
-        if m.win is not None:
-            Zw, Dw, Ow = _crop(self.Z, m.win), _crop(self.D, m.win), _crop(self.O, m.win)
+        if m.pix is not None and len(m.pix):
             if adding:
-                change = (m.key > 0) & (m.key < Zw)
-                newZ, newD, newO = m.key[change], m.front[change], c
+                ch = m.pkey < self.Z[m.pix]
+                p = m.pix[ch]
+                if len(p):
+                    newZ, newO, newDT, newOT = m.pkey[ch], c, m.pdt[ch], m.pot[ch]
             else:
-                change = Ow == c
-                Z2, D2, O2 = self._front_without(c, m.win)
-                newZ, newD, newO = Z2[change], D2[change], O2[change]
-            if change.any():
-                I = _crop(self.prep.depth, m.win)[change]
-                P = _crop(self.prep.p_object, m.win)[change]
-                oldO = Ow[change]
-                delta[0] = (depth_term(newD, I, self.cfg.noise_ratio) - depth_term(Dw[change], I, self.cfg.noise_ratio)).sum()
-                new_obj = self.kind[newO] if np.ndim(newO) else np.full(len(P), self.kind[newO])
-                delta[1] = (np.abs(new_obj - P) - np.abs(self.kind[oldO] - P)).sum()
+                p = m.pix[self.O[m.pix] == c]
+                if len(p):
+                    newZ, newO, newDT, newOT = self._front_without(c, p)
+            if len(p):
+                delta[0] = (newDT - self.DT[p]).sum()
+                delta[1] = (newOT - self.OT[p]).sum()
                 if apply:
-                    Zw[change] = newZ
-                    Dw[change] = newD
-                    Ow[change] = newO
-        if m.kind == 1 and m.rwin is not None:
-            Cw = _crop(self.C, m.rwin)
+                    self.Z[p] = newZ
+                    self.O[p] = newO
+                    self.DT[p] = newDT
+                    self.OT[p] = newOT
+        if m.kind == 1 and m.rpix is not None:
+            Cr = self.C[m.rpix]
             if adding:
-                delta[2] = float((Cw[m.region] >= 1).sum())
+                delta[2] = float((Cr >= 1).sum())
                 if apply:
-                    Cw[m.region] += 1
+                    self.C[m.rpix] += 1
             else:
-                delta[2] = -float((Cw[m.region] >= 2).sum())
+                delta[2] = -float((Cr >= 2).sum())
                 if apply:
-                    Cw[m.region] -= 1
+                    self.C[m.rpix] -= 1
         return delta
 
     def delta(self, c: int) -> np.ndarray:
@@ -391,6 +450,14 @@ class _State:
         d[3] = self.ov[c] if not self.sel[c] else -self.ov[c]
         return d
 
+    def gains(self, cand: np.ndarray, weights) -> np.ndarray:
+        """Weighted cost change of toggling each of ``cand`` (``delta(c) @ weights`` for all)."""
+        for c in cand[np.isnan(self.cache[cand, 0])]:
+            self.cache[c] = self._toggle(int(c), apply=False)
+        D = self.cache[cand].copy()
+        D[:, 3] = np.where(self.sel[cand], -self.ov[cand], self.ov[cand])
+        return D @ np.asarray(weights, np.float64)
+
     def toggle(self, c: int) -> None:
         d = self.delta(c)
         self._toggle(c, apply=True)
@@ -399,11 +466,14 @@ class _State:
         self.sel[c] = adding
         touched = self.touch[c]
         self.cache[touched] = np.nan
-        if self.prep.models[c].kind == 1:
-            sign = 1.0 if adding else -1.0
-            for j in np.flatnonzero(touched):
-                if j != c and self.prep.models[j].kind == 1:
-                    self.ov[j] += sign * self.pair(c, j)
+        if self.is_obj[c]:
+            row = self._ovrow.get(c)
+            if row is None:
+                idx = np.flatnonzero(touched & self.is_obj)
+                idx = idx[idx != c]
+                row = (idx, np.array([self.pair(c, int(j)) for j in idx], np.float64))
+                self._ovrow[c] = row
+            self.ov[row[0]] += (1.0 if adding else -1.0) * row[1]
 
 
 # --------------------------------------------------------------------------- search
@@ -415,7 +485,7 @@ def _greedy(st: _State, weights, allowed: np.ndarray, *, remove: bool, second: s
             cand = np.concatenate([cand, np.flatnonzero(st.sel)])
         if len(cand) == 0:
             return st
-        gains = np.array([st.delta(c) @ weights for c in cand])
+        gains = st.gains(cand, weights)
         order = np.argsort(gains, kind="stable")
         best = int(cand[order[0]])
         if second is not None:
@@ -440,8 +510,8 @@ def _render_overlap(a: _Model, b: _Model) -> float:
 
 def _search_auto(st: _State, cfg: CompositionConfig) -> _State:
     n = len(st.prep.models)
-    unweighted = np.ones(4)
-    w1 = np.array([cfg.depth_weight_init, 1.0, 1.0, 1.0])
+    unweighted = np.asarray(cfg.term_weights, np.float64)
+    w1 = unweighted * np.array([cfg.depth_weight_init, 1.0, 1.0, 1.0])
     everything = np.ones(n, bool)
     second: set = set()
     st = _greedy(st, w1, everything, remove=False, second=second)                 # phase 1
@@ -480,7 +550,7 @@ def _close_room(st: _State, cfg: CompositionConfig) -> _State:
     surfaces already cover (a second wall in front of the chosen one) is never
     added here.
     """
-    ones = np.ones(4)
+    ones = np.asarray(cfg.term_weights, np.float64)
     prep = st.prep
     covered = np.zeros(prep.depth.shape, bool)       # pixels some selected layout surface covers
     for c in np.flatnonzero(st.sel[:prep.n_layouts]):
@@ -509,7 +579,7 @@ def _close_room(st: _State, cfg: CompositionConfig) -> _State:
 def _search_annotated(st: _State, cfg: CompositionConfig) -> _State:
     """Greedy search with exactly one object per region; layouts free."""
     models = st.prep.models
-    ones = np.ones(4)
+    ones = np.asarray(cfg.term_weights, np.float64)
     regions: dict[int, list[int]] = {}
     for i, m in enumerate(models):
         if m.kind == 1:
@@ -551,6 +621,16 @@ def _search_annotated(st: _State, cfg: CompositionConfig) -> _State:
             chosen[args[0]] = args[2]
 
 
+def _region_points(prep: Prepared, i: int) -> np.ndarray | None:
+    """Camera-frame points of the observed depth in model i's region (working resolution)."""
+    m = prep.models[i]
+    if m.rwin is None:
+        return None
+    d = _crop(prep.depth, m.rwin)
+    ok = m.region & (d > 0)
+    return prep.camera.rays(m.rwin)[ok].astype(np.float64) * d[ok][:, None]
+
+
 # --------------------------------------------------------------------------- result
 @dataclass
 class Composition:
@@ -564,6 +644,7 @@ class Composition:
     terms : dict name -> float, the four unweighted selection-cost terms
         (sums over working-resolution pixels) and ``total``
     stride : int, working-resolution subsampling used
+    notes : list of str, what confining the objects to the room changed
     """
 
     scene: SceneModel
@@ -571,18 +652,19 @@ class Composition:
     selected_objects: np.ndarray
     terms: dict = field(default_factory=dict)
     stride: int = 1
+    notes: list = field(default_factory=list)
 
     def to_store(self) -> tuple[dict[str, np.ndarray], dict]:
         return ({"selected_layouts": np.asarray(self.selected_layouts, np.int64),
                  "selected_objects": np.asarray(self.selected_objects, np.int64)},
                 {"scene": self.scene.to_dict(), "terms": {k: float(v) for k, v in self.terms.items()},
-                 "stride": int(self.stride), "format": "scene3d.composition/1"})
+                 "stride": int(self.stride), "notes": list(self.notes), "format": "scene3d.composition/1"})
 
     @classmethod
     def from_store(cls, arrays: dict, attrs: dict) -> "Composition":
         return cls(SceneModel.from_dict(attrs["scene"]), np.asarray(arrays["selected_layouts"], np.int64),
                    np.asarray(arrays["selected_objects"], np.int64), dict(attrs.get("terms", {})),
-                   int(attrs.get("stride", 1)))
+                   int(attrs.get("stride", 1)), list(attrs.get("notes", [])))
 
 
 def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Sequence[LayoutSurface],
@@ -624,6 +706,12 @@ def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Se
     not evict the wall behind it). Pixels where nothing is rendered cost 1 in
     the depth term and count as "not object".
 
+    Finally, with ``cfg.confine``, the scene's objects are confined to the
+    room (``Composition.notes`` lists the changes), each with the observed
+    depth of its region as evidence (a surface never cuts what was observed
+    of the object, see :meth:`SceneModel.confine_objects`); calling
+    :meth:`SceneModel.confine_objects` again on the result changes nothing.
+
     Compositing puts objects in the room: a layout surface hides an object
     only where it is in front of it by more than the sensor noise (its depth
     times ``noise_ratio`` is still smaller than the object's). An object
@@ -660,6 +748,9 @@ def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Se
                                        id=k, score=o.score, source_region=o.source_region))
     R = np.eye(3) if room_from_camera is None else np.asarray(room_from_camera, np.float64)
     scene = SceneModel(camera, R, [layouts[i] for i in lay_idx], out_objects)
+    # the depth constrains what the camera sees of an object, not its hidden back or bottom
+    notes = scene.confine_objects(evidence=[_region_points(prep, prep.n_layouts + int(i)) for i in obj_idx]) \
+        if cfg.confine else []
     terms = dict(zip(TERM_NAMES, (float(x) for x in st.terms)))
     terms["total"] = float(st.terms.sum())
-    return Composition(scene, lay_idx, obj_idx, terms, prep.stride)
+    return Composition(scene, lay_idx, obj_idx, terms, prep.stride, notes)
