@@ -11,7 +11,6 @@ says otherwise.
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 
 import numpy as np
@@ -145,10 +144,7 @@ def parse_frame(frame, workspace: str, model_id: str = "default", *, seed: int =
     """Run the model-producing stages on ``frame`` in memory (:func:`tasks.frame.run_frame`,
     the stages and configs the service uses); returns its :class:`tasks.frame.FrameRun`
     (``.scene`` the model, ``.seconds`` per stage, ``.results`` every stage's result).
-
-    The composed scene's objects are then kept inside the room's layout
-    (:meth:`SceneModel.confine_objects`: a hidden back or bottom reaching
-    through a wall or the floor is compressed onto it).
+    Composition keeps the objects inside the room's layout (``CompositionConfig.confine``).
 
     ``overrides`` maps a stage name to config fields (e.g. ``{"fitting": {...}}``).
     """
@@ -157,10 +153,4 @@ def parse_frame(frame, workspace: str, model_id: str = "default", *, seed: int =
 
     stages, configs = plan(MODEL_STAGES, overrides)
     ws = Workspace(workspace, create=False)
-    run = run_frame(frame, stages, configs, workspace=ws, model_id=model_id, seed=seed, progress=progress)
-    scene = run.scene
-    # the depth constrains what the camera sees of an object, not its hidden back or bottom
-    t = time.perf_counter()
-    scene.confine_objects()
-    run.seconds["composition"] += time.perf_counter() - t
-    return run
+    return run_frame(frame, stages, configs, workspace=ws, model_id=model_id, seed=seed, progress=progress)

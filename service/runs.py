@@ -121,6 +121,12 @@ def parse_settings(settings: list[str] | None = None, config_file: str | None = 
     return parse_overrides(settings, config_file)
 
 
+#: Methods the scoring stage scores from the pipeline's own stage results (not registered
+#: methods): our full model by its proposals, the layout stage alone, the structure labels
+#: and their connected components.
+PIPELINE_METHODS = ("ours_auto", "ours_annotated", "ours_layout", "visible_labeler", "cc_segments")
+
+
 def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat()
 

@@ -63,10 +63,10 @@ def test_parse_plain_and_flow_give_the_same_stage_outputs(synth_ws):
     for n in names:
         _same(stored_form(*mem.results[n].to_store()), flow[n], f"run_frame vs flow: {n}")
 
-    # parse: the model-producing stages with the same configs (parse then confines the objects)
+    # parse: the model-producing stages with the same configs
     parsed = parse_frame(ds.read_frame(image_id), ws.url, "default",
                          overrides={k: v for k, v in FAST.items() if k in MODEL_STAGES})
-    for n in MODEL_STAGES[:-1]:
+    for n in MODEL_STAGES:
         _same(stored_form(*parsed.results[n].to_store()), flow[n], f"parse vs flow: {n}")
     assert set(parsed.seconds) == set(MODEL_STAGES)
 
