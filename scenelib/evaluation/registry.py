@@ -30,7 +30,7 @@ __all__ = ["MethodInputs", "MethodSpec", "register_method", "get_method", "list_
 
 NEEDS = frozenset({"gt_scene", "gt_segments", "models"})
 #: modules imported on first lookup, so that their methods register themselves
-PLUGIN_MODULES = ["scenelib.baselines", "scenelib.layout", "scenelib.pipeline"]
+PLUGIN_MODULES = ["scenelib.baselines", "scenelib.layout.methods", "scenelib.pipeline"]
 
 
 class ModelLoader(Protocol):

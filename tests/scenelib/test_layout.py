@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from scenelib.camera import NYU_CAMERA
-from scenelib.layout import (FAMILIES, LayoutConfig, LayoutProposals, PlaneModels, _point_set, camera_plane_to_room,
-                             fill_gaps, nms_planes, plane_features, propose_layout, room_plane_to_camera)
+from scenelib.layout import (FAMILIES, LayoutConfig, LayoutProposals, PlaneModels, camera_plane_to_room, fill_gaps,
+                             nms_planes, plane_features, propose_layout, room_plane_to_camera)
+from scenelib.layout.features import _point_set
 from scenelib.preprocess import preprocess
 from scenelib.render import render
 from scenelib.scene import LAYOUT_LABELS, SceneModel
@@ -208,7 +209,8 @@ def test_consistency_drops_an_object_face_taken_for_a_wall_and_keeps_the_room(tr
     """The side of a wardrobe standing by the left wall, proposed as a second left wall 1 m
     inside the room, cuts the floor and the front wall off at its plane: the consistency
     rule drops it, and only it."""
-    from scenelib.layout import _select_consistent, layout_consistency_cost, surfaces_from_planes
+    from scenelib.layout import layout_consistency_cost, surfaces_from_planes
+    from scenelib.layout.consistency import _select_consistent
 
     R = rotation(-5, 12, 0)
     frame, _, _ = box_room(R, camera=CAM, front=-4.0, noise=0.002,
@@ -246,7 +248,8 @@ def test_one_floor_and_ceiling_with_desks_and_shelves(trained):
 def test_one_floor_rule_picks_the_measured_floor():
     from types import SimpleNamespace
 
-    from scenelib.layout import PlaneCandidates, _one_floor_ceiling
+    from scenelib.layout import PlaneCandidates
+    from scenelib.layout.proposals import _one_floor_ceiling
 
     cand = PlaneCandidates(np.array([1, 1, 1, 2, 2, 5]), np.array([-0.7, -1.3, -1.9, 0.4, 1.3, -3.0]),
                            np.zeros((6, 12)), np.array([2.0, 1.0, 0.5, 1.0, 0.2, 1.0]))
@@ -259,7 +262,7 @@ def test_one_floor_rule_picks_the_measured_floor():
 
 
 def test_surfaces_beyond_the_observed_range_are_dropped(trained):
-    from scenelib.layout import _within_range
+    from scenelib.layout.proposals import _within_range
     from scenelib.scene import LayoutSurface
 
     frame, _, _ = box_room(rotation(0, 15, 0), camera=CAM)
