@@ -16,6 +16,7 @@ import numpy as np
 
 from scenelib.evaluation.prediction import Prediction
 from scenelib.evaluation.scoring import EvalConfig, evaluate_image
+from scenelib.layout.methods import ours_layout_prediction, visible_labeler_prediction
 
 from .registry import Stage, register
 
@@ -68,14 +69,10 @@ def compute(frame, upstream, models, cfg: ScoringConfig, rng) -> ScoreRows:
     preds = {method: Prediction.from_scene(scene, method, layout=True,
                                            objects=True if comp is not None else None)}
     if cfg.layout_methods and "layout" in upstream:
-        preds["ours_layout"] = Prediction.from_scene(upstream["layout"].to_scene(), "ours_layout",
-                                                     layout=True, objects=False, frame=True)
+        preds["ours_layout"] = ours_layout_prediction(upstream["layout"], upstream.get("preprocess"))
     if cfg.layout_methods and "preprocess" in upstream:
-        from scenelib.layout import visible_layout_labels
-
         pre = upstream["preprocess"]
-        preds["visible_labeler"] = Prediction(method="visible_labeler", layout_labels=visible_layout_labels(pre),
-                                              room_from_camera=pre.R_room, families=frozenset({"layout_label"}))
+        preds["visible_labeler"] = visible_labeler_prediction(pre)
         if np.isfinite(pre.sp_probs).any():  # pre-processed with the trained structure classifier
             from scenelib.baselines import cc_segments_prediction
 
