@@ -35,6 +35,7 @@ from scenelib.composition import CompositionConfig  # noqa: E402
 from scenelib.evaluation import Prediction, Ratio, predict, prepare_ground_truth, score_counts  # noqa: E402
 from scenelib.evaluation.diagnostics import diagnose_fits, format_breakdown, summarize_diagnoses  # noqa: E402
 from scenelib.fitting import FitConfig  # noqa: E402
+from scenelib.jsonsafe import to_jsonable  # noqa: E402
 from scenelib.layout import LayoutProposals, propose_layout  # noqa: E402
 from scenelib.objects_pipeline import (Retrievals, RegionsStageConfig, composition_stage, fitting_stage,  # noqa: E402
                                        regions_stage, retrieval_stage)
@@ -44,18 +45,10 @@ from scenelib.regions import RegionProposals  # noqa: E402
 from scenelib.scene import SceneObject  # noqa: E402
 
 
-def _jsonable(x):
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    raise TypeError(type(x))
-
-
 def _save(path: Path, obj) -> None:
     arrays, attrs = obj.to_store()
     np.savez(path.with_suffix(".npz"), **arrays)
-    path.with_suffix(".json").write_text(json.dumps(attrs, default=_jsonable))
+    path.with_suffix(".json").write_text(json.dumps(to_jsonable(attrs)))
 
 
 def _load(path: Path, cls):
@@ -191,9 +184,8 @@ def main() -> None:
         print()
         print(format_breakdown(summary))
     if args.json:
-        Path(args.json).write_text(json.dumps({"totals": totals, "cpu": cpu, "summary": summary,
-                                               "objects": [d.to_dict() for d in diags]}, default=_jsonable,
-                                              indent=1))
+        Path(args.json).write_text(json.dumps(to_jsonable({"totals": totals, "cpu": cpu, "summary": summary,
+                                                           "objects": [d.to_dict() for d in diags]}), indent=1))
 
 
 if __name__ == "__main__":

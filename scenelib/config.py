@@ -2,40 +2,26 @@
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 from typing import Any
 
 import numpy as np
 
+from .jsonsafe import to_jsonable
+
 __all__ = ["config_hash", "config_to_dict", "stable_hash", "stage_rng"]
-
-
-def _jsonable(x: Any) -> Any:
-    if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        return {f.name: _jsonable(getattr(x, f.name)) for f in dataclasses.fields(x)}
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in sorted(x.items(), key=lambda kv: str(kv[0]))}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    if isinstance(x, float):
-        return float(repr(x)) if np.isfinite(x) else str(x)
-    return x
 
 
 def config_to_dict(cfg: Any) -> dict:
     """A frozen config dataclass as a JSON-ready dict (nested dataclasses too)."""
-    return _jsonable(cfg)
+    return to_jsonable(cfg, nonfinite="str", sort_keys=True)
 
 
 def stable_hash(obj: Any, n: int = 16) -> str:
     """Hex digest of a JSON-serialisable object, independent of key order."""
-    text = json.dumps(_jsonable(obj), sort_keys=True, separators=(",", ":"), default=str)
+    text = json.dumps(to_jsonable(obj, nonfinite="str", sort_keys=True), sort_keys=True, separators=(",", ":"),
+                      default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:n]
 
 

@@ -27,11 +27,12 @@ import numpy as np
 import pyarrow as pa
 
 from scenelib.camera import Camera
+from scenelib.jsonsafe import to_jsonable
 from scenelib.scene import Frame, SceneModel
 
 from . import tables
 from .errors import CorruptEntry, DatasetNotFound, EntryNotFound
-from .zarr_io import StoreHandle, array_names, check_name, jsonable, now_utc, read_array, write_arrays
+from .zarr_io import StoreHandle, array_names, check_name, now_utc, read_array, write_arrays
 
 __all__ = ["Dataset", "StageOutput", "Workspace", "FRAME_ARRAYS", "IMAGE_FORMAT"]
 
@@ -255,7 +256,7 @@ class Dataset:
     def update_attrs(self, attrs: Mapping[str, Any]) -> None:
         """Merge ``attrs`` into the dataset attributes (call from one process only)."""
         g = self.ws.store.require_group(self._path)
-        g.attrs.update(jsonable(dict(attrs)))
+        g.attrs.update(to_jsonable(dict(attrs)))
 
     # -- writing --------------------------------------------------------------------
     def write_image(self, image_id: str, frame: Frame, *, split: str, gt: SceneModel | None = None,
@@ -293,7 +294,7 @@ class Dataset:
             raise ValueError(f"{what}: extra arrays may not be named {sorted(clash)} (reserved)")
         arrays = {n: getattr(frame, n) for n in FRAME_ARRAYS if getattr(frame, n) is not None}
         arrays.update(extra)
-        user_attrs = jsonable(dict(attrs or {}))
+        user_attrs = to_jsonable(dict(attrs or {}))
         meta = {**user_attrs, "format": IMAGE_FORMAT, "image_id": image_id, "dataset": self.name,
                 "split": split, "camera": frame.camera.to_dict(), "shape": list(frame.depth.shape)}
         if frame.gravity is not None:
@@ -476,7 +477,7 @@ class StageOutput:
         """Replace this output: arrays and attrs first, then the ``ok`` marker."""
         if not isinstance(key, str) or not key:
             raise ValueError(f"{self.what}: key must be a non-empty string, got {key!r}")
-        data = jsonable(dict(attrs or {}))  # fails before anything is touched
+        data = to_jsonable(dict(attrs or {}))  # fails before anything is touched
         g = self.ws.store.fresh_group(self.path)  # the old output and its marker are gone
         write_arrays(g, dict(arrays or {}), what=self.what)
         # attrs and marker in one metadata document, after the arrays: some outputs carry

@@ -21,9 +21,11 @@ import zarr
 from zarr.codecs import ZstdCodec
 from zarr.core.sync import sync
 
+from scenelib.jsonsafe import to_jsonable
+
 from .errors import CorruptEntry, EntryNotFound
 
-__all__ = ["StoreHandle", "check_name", "now_utc", "jsonable"]
+__all__ = ["StoreHandle", "check_name", "now_utc"]
 
 #: Names of datasets, images, runs, stages and models: path-safe, no slashes.
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
@@ -45,33 +47,6 @@ def check_name(value: str, what: str) -> str:
         raise ValueError(f"{what} must be a non-empty name of letters, digits, '_', '-', '.' "
                          f"(not starting with '.', '_' or '-'), got {value!r}")
     return value
-
-
-_PLAIN = frozenset({str, int, float, bool, type(None)})
-
-
-def jsonable(x: Any) -> Any:
-    """Convert numpy scalars/arrays and tuples inside ``x`` to plain JSON types."""
-    # exact builtin types first: a composed scene's attrs (62 KB) hold thousands of leaves,
-    # and the ABC checks below cost far more per leaf (9.2 -> 1.4 ms for those attrs)
-    t = type(x)
-    if t in _PLAIN:
-        return x
-    if t is dict:
-        return {k if type(k) is str else str(k): jsonable(v) for k, v in x.items()}
-    if t is list or t is tuple:
-        return [jsonable(v) for v in x]
-    if isinstance(x, Mapping):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    if isinstance(x, _dt.datetime):
-        return x.isoformat()
-    return x
 
 
 class StoreHandle:
@@ -165,7 +140,7 @@ class StoreHandle:
         and new.
         """
         return zarr.create_group(self.zstore, path=path, overwrite=True,
-                                 attributes=jsonable(attributes or {}))
+                                 attributes=to_jsonable(attributes or {}))
 
     def open_group(self, path: str) -> zarr.Group:
         return zarr.open_group(self.zstore, path=path, mode="r")

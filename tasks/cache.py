@@ -46,12 +46,12 @@ def stored_form(arrays: dict, attrs: dict) -> tuple[dict[str, np.ndarray], dict]
     attrs go through the same JSON conversion as the store's attributes
     (tuples → lists, numpy scalars → Python numbers).
     """
-    from storage.zarr_io import jsonable
+    from scenelib.jsonsafe import to_jsonable
 
     arrs = {}
     for k, v in arrays.items():
         arrs[str(k)] = np.array(np.asarray(v), copy=True, order="C")  # 0-d stays 0-d, as in the store
-    return arrs, json.loads(json.dumps(jsonable(dict(attrs))))
+    return arrs, json.loads(json.dumps(to_jsonable(dict(attrs))))
 
 
 class WorkerCache:

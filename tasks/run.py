@@ -23,6 +23,8 @@ from typing import Any, Mapping
 from prefect import task
 from prefect.cache_policies import NO_CACHE
 
+from scenelib.jsonsafe import to_jsonable
+
 from .cache import stored_form, worker_cache
 from .keys import code_version, data_key, stage_key, stage_rng
 from .registry import Stage, order_stages
@@ -108,23 +110,13 @@ class StageOutcome:
 
     @summary.setter
     def summary(self, value: dict) -> None:
-        self.summary_json = json.dumps(value, default=_json_default)
+        self.summary_json = json.dumps(to_jsonable(value), default=str)
 
     def to_dict(self) -> dict:
         """The outcome without its summary (which can hold many metric rows)."""
         d = dataclasses.asdict(self)
         d.pop("summary_json")
         return d
-
-
-def _json_default(x):
-    import numpy as np
-
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    return str(x)
 
 
 # --------------------------------------------------------------------- per-process caches

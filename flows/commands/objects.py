@@ -10,25 +10,16 @@ from __future__ import annotations
 
 import io
 import json
-import math
 import time
 
 import numpy as np
 import typer
 
+from scenelib.jsonsafe import to_jsonable
+
 from ..app import UserError, WorkspaceOpt, app, workspace_url
 
 __all__ = ["train_objects_workspace", "write_retrieval_confusion", "confusion_png", "confusion_csv"]
-
-
-def _clean(x):
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 class _TrainImages:
@@ -84,10 +75,10 @@ def train_objects_workspace(ws, dataset: str, model_id: str, *, limit: int | Non
                         f"merge model needs them: run `scene3d train` first") from exc
     models = train_object_models(_TrainImages(ds, ids), cfg or ObjectTrainConfig(), progress=progress,
                                  preprocess_models=trained.preprocess_models, preprocess_cfg=trained.preprocess_cfg)
-    models.report = _clean({**models.report, "dataset": dataset, "split": "train", "model_id": model_id,
-                            "seconds": round(time.perf_counter() - t0, 2)})
+    models.report = to_jsonable({**models.report, "dataset": dataset, "split": "train", "model_id": model_id,
+                                 "seconds": round(time.perf_counter() - t0, 2)}, nonfinite="none")
     for name, (arrays, meta) in models.to_parts().items():
-        ws.save_model(model_id, name, arrays, _clean(meta))
+        ws.save_model(model_id, name, arrays, to_jsonable(meta, nonfinite="none"))
     ObjectModels.from_parts(lambda name: ws.load_model(model_id, name))  # the stored form loads
     _write_json(ws, f"train-objects-{model_id}.json", models.report)
     return models.report
@@ -191,7 +182,7 @@ def write_retrieval_confusion(ws, run_ids: list[str], base: str, *, method: str 
     with fsspec.open(paths["png"], "wb") as fh:
         fh.write(confusion_png(cats, top1, topk, res["k"]))
     with fsspec.open(paths["json"], "w") as fh:
-        json.dump(_clean({**res, "runs": list(run_ids)}), fh)
+        json.dump(to_jsonable({**res, "runs": list(run_ids)}, nonfinite="none"), fh)
     return paths
 
 

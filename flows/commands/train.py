@@ -10,23 +10,13 @@ precision / recall) are stored beside the models as the part
 from __future__ import annotations
 
 import json
-import math
 import time
 
 import typer
 
+from scenelib.jsonsafe import to_jsonable
+
 from ..app import UserError, WorkspaceOpt, app, workspace_url
-
-
-def _clean(x):
-    """JSON-safe copy: NaN / inf → None."""
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def train_workspace(ws, dataset: str, model_id: str, *, limit: int | None = None, echo=print) -> dict:
@@ -60,10 +50,10 @@ def train_workspace(ws, dataset: str, model_id: str, *, limit: int | None = None
             echo(f"  features: {k}/{len(ids)} images ({time.perf_counter() - t0:.0f} s)")
 
     models = train_models(samples(), progress=progress)
-    models.report = _clean({**models.report, "dataset": dataset, "split": "train", "model_id": model_id,
-                            "seconds": round(time.perf_counter() - t0, 2)})
+    models.report = to_jsonable({**models.report, "dataset": dataset, "split": "train", "model_id": model_id,
+                                 "seconds": round(time.perf_counter() - t0, 2)}, nonfinite="none")
     for name, (arrays, meta) in models.to_parts().items():
-        ws.save_model(model_id, name, arrays, _clean(meta))
+        ws.save_model(model_id, name, arrays, to_jsonable(meta, nonfinite="none"))
     # check the stored form loads (arrays + JSON only)
     TrainedModels.from_parts(lambda name: ws.load_model(model_id, name))
     from .objects import train_objects_workspace  # the object models: codebooks, CCA metrics, exemplar library
