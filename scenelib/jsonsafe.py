@@ -66,45 +66,59 @@ def to_jsonable(x: Any, *, nonfinite: str = "keep", sort_keys: bool = False) -> 
     -------
     The converted copy (``x`` itself when it is a plain scalar).
     """
-    if nonfinite not in NONFINITE:
-        raise ValueError(f"nonfinite must be one of {', '.join(NONFINITE)}, got {nonfinite!r}")
-    return _convert(x, nonfinite, sort_keys)
+    try:
+        convert = _CONVERTERS[nonfinite, bool(sort_keys)]
+    except (KeyError, TypeError):
+        raise ValueError(f"nonfinite must be one of {', '.join(NONFINITE)}, got {nonfinite!r}") from None
+    return convert(x)
 
 
-def _float(x: float, nonfinite: str):
-    if nonfinite == "keep" or math.isfinite(x):
+def _converter(nonfinite: str, sort_keys: bool):
+    """The conversion of one (``nonfinite``, ``sort_keys``), a closure that passes no argument down.
+
+    A composed scene's store attributes hold tens of thousands of leaves: a
+    converter with arguments, or one that tests the ABCs first, takes several
+    times longer on them.
+    """
+    plain = _PLAIN | {float} if nonfinite == "keep" else _PLAIN
+
+    def non_finite(x: float):
+        if math.isfinite(x):
+            return x
+        return None if nonfinite == "none" else str(x)
+
+    def convert(x: Any) -> Any:
+        # exact builtin types first: the ABC checks below cost far more per leaf
+        t = type(x)
+        if t in plain:
+            return x
+        if t is float:
+            return non_finite(x)
+        if t is list or t is tuple:
+            return [convert(v) for v in x]
+        if t is dict or isinstance(x, Mapping):
+            items = sorted(x.items(), key=lambda kv: str(kv[0])) if sort_keys else x.items()
+            return {k if type(k) is str else str(k): convert(v) for k, v in items}
+        if isinstance(x, (list, tuple)):
+            return [convert(v) for v in x]
+        if dataclasses.is_dataclass(x) and not isinstance(x, type):
+            return {f.name: convert(getattr(x, f.name)) for f in dataclasses.fields(x)}
+        if isinstance(x, np.ndarray):
+            out = x.tolist()
+            if x.dtype.kind in "biu" or (x.dtype.kind == "f" and nonfinite == "keep"):
+                return out                      # nothing left to convert
+            return convert(out)
+        if isinstance(x, np.generic):
+            return convert(x.item())
+        if isinstance(x, float):
+            return convert(float(x))
+        if isinstance(x, (_dt.datetime, _dt.date)):
+            return x.isoformat()
+        if isinstance(x, PurePath):
+            return str(x)
         return x
-    return None if nonfinite == "none" else str(x)
+
+    return convert
 
 
-def _convert(x: Any, nonfinite: str, sort_keys: bool) -> Any:
-    # exact builtin types first: a composed scene's store attributes hold thousands of
-    # leaves, and the ABC checks below cost far more per leaf (9.2 -> 1.4 ms for 62 KB)
-    t = type(x)
-    if t in _PLAIN:
-        return x
-    if t is float:
-        return _float(x, nonfinite)
-    if t is dict or isinstance(x, Mapping):
-        items = x.items()
-        if sort_keys:
-            items = sorted(items, key=lambda kv: str(kv[0]))
-        return {k if type(k) is str else str(k): _convert(v, nonfinite, sort_keys) for k, v in items}
-    if t is list or t is tuple or isinstance(x, (list, tuple)):
-        return [_convert(v, nonfinite, sort_keys) for v in x]
-    if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        return {f.name: _convert(getattr(x, f.name), nonfinite, sort_keys) for f in dataclasses.fields(x)}
-    if isinstance(x, np.ndarray):
-        out = x.tolist()
-        if x.dtype.kind in "biu" or (x.dtype.kind == "f" and nonfinite == "keep"):
-            return out                      # nothing left to convert
-        return _convert(out, nonfinite, sort_keys)
-    if isinstance(x, np.generic):
-        return _convert(x.item(), nonfinite, sort_keys)
-    if isinstance(x, float):
-        return _float(float(x), nonfinite)
-    if isinstance(x, (_dt.datetime, _dt.date)):
-        return x.isoformat()
-    if isinstance(x, PurePath):
-        return str(x)
-    return x
+_CONVERTERS = {(nf, sk): _converter(nf, sk) for nf in NONFINITE for sk in (False, True)}
