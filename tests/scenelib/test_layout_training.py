@@ -86,6 +86,32 @@ def test_methods_are_registered_and_predict(trained):
         predict("ours_layout", frame)
 
 
+def test_scoring_task_and_plain_loop_score_the_same_layout_predictions(trained):
+    """The orchestrated scoring task (from stored stage results) and the registered methods (from a
+    frame) build ``ours_layout`` / ``visible_labeler`` with the same builders: same metric rows."""
+    from scenelib.evaluation.scoring import evaluate_image
+    from scenelib.layout import propose_layout
+    from tasks.scoring import ScoringConfig, compute
+
+    parts = trained.to_parts()
+    loader = lambda n: parts[n]  # noqa: E731
+    frame, gt, _ = box_room(rotation(5, 15, 0), camera=CAM, boxes=[([-0.5, -1.3, -3.0], [0.5, -0.5, -2.2], "box")])
+    pre = preprocess(frame, trained.preprocess_models, trained.preprocess_cfg)
+    lp = propose_layout(frame, pre, trained.planes, LayoutConfig())   # what the registered method runs
+    task = compute(frame, {"gt": gt, "layout": lp, "preprocess": pre}, None, ScoringConfig(baselines=()),
+                   np.random.default_rng(0))
+    loop, errors = evaluate_image(frame, gt, ["ours_layout", "visible_labeler"], models=loader)
+    assert not errors and not task.errors
+
+    def metrics(rows, method):
+        return sorted((r["family"], r["metric"], repr(r["value"])) for r in rows
+                      if r["method"] == method and r["family"] != "timing")
+
+    for m in ("ours_layout", "visible_labeler"):
+        assert any(f.startswith("layout") for f, _, _ in metrics(task.rows, m))
+        assert metrics(task.rows, m) == metrics(loop, m)
+
+
 def test_scene3d_train_stores_models(tmp_path, capsys):
     from flows.cli import main
     from storage import Workspace
