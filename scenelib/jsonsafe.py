@@ -76,9 +76,9 @@ def to_jsonable(x: Any, *, nonfinite: str = "keep", sort_keys: bool = False) -> 
 def _converter(nonfinite: str, sort_keys: bool):
     """The conversion of one (``nonfinite``, ``sort_keys``), a closure that passes no argument down.
 
-    A composed scene's store attributes hold tens of thousands of leaves: a
-    converter with arguments, or one that tests the ABCs first, takes several
-    times longer on them.
+    A composed scene's store attributes hold tens of thousands of leaves, so
+    each node costs as few tests as possible: exact builtin types first, the
+    ABCs only for what is left.
     """
     plain = _PLAIN | {float} if nonfinite == "keep" else _PLAIN
 
