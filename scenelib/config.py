@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from .jsonsafe import to_jsonable
+
 __all__ = ["coerce_config", "coerce_field", "config_field_types", "config_hash", "config_to_dict",
            "parse_field_text", "stable_hash", "stage_rng", "type_name"]
 
@@ -254,35 +256,31 @@ def _canonical(value: Any, tp: Any) -> Any:
         return value
 
 
-def _jsonable(x: Any) -> Any:
+def _canonical_tree(x: Any) -> Any:
+    """Config dataclasses (nested too) as dicts of canonical field values (:func:`_canonical`)."""
     if dataclasses.is_dataclass(x) and not isinstance(x, type):
         try:
             types_ = config_field_types(type(x))
         except TypeError:
             types_ = {}
-        return {f.name: _jsonable(_canonical(getattr(x, f.name), types_.get(f.name, Any)))
+        return {f.name: _canonical_tree(_canonical(getattr(x, f.name), types_.get(f.name, Any)))
                 for f in dataclasses.fields(x)}
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in sorted(x.items(), key=lambda kv: str(kv[0]))}
+        return {k: _canonical_tree(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    if isinstance(x, float):
-        return float(repr(x)) if np.isfinite(x) else str(x)
+        return [_canonical_tree(v) for v in x]
     return x
 
 
 def config_to_dict(cfg: Any) -> dict:
     """A frozen config dataclass as a JSON-ready dict (nested dataclasses too)."""
-    return _jsonable(cfg)
+    return to_jsonable(_canonical_tree(cfg), nonfinite="str", sort_keys=True)
 
 
 def stable_hash(obj: Any, n: int = 16) -> str:
     """Hex digest of a JSON-serialisable object, independent of key order."""
-    text = json.dumps(_jsonable(obj), sort_keys=True, separators=(",", ":"), default=str)
+    text = json.dumps(to_jsonable(_canonical_tree(obj), nonfinite="str", sort_keys=True), sort_keys=True,
+                      separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:n]
 
 
@@ -298,7 +296,7 @@ def _u32(text: str) -> int:
 def stage_rng(seed: int, image_id: str, stage: str) -> np.random.Generator:
     """The generator of one (run seed, image, stage): same inputs, same draws.
 
-    The one derivation used everywhere — the orchestrated tasks, ``scene3d parse``
-    and :func:`scenelib.pipeline.run_pipeline` — so all give identical results.
+    The one derivation of every runner (``tasks.frame.compute_stage``), so all give
+    identical results.
     """
     return np.random.default_rng([int(seed), _u32(image_id), _u32(stage)])

@@ -9,8 +9,9 @@ import json
 
 import numpy as np
 
+from scenelib.jsonsafe import to_jsonable
+
 from .errors import UserError
-from .train import _clean
 
 __all__ = ["build_report", "confusion_csv", "confusion_png", "write_retrieval_confusion"]
 
@@ -124,5 +125,5 @@ def write_retrieval_confusion(ws, run_ids: list[str], base: str, *, method: str 
     with fsspec.open(paths["png"], "wb") as fh:
         fh.write(confusion_png(cats, top1, topk, res["k"]))
     with fsspec.open(paths["json"], "w") as fh:
-        json.dump(_clean({**res, "runs": list(run_ids)}), fh)
+        json.dump(to_jsonable({**res, "runs": list(run_ids)}, nonfinite="none"), fh)
     return paths

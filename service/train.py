@@ -12,23 +12,13 @@ models' to ``reports/train-objects-<model-id>.json``.
 from __future__ import annotations
 
 import json
-import math
 import time
+
+from scenelib.jsonsafe import to_jsonable
 
 from .errors import UserError
 
 __all__ = ["summary_lines", "train_objects_workspace", "train_workspace"]
-
-
-def _clean(x):
-    """JSON-safe copy: NaN / inf → None."""
-    if isinstance(x, dict):
-        return {str(k): _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def train_workspace(ws, dataset: str, model_id: str, *, limit: int | None = None, echo=print) -> dict:
@@ -62,10 +52,10 @@ def train_workspace(ws, dataset: str, model_id: str, *, limit: int | None = None
             echo(f"  features: {k}/{len(ids)} images ({time.perf_counter() - t0:.0f} s)")
 
     models = train_models(samples(), progress=progress)
-    models.report = _clean({**models.report, "dataset": dataset, "split": "train", "model_id": model_id,
-                            "seconds": round(time.perf_counter() - t0, 2)})
+    models.report = to_jsonable({**models.report, "dataset": dataset, "split": "train", "model_id": model_id,
+                            "seconds": round(time.perf_counter() - t0, 2)}, nonfinite="none")
     for name, (arrays, meta) in models.to_parts().items():
-        ws.save_model(model_id, name, arrays, _clean(meta))
+        ws.save_model(model_id, name, arrays, to_jsonable(meta, nonfinite="none"))
     # check the stored form loads (arrays + JSON only)
     TrainedModels.from_parts(lambda name: ws.load_model(model_id, name))
     # the object models: codebooks, CCA metrics, exemplar library
@@ -155,10 +145,10 @@ def train_objects_workspace(ws, dataset: str, model_id: str, *, limit: int | Non
                         f"merge model needs them: run `scene3d train` first") from exc
     models = train_object_models(_TrainImages(ds, ids), cfg or ObjectTrainConfig(), progress=progress,
                                  preprocess_models=trained.preprocess_models, preprocess_cfg=trained.preprocess_cfg)
-    models.report = _clean({**models.report, "dataset": dataset, "split": "train", "model_id": model_id,
-                            "seconds": round(time.perf_counter() - t0, 2)})
+    models.report = to_jsonable({**models.report, "dataset": dataset, "split": "train", "model_id": model_id,
+                            "seconds": round(time.perf_counter() - t0, 2)}, nonfinite="none")
     for name, (arrays, meta) in models.to_parts().items():
-        ws.save_model(model_id, name, arrays, _clean(meta))
+        ws.save_model(model_id, name, arrays, to_jsonable(meta, nonfinite="none"))
     ObjectModels.from_parts(lambda name: ws.load_model(model_id, name))  # the stored form loads
     _write_json(ws, f"train-objects-{model_id}.json", models.report)
     return models.report
