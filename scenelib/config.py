@@ -257,14 +257,19 @@ def _canonical(value: Any, tp: Any) -> Any:
 
 
 def _canonical_tree(x: Any) -> Any:
-    """Config dataclasses (nested too) as dicts of canonical field values (:func:`_canonical`)."""
+    """Config dataclasses (nested too) with canonical field values (:func:`_canonical`),
+    still dataclasses, so that their fields keep their order in the JSON form."""
     if dataclasses.is_dataclass(x) and not isinstance(x, type):
         try:
             types_ = config_field_types(type(x))
         except TypeError:
             types_ = {}
-        return {f.name: _canonical_tree(_canonical(getattr(x, f.name), types_.get(f.name, Any)))
-                for f in dataclasses.fields(x)}
+        changes = {f.name: _canonical_tree(_canonical(getattr(x, f.name), types_.get(f.name, Any)))
+                   for f in dataclasses.fields(x) if f.init}
+        try:
+            return dataclasses.replace(x, **changes)
+        except Exception:  # noqa: BLE001 - a dataclass that rejects its canonical values: as it is
+            return x
     if isinstance(x, dict):
         return {k: _canonical_tree(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
