@@ -87,6 +87,7 @@ def _parse_set(items) -> dict:
 def main() -> None:
     from storage import Workspace
     from scenelib.training import TrainedModels
+    from tasks.object_models import load_region_merge
     from scenelib.training_objects import ObjectModels
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -108,6 +109,11 @@ def main() -> None:
     ds = ws.dataset(args.dataset)
     load = lambda name: ws.load_model(args.model_id, name)  # noqa: E731
     trained, objects = TrainedModels.from_parts(load), ObjectModels.from_parts(load)
+    # auto proposals merge superpixels with the learned weights, as the regions task does
+    merge_model = load_region_merge(ws, args.model_id) if args.proposals == "auto" else None
+    if args.proposals == "auto" and merge_model is None:
+        raise SystemExit(f"--proposals auto needs a region_merge model under model id {args.model_id!r} "
+                         f"in {args.workspace} (run `scene3d train`)")
     fit_cfg = FitConfig(**_parse_set(args.set))
     cache = Path(args.cache or Path(args.workspace) / "diagnose-cache")
     cache.mkdir(parents=True, exist_ok=True)
@@ -144,7 +150,7 @@ def main() -> None:
         reg = _load(base.with_name(base.name + "-regions"), RegionProposals)
         if reg is None:
             reg = regions_stage(frame, pre, RegionsStageConfig(proposals=args.proposals),
-                                stage_rng(args.seed, frame.image_id, "regions"))
+                                stage_rng(args.seed, frame.image_id, "regions"), merge_model=merge_model)
             _save(base.with_name(base.name + "-regions"), reg)
         ret = _load(base.with_name(base.name + "-retrievals"), Retrievals)
         if ret is None:

@@ -44,7 +44,7 @@ from .scene import SceneObject
 from .threads import native_threads, raycasting_scene
 
 __all__ = ["FitConfig", "FitCandidate", "FitResults", "ObjectCaster", "fitting_cost", "bottom_hidden", "source_on_floor",
-           "fit_models", "rotation_y", "pose_to_camera", "subsample", "subsample_camera"]
+           "fit_models", "icp_stride", "rotation_y", "pose_to_camera", "subsample", "subsample_camera"]
 
 _MISS = np.uint32(0xFFFFFFFF)
 
@@ -76,6 +76,14 @@ class FitConfig:
         are evaluated on a coarser grid (stride up to 2·``work_stride``) that
         keeps about this many; costs are rescaled to ``work_stride``-grid
         pixel units, so they stay comparable between regions.
+    icp_oversample : float
+        The model points ICP uses (at most ``max_points``) are picked from
+        renders on a grid whose stride adapts to the region (see
+        :func:`icp_stride`): the coarsest grid on which the region still
+        covers at least ``icp_oversample`` · ``max_points`` pixels, full
+        resolution for regions smaller than that. A pose's render is its
+        model's window on that grid, so its ray count stays a small multiple
+        of the points ICP uses, whatever the region's size.
     init_scale_range : (float, float)
         Clip of the initial scale (region box / source box).
     min_points : int
@@ -116,6 +124,7 @@ class FitConfig:
     max_points: int = 100
     work_stride: int = 2
     work_pixels: int = 2500
+    icp_oversample: float = 4.0
     init_scale_range: tuple[float, float] = (0.6, 1.6)
     min_points: int = 10
     support: bool = True
@@ -273,7 +282,7 @@ class ObjectCaster:
         poses : sequence of (4, 4) object_to_camera
         camera : Camera
         windows : sequence of (r0, r1, c0, c1), one per pose
-        rays : (H, W, 3) float, optional, ``camera.rays()`` computed once by the caller
+        rays : (H, W, 3) float, optional, ``camera.rays()`` (see :meth:`cast_flat`)
 
         Returns
         -------
@@ -297,12 +306,18 @@ class ObjectCaster:
 
         Parameters
         ----------
+        rays : (H, W, 3) float, optional
+            ``camera.rays()``: each window's directions are cropped from it
+            and transformed to the object frame in float32. Without it, the
+            object-frame direction of pixel (r, c) is built in float64 from
+            the camera's intrinsics as x_c · A⁻¹e₀ + y_r · A⁻¹e₁ + A⁻¹e₂ (one
+            term per column, one per row; A the pose's linear part), for
+            the cast pixels only.
         sub : sequence of (r0, r1, c0, c1) or None, optional
             Cast only this sub-window of each window (None: nothing): the
             returned maps are those of the sub-windows. Each ray is the one
-            :meth:`cast_many` would cast for that pixel of the full window
-            (the directions are transformed for the whole window), so the
-            depths equal the corresponding crop of its maps.
+            :meth:`cast_many` would cast for that pixel of the full window,
+            so the depths equal the corresponding crop of its maps.
         """
         import open3d as o3d
 
@@ -318,14 +333,22 @@ class ObjectCaster:
         for k, (win, n) in enumerate(zip(windows, sizes)):
             if n == 0:
                 continue
-            if rays is None:
-                d = camera.rays(win).astype(np.float32)
-            else:
-                d = rays[win[0]:win[1], win[2]:win[3]]
-            h, w = d.shape[:2]
-            dirs = d.reshape(-1, 3) @ Ainv[k].T.astype(np.float32)
             blk = ray[start:start + n]
             blk[:, :3] = -(Ainv[k] @ P[k, :3, 3])
+            if rays is None:
+                s0, s1, s2, s3 = (int(x) for x in (win if sub is None else sub[k]))
+                x = (np.arange(s2, s3, dtype=np.float64) - camera.cx) / camera.fx
+                y = (np.arange(s0, s1, dtype=np.float64) - camera.cy) / camera.fy
+                A = Ainv[k]
+                col = x[:, None] * A[:, 0] + A[:, 2]            # (w, 3)
+                row = y[:, None] * A[:, 1]                      # (h, 3)
+                np.add(row[:, None, :], col[None, :, :], out=blk.reshape(s1 - s0, s3 - s2, 6)[..., 3:],
+                       casting="same_kind")
+                start += n
+                continue
+            d = rays[win[0]:win[1], win[2]:win[3]]
+            h, w = d.shape[:2]
+            dirs = d.reshape(-1, 3) @ Ainv[k].T.astype(np.float32)
             if sub is None:
                 blk[:, 3:] = dirs
             else:
@@ -337,6 +360,20 @@ class ObjectCaster:
         th = ans["t_hit"].numpy()
         hit = np.isfinite(th) & (ans["geometry_ids"].numpy() != _MISS)
         return np.where(hit, th, np.float32(0)).astype(np.float32, copy=False)
+
+
+def icp_stride(n_pixels: int, max_points: int, oversample: float = 4.0) -> int:
+    """Stride of the grid the ICP model points are rendered on, for a region of ``n_pixels`` (full resolution).
+
+    The largest integer ``s`` ≥ 1 with ``n_pixels / s²`` ≥ ``oversample`` ·
+    ``max_points``: the region keeps at least ``oversample`` · ``max_points``
+    pixels on the grid (fewer than ``(s+1)²/s²`` times that), so a model that
+    covers it offers ICP enough hits to pick ``max_points`` evenly spaced
+    ones from; regions with fewer pixels are rendered at full resolution (s = 1).
+    """
+    if max_points < 1 or not oversample > 0:
+        raise ValueError(f"icp_stride needs max_points >= 1 and oversample > 0, got {max_points}, {oversample}")
+    return max(1, int(np.floor(np.sqrt(max(int(n_pixels), 0) / (float(oversample) * max_points)))))
 
 
 @lru_cache(maxsize=64)
@@ -552,9 +589,9 @@ def _prepare_region(depth, camera, region_mask, R, cfg, floor_y=float("nan")) ->
         m_w[np.minimum(rr // k, m_w.shape[0] - 1), np.minimum(cc // k, m_w.shape[1] - 1)] = True
     rows, cols = np.nonzero(m_w)
     bbox = (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1) if len(rows) else (0, 1, 0, 1)
-    # ICP needs only ~max_points model points: render them on the coarsest grid that still
-    # gives the region about 4·max_points pixels (at most twice as coarse as the cost grid)
-    s_icp = int(np.clip(np.floor(np.sqrt(n_full / (4.0 * cfg.max_points))), 1, 2 * k))
+    # ICP needs only ≤ max_points model points: render them on the coarsest grid that still
+    # gives the region icp_oversample·max_points pixels (rays per pose: a small multiple of that)
+    s_icp = icp_stride(n_full, cfg.max_points, cfg.icp_oversample)
     icp_cam = subsample_camera(camera, s_icp)
     floor = float("nan")
     if (cfg.support and np.isfinite(floor_y) and lo[1] - floor_y >= cfg.support_gap
@@ -629,7 +666,7 @@ def _render(caster, pose, rd: _RegionData, *, extra=True):
     win = rd.bbox
     if extra:
         win = _union(win, caster.window_of(pose, rd.cam))
-    return caster.cast_many([pose], rd.cam, [win], rays=rd.rays)[0], win
+    return caster.cast_many([pose], rd.cam, [win])[0], win
 
 
 def _cost_of(d: np.ndarray, win, rd: _RegionData, cfg) -> float:
@@ -660,7 +697,7 @@ def _model_costs(caster, poses, rd: _RegionData, cfg) -> list[float]:
     cast = [(p, w) for p, w in zip(poses, wins) if w is not None]
     flat = None
     if cast:
-        flat = caster.cast_flat([p for p, _ in cast], rd.cam, [_union(rd.bbox, w) for _, w in cast], rd.rays,
+        flat = caster.cast_flat([p for p, _ in cast], rd.cam, [_union(rd.bbox, w) for _, w in cast], None,
                                 sub=[w for _, w in cast])
     out, start = [], 0
     for w in wins:
@@ -953,10 +990,10 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
             s, c = _initial_pose(ex.extents, rd, rel, theta, cfg, s0[fl], fl)
             poses.append(pose_to_camera(R, s, theta, c))
             scales.append(s)
-        # the model points ICP needs (≤ max_points) are rendered on a grid twice as coarse
+        # the model points ICP needs (≤ max_points) are rendered on the region's ICP grid (icp_stride)
         wins = cs.windows_of(poses, rd.icp_cam)
         flat = cs.cast_flat([p for p, w in zip(poses, wins) if w is not None], rd.icp_cam,
-                            [w for w in wins if w is not None], rd.icp_rays)
+                            [w for w in wins if w is not None])
         pts, start = [], 0
         for w in wins:
             if w is None:
