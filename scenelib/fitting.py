@@ -82,8 +82,10 @@ class FitConfig:
         :func:`icp_stride`): the coarsest grid on which the region still
         covers at least ``icp_oversample`` · ``max_points`` pixels, full
         resolution for regions smaller than that. A pose's render is its
-        model's window on that grid, so its ray count stays a small multiple
-        of the points ICP uses, whatever the region's size.
+        model's window on that grid, so a large region costs no more rays per
+        pose than one of about ``icp_oversample`` · ``max_points`` pixels
+        (the window / region area ratio times that; the cost grid is not
+        affected).
     init_scale_range : (float, float)
         Clip of the initial scale (region box / source box).
     min_points : int
