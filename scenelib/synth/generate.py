@@ -29,9 +29,11 @@ __all__ = ["DIFFICULTIES", "PRESETS", "VERSIONS", "GRAVITY_MODES", "SynthConfig"
 #: 4: NYU-like object visibility (camera close to furniture, furniture in front of
 #: furniture, covered tops, chairs under tables), surface-guided depth fill, Kinect
 #: border bands and coherent far / dark dropout, no gravity stored by default.
-GENERATOR_VERSION = "synthrooms/4"
+#: 5: objects as hard to see as NYU's (tall closed storage against the walls facing the
+#: camera), box-outs on the walls and lower ceilings (more layout surfaces in view).
+GENERATOR_VERSION = "synthrooms/5"
 #: Generator versions that can still be produced by name (``SynthConfig(version=...)``).
-VERSIONS = ("synthrooms/3", "synthrooms/4")
+VERSIONS = ("synthrooms/3", "synthrooms/4", "synthrooms/5")
 #: What a frame stores as its accelerometer "up": nothing (NYU's labelled frames), an
 #: accelerometer-like reading 1-3° off, or (synthrooms/3 only) the old 0.5° reading.
 GRAVITY_MODES = ("none", "noisy", "legacy")
@@ -60,26 +62,26 @@ _PRESETS_V3 = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_
 #: clutter, cover the mean number of extra small things on each support surface in
 #: view, under the probability that a chair at a table or desk is pushed under it.
 _PRESETS_V4 = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_range": (1.8, 4.2)},
-               "nyu": {"clutter": 2.0, "focus": 0.9, "near_clear": 0.3, "view_range": (2.2, 4.6), "middle": 2.5,
-                       "height": (1.0, 1.55), "big_clearance": 0.35, "front": 4.0, "cover": 3.0, "under": 0.6,
-                       "near": 1.0, "big": 2.0},
-               "hard": {"clutter": 2.8, "focus": 0.95, "near_clear": 0.4, "view_range": (1.2, 2.8), "middle": 4.0,
-                         "height": (1.0, 1.55)}}
-
-#: synthrooms/4 presets. Besides the v3 knobs: big_clearance (m) the distance the
-#: photographer keeps from big free-standing furniture (v3: 1.0), front the mean
-#: number of pieces put in front of furniture standing at the walls per unit of
-#: clutter, cover the mean number of extra small things on each support surface in
-#: view, under the probability that a chair at a table or desk is pushed under it.
-_PRESETS_V4 = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_range": (1.8, 4.2)},
                "nyu": {"clutter": 2.0, "focus": 0.9, "near_clear": 0.3, "view_range": (2.2, 4.6), "middle": 3.5,
                        "height": (1.0, 1.55), "big_clearance": 0.35, "front": 3.0, "cover": 2.0, "under": 0.6,
                        "near": 1.0},
                "hard": {"clutter": 2.8, "focus": 0.95, "near_clear": 0.3, "view_range": (1.2, 2.8), "middle": 4.0,
                         "height": (1.0, 1.55), "big_clearance": 0.3, "front": 5.0, "cover": 4.0, "under": 0.7,
                         "near": 1.5, "big": 2.5}}
+#: synthrooms/5 presets. Besides the v4 knobs: tall the mean number of tall closed storage
+#: pieces (wardrobes, storage cabinets, refrigerators) per unit of clutter against the
+#: walls facing the camera, jogs the mean number of box-outs on the room's walls,
+#: ceiling (m) the range of the ceiling height.
+_PRESETS_V5 = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_range": (1.8, 4.2),
+                        "jogs": 0.8, "ceiling": (2.3, 3.0), "near_wall": 1.0},
+               "nyu": {"clutter": 2.0, "focus": 0.9, "near_clear": 0.3, "view_range": (2.2, 4.6), "middle": 2.0,
+                       "height": (1.0, 1.55), "big_clearance": 0.35, "front": 4.0, "cover": 3.0, "under": 0.6,
+                       "near": 1.0, "big": 2.0, "tall": 3.0, "jogs": 0.8, "ceiling": (2.3, 3.0), "near_wall": 1.0},
+               "hard": {"clutter": 2.8, "focus": 0.95, "near_clear": 0.3, "view_range": (1.2, 2.8), "middle": 4.0,
+                        "height": (1.0, 1.55), "big_clearance": 0.3, "front": 5.0, "cover": 4.0, "under": 0.7,
+                        "near": 1.5, "big": 2.5, "tall": 4.0, "jogs": 0.8, "ceiling": (2.3, 3.0), "near_wall": 1.0}}
 #: Difficulty presets of every generator version.
-PRESETS = {"synthrooms/3": _PRESETS_V3, "synthrooms/4": _PRESETS_V4}
+PRESETS = {"synthrooms/3": _PRESETS_V3, "synthrooms/4": _PRESETS_V4, "synthrooms/5": _PRESETS_V5}
 #: The current version's presets.
 DIFFICULTIES = PRESETS[GENERATOR_VERSION]
 
@@ -265,15 +267,17 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
     shape = str(st_rng.choice(shapes, p=list(_SHAPE_P.values())))
     (w0, w1), (d0, d1) = _ROOM_SIZE[scene_type]
     size = (st_rng.uniform(w0, w1), st_rng.uniform(d0, d1))
-    room_h = st_rng.uniform(2.4, 3.2)
+    room_h = st_rng.uniform(*preset.get("ceiling", (2.4, 3.2)))
     rr = rs["room"]
     room = make_room(rr, shape=shape, size=size, height=room_h,
                      windows=int(rr.integers(0, 3)), doors=int(rr.integers(0, 2) + (rr.random() < 0.3)),
-                     shelves=int(rr.random() < 0.2), soffit_prob=0.3)
+                     shelves=int(rr.random() < 0.2), soffit_prob=0.3,
+                     jogs=int(rr.poisson(preset["jogs"])) if "jogs" in preset else 0)
 
     # -- camera ----------------------------------------------------------------
     R_wc, c, pose = sample_pose(room, rs["pose"], view_range=tuple(preset["view_range"]),
-                                height=tuple(preset.get("height", (1.0, 1.8))))
+                                height=tuple(preset.get("height", (1.0, 1.8))),
+                                near_wall=float(preset.get("near_wall", 0.0)))
 
     def world_to_cam(p: np.ndarray) -> np.ndarray:
         return (np.asarray(p, float) - c) @ R_wc

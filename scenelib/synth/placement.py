@@ -72,6 +72,9 @@ class FurnishStyle:
     big : float, mean number (per unit of clutter) of big pieces standing free in the middle
         ground, turned any way (sofas and dressers seen from the back, shelving as a room
         divider, kitchen islands, beds from the side): they hide the furniture at the walls
+    tall : float, mean number (per unit of clutter) of tall closed storage pieces (wardrobes,
+        pantry and storage cabinets, refrigerators) against the walls facing the camera, in
+        corners and in runs: their front is all the camera sees of them
     """
 
     big_clearance: float = 1.0
@@ -80,11 +83,12 @@ class FurnishStyle:
     under: float = 0.0
     near: float = 0.0
     big: float = 0.0
+    tall: float = 0.0
 
     @classmethod
     def from_preset(cls, preset: dict) -> "FurnishStyle":
-        return cls(**{k: float(preset[k]) for k in ("big_clearance", "front", "cover", "under", "near", "big")
-                      if k in preset})
+        return cls(**{k: float(preset[k]) for k in ("big_clearance", "front", "cover", "under", "near", "big",
+                                                    "tall") if k in preset})
 
 
 @dataclass(eq=False)
@@ -206,8 +210,9 @@ class Furnisher:
     # -- strategies -------------------------------------------------------------------
     def against_wall(self, shape: ObjectShape, *, walls: list[int] | None = None, gap=(0.0, 0.04),
                      tries: int = 60, role: str = "wall", y: float = 0.0,
-                     s_range: tuple[float, float] | None = None) -> Placed | None:
-        """Back of the object against a wall, front facing into the room."""
+                     s_range: tuple[float, float] | None = None, corner: float = 0.3) -> Placed | None:
+        """Back of the object against a wall, front facing into the room (snug into a corner
+        with probability ``corner``)."""
         room = self.room
         ks = list(range(len(room.walls))) if walls is None else list(walls)
         lengths = np.array([room.walls[k].length for k in ks])
@@ -222,7 +227,7 @@ class Furnisher:
             half = shape.size[0] / 2
             if s_range is None:
                 s = self.rng.uniform(half + 0.01, w.length - half - 0.01)
-                if self.rng.random() < 0.3:   # snug into a corner
+                if self.rng.random() < corner:   # snug into a corner
                     s = half + 0.01 if self.rng.random() < 0.5 else w.length - half - 0.01
             else:
                 s = self.rng.uniform(*s_range)
@@ -745,6 +750,60 @@ _BIG = {  # big free-standing pieces in the middle ground
     "classroom": ["desk", "bookshelf", "cabinet"],
 }
 
+_TALL = {  # tall closed storage: a piece seen from the front only hides its whole depth
+    "bedroom": ["wardrobe", "wardrobe", "cabinet"],
+    "living_room": ["cabinet", "wardrobe"],
+    "kitchen": ["cabinet", "refrigerator", "cabinet"],
+    "office": ["cabinet", "cabinet", "wardrobe"],
+    "bathroom": ["cabinet"],
+    "dining_room": ["cabinet", "wardrobe"],
+    "classroom": ["cabinet", "wardrobe"],
+}
+
+
+def _tall_shape(cat: str, rng) -> ObjectShape:
+    if cat == "refrigerator":
+        return build_object("refrigerator", rng)
+    shape = build_object("cabinet", rng, tall=True)
+    if cat == "cabinet" and shape.size[0] > 1.1:  # a storage cabinet, not a wardrobe: narrower
+        shape = build_object("cabinet", rng, tall=True)
+    return shape
+
+
+def _tall_storage(F: Furnisher, rng, count: int, cats: list[str], camera_yaw: float) -> None:
+    """Tall closed storage on the walls the camera faces, across from the camera and in runs.
+
+    On the walls whose inward normal points back at the camera (within 60°), a piece
+    stands across from the camera (the camera between the planes of its sides), else
+    anywhere on them, snug into a corner; further pieces join it in a run. Seen straight
+    on, such a piece shows its front only (its top is above the camera, its sides face
+    away or touch the next piece), like the wardrobes and kitchen units of NYU's views.
+    """
+    h = np.array([np.sin(camera_yaw), np.cos(camera_yaw)])
+    facing = [k for k, w in enumerate(F.room.walls) if w.normal @ h < -np.cos(np.radians(60.0))]
+    tall = [p for p in F.objects if p.role == "wall" and p.shape.size[1] > 1.5]
+    for _ in range(count):
+        shape = _tall_shape(str(rng.choice(cats)), rng)
+        half = shape.size[0] / 2
+        p = None
+        if tall and rng.random() < 0.7:  # a run: beside a tall piece already there
+            a = tall[int(rng.integers(len(tall)))]
+            p = F.beside(shape, a, str(rng.choice(["left", "right"])), gap=(0.0, 0.02))
+        for k in rng.permutation(facing) if p is None and F.camera_xz is not None else []:
+            # across from the camera: the camera stands between the piece's side planes
+            w = F.room.walls[int(k)]
+            sc = float((F.camera_xz - w.p0) @ w.direction)
+            lo, hi = max(half + 0.01, sc - 0.35 * shape.size[0]), min(w.length - half - 0.01, sc + 0.35 * shape.size[0])
+            if lo <= hi:
+                p = F.against_wall(shape, walls=[int(k)], gap=(0.0, 0.02), tries=12, s_range=(lo, hi))
+            if p is not None:
+                break
+        if p is None and facing:
+            p = F.against_wall(shape, walls=facing, gap=(0.0, 0.02), tries=40, corner=0.6)
+        if p is not None:
+            tall.append(p)
+
+
 _SOFT_MIX = ["pillow", "clothes", "clothes", "bag", "books", "pillow"]  # on beds and sofas
 
 _COVER_MIX = ["books", "box", "books", "box", "bag", "clothes", "bottle", "cup", "books"]
@@ -825,6 +884,8 @@ def furnish(room: Room, scene_type: str, rng: np.random.Generator, *, clutter: f
                   floor_sampler=floor_sampler, camera_xz=camera_xz, style=style)
     _RECIPES[scene_type](F, rng, clutter)
     _window_dressing(F, rng, 0.8)
+    if style.tall > 0 and camera_yaw is not None:
+        _tall_storage(F, rng, _n(rng, style.tall, clutter), _TALL[scene_type], camera_yaw)
     if style.near > 0 and camera_yaw is not None:
         for _ in range(_n(rng, style.near, clutter)):
             cat = str(rng.choice(_NEAR[scene_type]))

@@ -22,6 +22,8 @@ NYU_PITCH_RANGE_DEG = (-28.0, 7.0)
 #: NYU's rotations have |roll| < 0.4° for 90 % of images (the sensor is held
 #: level); SynthRooms keeps a slightly looser hand-held roll.
 ROLL_SD_DEG = 1.0
+#: Half the horizontal field of view of NYU's Kinect (640 px, fx 518.9: 31.7°), rounded up.
+_HALF_HFOV_DEG = 32.0
 ROLL_MAX_DEG = 2.5
 
 
@@ -96,8 +98,8 @@ def wall_label(normal_world: np.ndarray, yaw: float) -> int:
 
 def sample_pose(room: Room, rng: np.random.Generator, *, height: tuple[float, float] = (1.0, 1.8),
                 pitch_deg: tuple[float, float] = NYU_PITCH_RANGE_DEG, roll_deg: float = ROLL_MAX_DEG,
-                yaw_spread_deg: float = 40.0, view_range: tuple[float, float] = (1.3, 3.0)
-                ) -> tuple[np.ndarray, np.ndarray, dict]:
+                yaw_spread_deg: float = 40.0, view_range: tuple[float, float] = (1.3, 3.0),
+                near_wall: float = 0.0) -> tuple[np.ndarray, np.ndarray, dict]:
     """A hand-held pose standing near a wall and looking into the room.
 
     Camera height is uniform in ``height`` (m). The pitch follows NYU v2's
@@ -119,6 +121,9 @@ def sample_pose(room: Room, rng: np.random.Generator, *, height: tuple[float, fl
     roll_deg : degrees, bound of |roll|
     yaw_spread_deg : degrees, spread of the heading about the wall's normal
     view_range : (lo, hi) metres, distance to the wall straight ahead
+    near_wall : metres; if > 0, no wall (a box-out, a corner of an L) comes closer than
+        this within the horizontal field of view (``±half_fov_deg`` about the heading):
+        nobody photographs a wall from a hand's breadth
 
     Returns
     -------
@@ -145,6 +150,12 @@ def sample_pose(room: Room, rng: np.random.Generator, *, height: tuple[float, fl
         ahead = q[None] + np.linspace(0.3, 1.8, 6)[:, None] * fwd
         if not room.inside(ahead[:, 0], ahead[:, 1], margin=0.05).all():
             continue
+        if near_wall > 0 and attempt < 180:
+            a = yaw + np.radians(np.linspace(-_HALF_HFOV_DEG, _HALF_HFOV_DEG, 9))
+            r = np.linspace(0.1, near_wall, 5)
+            fan = q[None, None] + r[None, :, None] * np.stack([np.sin(a), np.cos(a)], -1)[:, None]
+            if not room.inside(fan[..., 0].ravel(), fan[..., 1].ravel()).all():
+                continue
         # NYU is shot at close range: the wall straight ahead is within view_range
         steps = np.arange(0.05, 12.0, 0.05)
         track = q[None] + steps[:, None] * fwd

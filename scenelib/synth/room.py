@@ -264,9 +264,40 @@ def _outline(shape: str, rng: np.random.Generator, size: tuple[float, float]) ->
     return np.roll(p, -int(rng.integers(len(p))), axis=0)
 
 
+def _add_jogs(outline: np.ndarray, rng: np.random.Generator, n: int, *, clear: float = 0.9) -> np.ndarray:
+    """Box-outs (chimney breasts, pipe casings, pillars at a wall) jutting into the room.
+
+    Each replaces a stretch of a wall by three walls: two sides 0.15-0.5 m deep and
+    a front 0.3-0.9 m wide. A jog keeps ``clear`` metres of floor in front of it and
+    0.3 m from the wall's ends, so the outline stays a simple rectilinear polygon.
+    """
+    p = np.asarray(outline, float)
+    for _ in range(n):
+        for _attempt in range(10):
+            K = len(p)
+            k = int(rng.integers(K))
+            p0, p1 = p[k], p[(k + 1) % K]
+            L = float(np.linalg.norm(p1 - p0))
+            jw, jd = float(rng.uniform(0.3, 0.9)), float(rng.uniform(0.15, 0.5))
+            if L < jw + 0.6:
+                continue
+            d = (p1 - p0) / L
+            nrm = np.array([-d[1], d[0]])
+            s = float(rng.uniform(0.3, L - jw - 0.3))
+            a, b = p0 + s * d, p0 + (s + jw) * d
+            # the jog and the floor in front of it lie inside the room, clear of other walls
+            u, v = np.meshgrid(np.linspace(-0.25, jw + 0.25, 6), np.linspace(0.02, jd + clear, 6))
+            q = a[None] + u.reshape(-1, 1) * d + v.reshape(-1, 1) * nrm
+            if not point_in_outline(q[:, 0], q[:, 1], p).all():
+                continue
+            p = np.insert(p, k + 1, [a, a + jd * nrm, b + jd * nrm, b], axis=0)
+            break
+    return p
+
+
 def make_room(rng: np.random.Generator, *, shape: str, size: tuple[float, float],
               height: float, windows: int, doors: int, shelves: int,
-              soffit_prob: float) -> Room:
+              soffit_prob: float, jogs: int = 0) -> Room:
     """Draw a Manhattan room.
 
     Parameters
@@ -277,9 +308,12 @@ def make_room(rng: np.random.Generator, *, shape: str, size: tuple[float, float]
     height : ceiling height (2.4–3.2 m)
     windows, doors, shelves : numbers of openings to try to place
     soffit_prob : probability of a soffit along one suitable wall
+    jogs : number of box-outs to try to add to the walls (:func:`_add_jogs`)
     """
     rng = np.random.default_rng(rng)
     outline = _outline(shape, rng, size)
+    if jogs > 0:
+        outline = _add_jogs(outline, rng, jogs)
     K = len(outline)
     walls = []
     for k in range(K):

@@ -76,6 +76,8 @@ def test_noisy_gravity_is_one_to_three_degrees_off():
 #: sha256 of scene (3, 1) of synthrooms/3 at 160x120, computed with the generator
 #: before synthrooms/4 existed: the old version must stay reproducible by name.
 _V3_HASHES = {1: "32a1fe893919ad9a54de31bd88e1a3517b5fb4b95af57d81703d191e827f629c"}
+#: made by the synthrooms/4 generator before synthrooms/5 existed (seed 3, scene 1, 160x120)
+_V4_HASHES = {1: "67c820e418307a3d0241d1358ebd9eab3f33094ef9eab9134959f7a832528a09"}
 
 
 def _scene_hash(s) -> str:
@@ -95,8 +97,12 @@ def test_old_generator_version_reproduces_its_scenes():
     s = generate_scene(3, 1, cfg)
     assert s.attrs["generator"] == "synthrooms/3" and s.frame.gravity is not None
     assert _scene_hash(s) == _V3_HASHES[1]
+    v4 = generate_scene(3, 1, SynthConfig(width=160, height=120, version="synthrooms/4"))
+    assert v4.attrs["generator"] == "synthrooms/4" and v4.frame.gravity is None
+    assert _scene_hash(v4) == _V4_HASHES[1]
     new = generate_scene(3, 1, SynthConfig(width=160, height=120))
-    assert new.attrs["generator"] == "synthrooms/4" and _scene_hash(new) != _V3_HASHES[1]
+    assert new.attrs["generator"] == "synthrooms/5"
+    assert _scene_hash(new) not in (_V3_HASHES[1], _V4_HASHES[1])
 
 
 def test_gt_render_reproduces_clean_depth_and_maps(scenes):
@@ -543,3 +549,76 @@ def test_kinect_v4_holes_are_coherent_and_at_the_borders():
                        np.zeros(cam.shape, bool), cam, rng, KinectModel())
     lab, n_old = ndimage.label(old == 0)
     assert (old == 0).sum() / n_old < miss.sum() / n
+
+
+# -- synthrooms/5: box-outs, tall storage across from the camera, walls kept from the lens ----------
+
+def test_box_outs_keep_a_simple_rectilinear_outline():
+    from scenelib.synth.room import _add_jogs, make_room, point_in_outline
+
+    rng = np.random.default_rng(2)
+    base = make_room(np.random.default_rng(2), shape="rectangle", size=(4.0, 5.0), height=2.5, windows=0,
+                     doors=0, shelves=0, soffit_prob=0.0)
+    n_jogged = 0
+    for i in range(20):
+        room = make_room(np.random.default_rng(i), shape=str(rng.choice(ROOM_SHAPES)), size=(4.0, 5.0),
+                         height=2.5, windows=1, doors=1, shelves=0, soffit_prob=0.3, jogs=2)
+        o = room.outline
+        e = np.roll(o, -1, axis=0) - o
+        assert (np.linalg.norm(e, axis=1) > 0.1).all()
+        assert (np.abs(e).min(axis=1) < 1e-9).all()              # every edge along x or z
+        area = 0.5 * np.sum(o[:, 0] * np.roll(o[:, 1], -1) - np.roll(o[:, 0], -1) * o[:, 1])
+        assert area > 0                                        # still counter-clockwise
+        for w in room.walls:                                   # inward normals point into the room
+            mid = 0.5 * (w.p0 + w.p1)
+            assert point_in_outline(*(mid + 0.05 * w.normal), o) and not point_in_outline(*(mid - 0.05 * w.normal), o)
+        n_jogged += len(o) > {"rectangle": 4, "l_shape": 6, "niche": 8}[room.shape]
+    assert n_jogged >= 15
+    jogged = _add_jogs(base.outline, np.random.default_rng(0), 1)
+    assert len(jogged) == 8                                    # one box-out: three more walls (four edges)
+    assert point_in_outline(2.0, 2.5, jogged)
+
+
+def test_tall_storage_across_from_the_camera():
+    """Tall closed pieces stand on the wall the camera faces, the camera between their sides."""
+    from scenelib.synth.placement import Furnisher, _overlap, _tall_storage
+    from scenelib.synth.room import make_room
+
+    n_across = n_tall = 0
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        room = make_room(rng, shape="rectangle", size=(4.5, 5.0), height=2.6, windows=0, doors=0, shelves=0,
+                         soffit_prob=0.0)
+        w = next(w for w in room.walls if w.normal[1] < -0.9)   # the wall a camera looking along +z faces
+        z_wall = float(w.p0[1])
+        cam = np.array([0.5 * (w.p0[0] + w.p1[0]), z_wall - 3.0])
+        F = Furnisher(room, rng, camera_xz=cam)
+        _tall_storage(F, rng, 3, ["wardrobe", "cabinet", "refrigerator"], camera_yaw=0.0)
+        assert F.objects
+        for p in F.objects:
+            n_tall += 1
+            assert p.shape.size[1] > 1.45 and p.lo[1] == pytest.approx(0.0)
+            others = [q.boxes for q in F.objects if q is not p]
+            assert not others or not _overlap(p.boxes, np.concatenate(others))
+            n_across += bool(p.lo[2] > z_wall - 0.7 and p.lo[0] < cam[0] < p.hi[0])
+    assert n_across >= 4, (n_across, n_tall)
+
+
+def test_v5_keeps_walls_away_from_the_lens_and_shows_more_layout():
+    """No wall within ~1 m across the field of view; more layout surfaces per image than synthrooms/4."""
+    from scenelib.camera import backproject
+
+    nsurf = {"synthrooms/4": [], "synthrooms/5": []}
+    near = []
+    for v in nsurf:
+        cfg = SynthConfig(width=40, height=30, version=v)
+        for i in range(12):
+            s = generate_scene(4, i, cfg)
+            r = render(s.gt, what="layout")
+            nsurf[v].append(len(np.unique(r.surface[r.surface >= 0])))
+            if v == "synthrooms/5":
+                walls = r.layout >= 3
+                p = backproject(r.depth, cfg.camera)[walls] @ s.gt.room_from_camera.T
+                near.append(np.hypot(p[:, 0], p[:, 2]).min() if len(p) else np.inf)
+    assert np.mean(nsurf["synthrooms/5"]) >= np.mean(nsurf["synthrooms/4"]) + 0.4, nsurf
+    assert min(near) > 0.6, near
