@@ -73,13 +73,13 @@ _PRESETS_V4 = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_
 #: walls facing the camera, jogs the mean number of box-outs on the room's walls,
 #: ceiling (m) the range of the ceiling height.
 _PRESETS_V5 = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_range": (1.8, 4.2),
-                        "jogs": 0.8, "ceiling": (2.3, 3.0), "near_wall": 1.0},
-               "nyu": {"clutter": 2.0, "focus": 0.9, "near_clear": 0.3, "view_range": (2.2, 4.6), "middle": 2.0,
+                        "jogs": 0.8, "ceiling": (2.3, 3.0), "near_wall": 1.0, "exact_supports": 1.0},
+               "nyu": {"clutter": 2.0, "focus": 0.9, "near_clear": 0.3, "view_range": (2.2, 4.6), "middle": 2.5,
                        "height": (1.0, 1.55), "big_clearance": 0.35, "front": 4.0, "cover": 3.0, "under": 0.6,
-                       "near": 1.0, "big": 2.0, "tall": 3.0, "jogs": 0.8, "ceiling": (2.3, 3.0), "near_wall": 1.0},
-               "hard": {"clutter": 2.8, "focus": 0.95, "near_clear": 0.3, "view_range": (1.2, 2.8), "middle": 4.0,
+                       "near": 1.0, "big": 1.0, "tall": 3.0, "jogs": 0.8, "ceiling": (2.3, 3.0), "near_wall": 1.0, "exact_supports": 1.0},
+               "hard": {"clutter": 2.8, "focus": 0.95, "near_clear": 0.3, "view_range": (2.0, 4.2), "middle": 3.0,
                         "height": (1.0, 1.55), "big_clearance": 0.3, "front": 5.0, "cover": 4.0, "under": 0.7,
-                        "near": 1.5, "big": 2.5, "tall": 4.0, "jogs": 0.8, "ceiling": (2.3, 3.0), "near_wall": 1.0}}
+                        "near": 1.5, "big": 1.5, "tall": 4.0, "jogs": 0.8, "ceiling": (2.3, 3.0), "near_wall": 1.0, "exact_supports": 1.0}}
 #: Difficulty presets of every generator version.
 PRESETS = {"synthrooms/3": _PRESETS_V3, "synthrooms/4": _PRESETS_V4, "synthrooms/5": _PRESETS_V5}
 #: The current version's presets.

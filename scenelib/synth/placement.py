@@ -75,6 +75,8 @@ class FurnishStyle:
     tall : float, mean number (per unit of clutter) of tall closed storage pieces (wardrobes,
         pantry and storage cabinets, refrigerators) against the walls facing the camera, in
         corners and in runs: their front is all the camera sees of them
+    exact_supports : float, if > 0 a thing put on a turned support must lie within the support's
+        own rectangle, not only within its world-axis bounding box (synthrooms/5)
     """
 
     big_clearance: float = 1.0
@@ -84,11 +86,12 @@ class FurnishStyle:
     near: float = 0.0
     big: float = 0.0
     tall: float = 0.0
+    exact_supports: float = 0.0
 
     @classmethod
     def from_preset(cls, preset: dict) -> "FurnishStyle":
         return cls(**{k: float(preset[k]) for k in ("big_clearance", "front", "cover", "under", "near", "big",
-                                                    "tall") if k in preset})
+                                                    "tall", "exact_supports") if k in preset})
 
 
 @dataclass(eq=False)
@@ -358,10 +361,26 @@ class Furnisher:
                     pos[2] = t[0]
                 else:
                     pos[0] = t[1]
+            if self.style.exact_supports > 0 and not self._within_support(parent, k, boxes, pos):
+                continue
             p = self.try_add(shape, yaw, pos, support=parent, role="on")
             if p is not None:
                 return p
         return None
+
+    def _within_support(self, parent: int, k: int, boxes: np.ndarray, pos: np.ndarray) -> bool:
+        """Whether the footprint of ``boxes`` (object at the origin) moved to ``pos`` lies on the
+        parent's support ``k`` in the parent's own frame (it may be turned off the room's axes)."""
+        par = self.objects[parent]
+        x0, x1, z0, z1 = par.shape.supports[k, :4]
+        lo, hi = boxes[:, 0].min(0) + pos, boxes[:, 1].max(0) + pos
+        xz = np.array([[lo[0], lo[2]], [lo[0], hi[2]], [hi[0], lo[2]], [hi[0], hi[2]]]) - par.pos[[0, 2]]
+        c, s = np.cos(par.yaw), np.sin(par.yaw)
+        # world = R_y(yaw) obj: x_w = c x + s z, z_w = -s x + c z; invert
+        ox = c * xz[:, 0] - s * xz[:, 1]
+        oz = s * xz[:, 0] + c * xz[:, 1]
+        e = 1e-6
+        return bool((ox >= x0 - e).all() and (ox <= x1 + e).all() and (oz >= z0 - e).all() and (oz <= z1 + e).all())
 
 
 # -- recipes per scene type -------------------------------------------------------------
