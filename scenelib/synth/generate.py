@@ -71,15 +71,18 @@ _PRESETS_V4 = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_
 #: synthrooms/5 presets. Besides the v4 knobs: tall the mean number of tall closed storage
 #: pieces (wardrobes, storage cabinets, refrigerators) per unit of clutter against the
 #: walls facing the camera, jogs the mean number of box-outs on the room's walls,
-#: ceiling (m) the range of the ceiling height.
+#: ceiling (m) the range of the ceiling height, near_wall (m) the distance no wall may come
+#: to the camera across its field of view, exact_supports things on turned supports lie on
+#: the support's own rectangle. "hard" is "nyu" with more clutter, front and cover.
 _PRESETS_V5 = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_range": (1.8, 4.2),
                         "jogs": 0.8, "ceiling": (2.3, 3.0), "near_wall": 1.0, "exact_supports": 1.0},
                "nyu": {"clutter": 2.0, "focus": 0.9, "near_clear": 0.3, "view_range": (2.2, 4.6), "middle": 2.5,
                        "height": (1.0, 1.55), "big_clearance": 0.35, "front": 4.0, "cover": 3.0, "under": 0.6,
                        "near": 1.0, "big": 1.0, "tall": 3.0, "jogs": 0.8, "ceiling": (2.3, 3.0), "near_wall": 1.0, "exact_supports": 1.0},
-               "hard": {"clutter": 2.8, "focus": 0.95, "near_clear": 0.3, "view_range": (2.0, 4.2), "middle": 3.0,
+               "hard": {"clutter": 2.8, "focus": 0.95, "near_clear": 0.3, "view_range": (2.2, 4.6), "middle": 2.5,
                         "height": (1.0, 1.55), "big_clearance": 0.3, "front": 5.0, "cover": 4.0, "under": 0.7,
-                        "near": 1.5, "big": 1.5, "tall": 4.0, "jogs": 0.8, "ceiling": (2.3, 3.0), "near_wall": 1.0, "exact_supports": 1.0}}
+                        "near": 1.5, "big": 1.0, "tall": 3.0, "jogs": 0.8, "ceiling": (2.3, 3.0), "near_wall": 1.0,
+                        "exact_supports": 1.0}}
 #: Difficulty presets of every generator version.
 PRESETS = {"synthrooms/3": _PRESETS_V3, "synthrooms/4": _PRESETS_V4, "synthrooms/5": _PRESETS_V5}
 #: The current version's presets.
