@@ -29,8 +29,9 @@ __all__ = ["DIFFICULTIES", "PRESETS", "VERSIONS", "GRAVITY_MODES", "SynthConfig"
 #: 4: NYU-like object visibility (camera close to furniture, furniture in front of
 #: furniture, covered tops, chairs under tables), surface-guided depth fill, Kinect
 #: border bands and coherent far / dark dropout, no gravity stored by default.
-#: 5: objects as hard to see as NYU's (tall closed storage against the walls facing the
-#: camera), box-outs on the walls and lower ceilings (more layout surfaces in view).
+#: 5: objects harder to see (tall closed storage across from the camera, big middle-ground
+#: pieces, more in front of the wall furniture and on its tops), box-outs on the walls,
+#: lower ceilings and no wall close to the lens (more layout surfaces in view).
 GENERATOR_VERSION = "synthrooms/5"
 #: Generator versions that can still be produced by name (``SynthConfig(version=...)``).
 VERSIONS = ("synthrooms/3", "synthrooms/4", "synthrooms/5")
