@@ -21,6 +21,26 @@ from .errors import UserError
 __all__ = ["summary_lines", "train_objects_workspace", "train_workspace"]
 
 
+def _train_images(ws, dataset: str, limit: int | None, what: str):
+    """``(dataset, ids)`` of the train split (the first ``limit``); at least two images."""
+    ds = ws.dataset(dataset)
+    ids = ds.image_ids(split="train")
+    if limit is not None:
+        ids = ids[: max(int(limit), 0)]
+    if len(ids) < 2:
+        raise UserError(f"dataset {dataset!r} has {len(ids)} complete train image(s); {what} needs at least 2 "
+                        f"(generate some with `scene3d synth`)")
+    return ds, ids
+
+
+def _store_models(ws, dataset: str, model_id: str, models, seconds: float) -> None:
+    """Complete ``models.report`` (strict JSON) and store every part of ``models`` under ``model_id``."""
+    models.report = to_jsonable({**models.report, "dataset": dataset, "split": "train", "model_id": model_id,
+                                 "seconds": round(seconds, 2)}, nonfinite="none")
+    for name, (arrays, meta) in models.to_parts().items():
+        ws.save_model(model_id, name, arrays, to_jsonable(meta, nonfinite="none"))
+
+
 def train_workspace(ws, dataset: str, model_id: str, *, limit: int | None = None, echo=print) -> dict:
     """Train on ``dataset``'s train split of workspace ``ws`` and store the models.
 
@@ -30,13 +50,7 @@ def train_workspace(ws, dataset: str, model_id: str, *, limit: int | None = None
     """
     from scenelib.training import TrainedModels, train_models
 
-    ds = ws.dataset(dataset)
-    ids = ds.image_ids(split="train")
-    if limit is not None:
-        ids = ids[: max(int(limit), 0)]
-    if len(ids) < 2:
-        raise UserError(f"dataset {dataset!r} has {len(ids)} complete train image(s); training needs at least 2 "
-                        f"(generate some with `scene3d synth`)")
+    ds, ids = _train_images(ws, dataset, limit, "training")
     t0 = time.perf_counter()
 
     def samples():
@@ -52,10 +66,7 @@ def train_workspace(ws, dataset: str, model_id: str, *, limit: int | None = None
             echo(f"  features: {k}/{len(ids)} images ({time.perf_counter() - t0:.0f} s)")
 
     models = train_models(samples(), progress=progress)
-    models.report = to_jsonable({**models.report, "dataset": dataset, "split": "train", "model_id": model_id,
-                            "seconds": round(time.perf_counter() - t0, 2)}, nonfinite="none")
-    for name, (arrays, meta) in models.to_parts().items():
-        ws.save_model(model_id, name, arrays, to_jsonable(meta, nonfinite="none"))
+    _store_models(ws, dataset, model_id, models, time.perf_counter() - t0)
     # check the stored form loads (arrays + JSON only)
     TrainedModels.from_parts(lambda name: ws.load_model(model_id, name))
     # the object models: codebooks, CCA metrics, exemplar library
@@ -123,13 +134,7 @@ def train_objects_workspace(ws, dataset: str, model_id: str, *, limit: int | Non
     """
     from scenelib.training_objects import ObjectModels, ObjectTrainConfig, train_object_models
 
-    ds = ws.dataset(dataset)
-    ids = ds.image_ids(split="train")
-    if limit is not None:
-        ids = ids[: max(int(limit), 0)]
-    if len(ids) < 2:
-        raise UserError(f"dataset {dataset!r} has {len(ids)} complete train image(s); object training needs "
-                        f"at least 2 (generate some with `scene3d synth`)")
+    ds, ids = _train_images(ws, dataset, limit, "object training")
     t0 = time.perf_counter()
 
     def progress(what: str, k: int) -> None:
@@ -145,10 +150,7 @@ def train_objects_workspace(ws, dataset: str, model_id: str, *, limit: int | Non
                         f"merge model needs them: run `scene3d train` first") from exc
     models = train_object_models(_TrainImages(ds, ids), cfg or ObjectTrainConfig(), progress=progress,
                                  preprocess_models=trained.preprocess_models, preprocess_cfg=trained.preprocess_cfg)
-    models.report = to_jsonable({**models.report, "dataset": dataset, "split": "train", "model_id": model_id,
-                            "seconds": round(time.perf_counter() - t0, 2)}, nonfinite="none")
-    for name, (arrays, meta) in models.to_parts().items():
-        ws.save_model(model_id, name, arrays, to_jsonable(meta, nonfinite="none"))
+    _store_models(ws, dataset, model_id, models, time.perf_counter() - t0)
     ObjectModels.from_parts(lambda name: ws.load_model(model_id, name))  # the stored form loads
     _write_json(ws, f"train-objects-{model_id}.json", models.report)
     return models.report
