@@ -396,19 +396,6 @@ def cc_segments_prediction(pre) -> Prediction:
                       families=frozenset({"segmentation"}), info={"segments": int(inst.max()) + 1})
 
 
-_TRAINED: dict = {}
-
-
-def _trained_preprocess(loader):
-    from .training import TrainedModels
-
-    hit = _TRAINED.get(id(loader))
-    if hit is None or hit[0] is not loader:
-        _TRAINED.clear()
-        hit = _TRAINED[id(loader)] = (loader, TrainedModels.from_parts(loader))
-    return hit[1]
-
-
 # -- registered methods ---------------------------------------------------------
 
 @register_method("sensor", description="observed depth as layout depth; free space in front of it")
@@ -448,6 +435,7 @@ def gt_render(inputs: MethodInputs) -> Prediction:
 def cc_segments(inputs: MethodInputs) -> Prediction:
     """Instances = connected components of the pre-processing's per-pixel structure classes."""
     from .preprocess import preprocess
+    from .training import trained_models_of
 
-    tm = _trained_preprocess(inputs.models)
+    tm = trained_models_of(inputs.models)
     return cc_segments_prediction(preprocess(inputs.frame, tm.preprocess_models, tm.preprocess_cfg))

@@ -606,3 +606,19 @@ def train_models(samples: Iterable[tuple[Frame, SceneModel]], *, cfg: TrainConfi
         report["structure_held_out_clean"] = _class_report(ys[ms & ~aug_s], oof[ms & ~aug_s], STRUCTURE_CLASSES)
         report["structure_held_out_sensor"] = _class_report(ys[ms & aug_s], oof[ms & aug_s], STRUCTURE_CLASSES)
     return TrainedModels(boundary, structure, planes, report, preprocess_cfg, layout_cfg)
+
+
+_LOADED: dict[int, tuple[object, TrainedModels]] = {}
+
+
+def trained_models_of(loader) -> TrainedModels:
+    """:meth:`TrainedModels.from_parts` of a model loader, kept per loader object (the last 4):
+    the evaluation methods that need trained models call this once per image."""
+    hit = _LOADED.get(id(loader))
+    if hit is not None and hit[0] is loader:
+        return hit[1]
+    models = TrainedModels.from_parts(loader)
+    if len(_LOADED) >= 4:
+        _LOADED.pop(next(iter(_LOADED)))
+    _LOADED[id(loader)] = (loader, models)
+    return models

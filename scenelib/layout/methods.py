@@ -13,27 +13,12 @@ from __future__ import annotations
 from ..evaluation.prediction import Prediction
 from ..evaluation.registry import MethodInputs, register_method
 from ..preprocess import Preprocessed, preprocess
-from ..training import TrainedModels
+from ..training import trained_models_of
 from .config import LayoutConfig
 from .proposals import LayoutProposals, propose_layout
 from .visible import visible_layout_labels
 
 __all__ = ["ours_layout_prediction", "visible_labeler_prediction"]
-
-
-_MODEL_CACHE: dict[int, tuple[object, object]] = {}
-
-
-def _trained(loader):
-    """TrainedModels of a model loader, cached per loader object (kept alive in the cache)."""
-    hit = _MODEL_CACHE.get(id(loader))
-    if hit is not None and hit[0] is loader:
-        return hit[1]
-    models = TrainedModels.from_parts(loader)
-    if len(_MODEL_CACHE) >= 4:
-        _MODEL_CACHE.pop(next(iter(_MODEL_CACHE)))
-    _MODEL_CACHE[id(loader)] = (loader, models)
-    return models
 
 
 def ours_layout_prediction(lp: LayoutProposals, pre: Preprocessed | None = None) -> Prediction:
@@ -59,7 +44,7 @@ def visible_labeler_prediction(pre: Preprocessed) -> Prediction:
                  description="layout proposals alone (paper §3.2): planes, extents, cut-outs")
 def ours_layout(inputs: MethodInputs) -> Prediction:
     """Layout proposals alone (paper §3.2), scored on layout labels / depth and the room frame."""
-    tm = _trained(inputs.models)
+    tm = trained_models_of(inputs.models)
     frame = inputs.frame
     pre = preprocess(frame, tm.preprocess_models, tm.preprocess_cfg)   # the features the models know
     # selection / extent settings are inference-time: the current defaults or the caller's options
@@ -71,5 +56,5 @@ def ours_layout(inputs: MethodInputs) -> Prediction:
                  description="structure classifier's per-pixel layout labels, no occluded reasoning")
 def visible_labeler(inputs: MethodInputs) -> Prediction:
     """NYUParser-style baseline: each pixel's most likely layout class, walls named by normal."""
-    tm = _trained(inputs.models)
+    tm = trained_models_of(inputs.models)
     return visible_labeler_prediction(preprocess(inputs.frame, tm.preprocess_models, tm.preprocess_cfg))
