@@ -324,7 +324,8 @@ def _confine_pass(o: SceneObject, V: np.ndarray, bounds: list, tol: float, min_f
         inside = np.all((V[:, others] >= lo - 1e-9) & (V[:, others] <= hi + 1e-9), axis=1)
         if not inside.any():
             continue
-        if E is not None and len(E):
+        if E is not None and len(E) and srf.name != "floor":
+            # (the floor is measured from the same depth: points below it are sensor noise)
             e_in = np.all((E[:, others] >= lo - 1e-9) & (E[:, others] <= hi + 1e-9), axis=1)
             if e_in.any():
                 # observed points of the object beyond the surface: the surface is misplaced there

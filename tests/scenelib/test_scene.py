@@ -181,8 +181,9 @@ def test_confine_objects_lifts_an_object_under_the_floor():
     assert V[:, 1].min() == pytest.approx(-1.4, abs=1e-9) and np.ptp(V[:, 1]) == pytest.approx(0.4)
 
 
-def test_confine_objects_never_cuts_observed_points():
-    """Observed points of the object beyond a surface: the surface is misplaced there and is moved back."""
+def test_confine_objects_evidence_does_not_move_the_floor():
+    """Observed points under the floor are sensor noise (the floor is measured from the same
+    depth): the object is still cut at the floor."""
     s = _tilted_scene()
     R = s.room_from_camera
     box = trimesh.creation.box([0.6, 0.6, 0.6])
@@ -195,7 +196,7 @@ def test_confine_objects_never_cuts_observed_points():
     notes = s.confine_objects(evidence=ev)
     assert len(notes) == 1 and "floor" in notes[0]
     V = s.objects[-1].camera_vertices() @ R.T
-    assert V[:, 1].min() == pytest.approx(-1.45, abs=1e-9)           # cut at the observed point, not the floor
+    assert V[:, 1].min() == pytest.approx(-1.4, abs=1e-9)            # cut at the floor
     assert V[:, 1].max() == pytest.approx(-1.4 + 0.5, abs=1e-9)
     assert s.confine_objects(evidence=ev) == []                      # a second call changes nothing
     with pytest.raises(ValueError, match="one entry per object"):
