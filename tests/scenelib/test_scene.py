@@ -201,3 +201,21 @@ def test_confine_objects_evidence_does_not_move_the_floor():
     assert s.confine_objects(evidence=ev) == []                      # a second call changes nothing
     with pytest.raises(ValueError, match="one entry per object"):
         s.confine_objects(evidence=[seen])
+
+
+def test_confine_objects_evidence_behind_a_wall_moves_the_wall_back():
+    """Observed points of the object behind a wall: the wall is misplaced there; the object
+    is cut at the farthest observed point, not at the wall."""
+    s = _tilted_scene()
+    R = s.room_from_camera
+    box = trimesh.creation.box([0.6, 0.6, 0.6])
+    T = np.eye(4)
+    T[:3, :3] = R.T
+    T[:3, 3] = R.T @ np.array([0.0, -1.4 + 0.3, -4.0 + 0.15])        # on the floor, back 0.15 m through the wall
+    s.objects.append(SceneObject(box.vertices, box.faces, T, "box", id=7))
+    seen = np.array([[0.0, -1.0, -4.05], [0.1, -0.9, -3.8]]) @ R     # one observed 5 cm behind the wall
+    notes = s.confine_objects(evidence=[None] * (len(s.objects) - 1) + [seen])
+    assert len(notes) == 1 and "front_wall" in notes[0]
+    V = s.objects[-1].camera_vertices() @ R.T
+    assert V[:, 2].min() == pytest.approx(-4.05, abs=1e-9)           # cut at the observed point
+    assert V[:, 2].max() == pytest.approx(-4.0 + 0.45, abs=1e-9)     # the front (seen) side stays
