@@ -177,6 +177,7 @@ def run_plain_evaluation(ws, dataset: str, split: str, methods: list[str], *, ru
     from scenelib.evaluation import EvalConfig, evaluate_image
     from tasks.frame import run_frame
     from tasks.keys import run_code_version
+    import scenelib
     from tasks.run import StageOutcome
 
     from .records import metric_rows
@@ -200,7 +201,7 @@ def run_plain_evaluation(ws, dataset: str, split: str, methods: list[str], *, ru
     models = (lambda name: ws.load_model(model_id, name)) if model_id else None
     stage_cfgs = {n: config_to_dict(c) for n, c in configs.items()}
     chash = stable_hash(stage_cfgs)
-    code = run_code_version(stages) if stages else __import__("scenelib").__version__
+    code = run_code_version(stages) if stages else scenelib.__version__
     started = _now()
     extra = {"run_id": run_id, "dataset": dataset, "split": split, "config_hash": chash, "code_version": code}
     n_ok = n_failed = 0
@@ -208,6 +209,7 @@ def run_plain_evaluation(ws, dataset: str, split: str, methods: list[str], *, ru
     for i, image_id in enumerate(ids, 1):
         t0 = time.perf_counter()
         errors: list[dict] = []
+        where = "evaluate:read"  # what failed, for the error row
         try:
             frame = ds.read_frame(image_id)
             gt = ds.read_gt(image_id)
@@ -218,9 +220,9 @@ def run_plain_evaluation(ws, dataset: str, split: str, methods: list[str], *, ru
                 try:
                     run = run_frame(frame, stages, configs, workspace=ws, model_id=model_id, seed=seed, gt=gt,
                                     progress=lambda name, sec: done.append(name))
-                except Exception as e:  # noqa: BLE001 - a bad image fails alone
-                    stage = next(s.name for s in stages if s.name not in done)
-                    raise RuntimeError(f"{stage}: {type(e).__name__}: {e}") from e
+                except Exception:
+                    where = next(s.name for s in stages if s.name not in done)  # the stage that raised
+                    raise
                 outcomes = []
                 for s in stages:
                     o = StageOutcome(image_id=image_id, stage=s.name, status="ok", computed=True,
@@ -235,7 +237,7 @@ def run_plain_evaluation(ws, dataset: str, split: str, methods: list[str], *, ru
         except Exception as e:  # a bad image fails alone
             rows = [{"image_id": image_id, "method": m, "family": "status", "metric": "ok",
                      "value": 0.0, "num": 0.0, "den": 1.0} for m in methods]
-            errors = [{"image_id": image_id, "stage": "evaluate:read", "message": f"{type(e).__name__}: {e}"}]
+            errors = [{"image_id": image_id, "stage": where, "message": f"{type(e).__name__}: {e}"}]
         now = _now()
         ws.write_metric_rows([{**r, **extra, "created_at": now} for r in rows], run_id=run_id)
         if errors:
@@ -243,8 +245,8 @@ def run_plain_evaluation(ws, dataset: str, split: str, methods: list[str], *, ru
         bad = bool(errors)
         n_failed += bad
         n_ok += not bad
-        echo(f"[{i}/{len(ids)}] {image_id}: {'failed: ' + errors[0]['message'] if bad else 'ok'} "
-             f"({time.perf_counter() - t0:.1f} s)")
+        status = f"failed in {errors[0]['stage']}: {errors[0]['message']}" if bad else "ok"
+        echo(f"[{i}/{len(ids)}] {image_id}: {status} ({time.perf_counter() - t0:.1f} s)")
     record = {"run_id": run_id, "dataset": dataset, "split": split,
               "config": {"stages": stage_cfgs, "methods": methods, "model_id": model_id, "seed": seed,
                          "proposals": proposals, "limit": limit, "runner": "plain-loop"},

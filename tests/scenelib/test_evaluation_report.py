@@ -121,3 +121,24 @@ def test_commands_reject_bad_input(workspace, capsys):
     err = capsys.readouterr().err
     assert "nope" in err and "unknown method 'magic'" in err and "split 'train'" in err
     assert "Traceback" not in err
+
+
+def test_plain_loop_rejects_what_it_cannot_do_and_a_bad_image_fails_alone(workspace, capsys):
+    from flows.cli import main
+
+    url = workspace.url
+    capsys.readouterr()
+    assert main(["evaluate", "--plain", "--dataset", "tiny", "--force", "layout", "--workspace", url]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert main(["evaluate", "--plain", "--dataset", "tiny", "--methods", "ours_annotated", "--workspace", url]) == 2
+    assert "--proposals annotated" in capsys.readouterr().err
+    # an image whose ground truth is gone: it fails alone, recorded, the other is scored
+    workspace.dataset("tiny").write_image("img2", workspace.dataset("tiny").read_frame("img0"), split="test")
+    assert main(["evaluate", "--plain", "--dataset", "tiny", "--run-id", "t2", "--workspace", url]) == 0
+    out = capsys.readouterr().out
+    assert "img2: failed in evaluate:read: ValueError: image 'img2' has no 3D ground truth" in out
+    errors = workspace.read_errors(["t2"]).to_pylist()
+    assert [(e["image_id"], e["stage"]) for e in errors] == [("img2", "evaluate:read")]
+    ok = {r["image_id"]: r["value"] for r in workspace.read_metrics(["t2"]).to_pylist()
+          if r["family"] == "status" and r["method"] == "sensor"}
+    assert ok == {"img0": 1.0, "img1": 1.0, "img2": 0.0}
