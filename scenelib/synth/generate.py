@@ -32,9 +32,11 @@ __all__ = ["DIFFICULTIES", "PRESETS", "VERSIONS", "GRAVITY_MODES", "SynthConfig"
 #: 5: objects harder to see (tall closed storage across from the camera, big middle-ground
 #: pieces, more in front of the wall furniture and on its tops), box-outs on the walls,
 #: lower ceilings and no wall close to the lens (more layout surfaces in view).
-GENERATOR_VERSION = "synthrooms/5"
+#: 6: objects as hard to see as NYU's (more tall closed storage at the walls facing the camera,
+#: pieces closer in front of the camera, fewer in the middle ground).
+GENERATOR_VERSION = "synthrooms/6"
 #: Generator versions that can still be produced by name (``SynthConfig(version=...)``).
-VERSIONS = ("synthrooms/3", "synthrooms/4", "synthrooms/5")
+VERSIONS = ("synthrooms/3", "synthrooms/4", "synthrooms/5", "synthrooms/6")
 #: What a frame stores as its accelerometer "up": nothing (NYU's labelled frames), an
 #: accelerometer-like reading 1-3° off, or (synthrooms/3 only) the old 0.5° reading.
 GRAVITY_MODES = ("none", "noisy", "legacy")
@@ -84,8 +86,18 @@ _PRESETS_V5 = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_
                         "height": (1.0, 1.55), "big_clearance": 0.3, "front": 5.0, "cover": 4.0, "under": 0.7,
                         "near": 1.5, "big": 1.0, "tall": 3.0, "jogs": 0.8, "ceiling": (2.3, 3.0), "near_wall": 1.0,
                         "exact_supports": 1.0}}
+#: synthrooms/6 presets. Besides the v5 knobs: near_max (m) the farthest a piece close in
+#: front of the camera stands (v4/v5: 1.6).
+_V6_NYU = {"clutter": 2.0, "focus": 0.9, "near_clear": 0.3, "view_range": (2.2, 4.6), "middle": 1.0,
+           "height": (1.0, 1.55), "big_clearance": 0.35, "front": 4.0, "cover": 3.0, "under": 0.6,
+           "near": 1.0, "near_max": 1.6, "big": 0.5, "tall": 2.0, "tall_first": 1.0, "jogs": 0.8, "ceiling": (2.3, 3.0),
+           "near_wall": 1.0, "exact_supports": 1.0}
+_PRESETS_V6 = {"easy": dict(_PRESETS_V5["easy"]),
+               "nyu": _V6_NYU,
+               "hard": {**_V6_NYU, "clutter": 2.8, "focus": 0.95, "front": 5.0, "cover": 4.0, "under": 0.7}}
 #: Difficulty presets of every generator version.
-PRESETS = {"synthrooms/3": _PRESETS_V3, "synthrooms/4": _PRESETS_V4, "synthrooms/5": _PRESETS_V5}
+PRESETS = {"synthrooms/3": _PRESETS_V3, "synthrooms/4": _PRESETS_V4, "synthrooms/5": _PRESETS_V5,
+           "synthrooms/6": _PRESETS_V6}
 #: The current version's presets.
 DIFFICULTIES = PRESETS[GENERATOR_VERSION]
 

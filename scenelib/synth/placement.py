@@ -77,6 +77,10 @@ class FurnishStyle:
         corners and in runs: their front is all the camera sees of them
     exact_supports : float, if > 0 a thing put on a turned support must lie within the support's
         own rectangle, not only within its world-axis bounding box (synthrooms/5)
+    near_max : float, metres, the farthest a piece close in front of the camera stands (its
+        centre, less a third of its diagonal; the nearest is 0.3 m)
+    tall_first : float, if > 0 the tall closed storage is placed before the scene type's own
+        furniture (which then fills the walls around it), clear of the windows (synthrooms/6)
     """
 
     big_clearance: float = 1.0
@@ -87,11 +91,13 @@ class FurnishStyle:
     big: float = 0.0
     tall: float = 0.0
     exact_supports: float = 0.0
+    near_max: float = 1.6
+    tall_first: float = 0.0
 
     @classmethod
     def from_preset(cls, preset: dict) -> "FurnishStyle":
         return cls(**{k: float(preset[k]) for k in ("big_clearance", "front", "cover", "under", "near", "big",
-                                                    "tall", "exact_supports") if k in preset})
+                                                    "tall", "exact_supports", "near_max", "tall_first") if k in preset})
 
 
 @dataclass(eq=False)
@@ -203,6 +209,11 @@ class Furnisher:
         self._all = np.concatenate([self._all, boxes])
         return p
 
+    def remove_last(self) -> None:
+        """Take the object added last out of the room again."""
+        p = self.objects.pop()
+        self._all = self._all[: len(self._all) - len(p.boxes)]
+
     def _pick_visible(self, pts: np.ndarray) -> np.ndarray:
         """Order candidate points: visible ones first with probability ``focus``."""
         order = self.rng.permutation(len(pts))
@@ -213,9 +224,10 @@ class Furnisher:
     # -- strategies -------------------------------------------------------------------
     def against_wall(self, shape: ObjectShape, *, walls: list[int] | None = None, gap=(0.0, 0.04),
                      tries: int = 60, role: str = "wall", y: float = 0.0,
-                     s_range: tuple[float, float] | None = None, corner: float = 0.3) -> Placed | None:
+                     s_range: tuple[float, float] | None = None, corner: float = 0.3,
+                     clear_openings: bool = False) -> Placed | None:
         """Back of the object against a wall, front facing into the room (snug into a corner
-        with probability ``corner``)."""
+        with probability ``corner``; clear of the wall's windows and doors if ``clear_openings``)."""
         room = self.room
         ks = list(range(len(room.walls))) if walls is None else list(walls)
         lengths = np.array([room.walls[k].length for k in ks])
@@ -242,7 +254,7 @@ class Furnisher:
             w = room.walls[k]
             yaw = np.arctan2(w.normal[0], w.normal[1])
             pos = w.point(s, y, off)
-            if role == "on_wall" and not self._clear_of_openings(w, s, shape, y):
+            if (role == "on_wall" or clear_openings) and not self._clear_of_openings(w, s, shape, y):
                 continue
             p = self.try_add(shape, yaw, pos, role=role, support=-2 if role == "on_wall" else -1)
             if p is not None:
@@ -801,6 +813,7 @@ def _tall_storage(F: Furnisher, rng, count: int, cats: list[str], camera_yaw: fl
     h = np.array([np.sin(camera_yaw), np.cos(camera_yaw)])
     facing = [k for k, w in enumerate(F.room.walls) if w.normal @ h < -np.cos(np.radians(60.0))]
     tall = [p for p in F.objects if p.role == "wall" and p.shape.size[1] > 1.5]
+    clear = F.style.tall_first > 0
     for _ in range(count):
         shape = _tall_shape(str(rng.choice(cats)), rng)
         half = shape.size[0] / 2
@@ -814,13 +827,29 @@ def _tall_storage(F: Furnisher, rng, count: int, cats: list[str], camera_yaw: fl
             sc = float((F.camera_xz - w.p0) @ w.direction)
             lo, hi = max(half + 0.01, sc - 0.35 * shape.size[0]), min(w.length - half - 0.01, sc + 0.35 * shape.size[0])
             if lo <= hi:
-                p = F.against_wall(shape, walls=[int(k)], gap=(0.0, 0.02), tries=12, s_range=(lo, hi))
+                p = F.against_wall(shape, walls=[int(k)], gap=(0.0, 0.02), tries=12, s_range=(lo, hi),
+                                   clear_openings=clear)
             if p is not None:
                 break
         if p is None and facing:
-            p = F.against_wall(shape, walls=facing, gap=(0.0, 0.02), tries=40, corner=0.6)
+            p = F.against_wall(shape, walls=facing, gap=(0.0, 0.02), tries=40, corner=0.6, clear_openings=clear)
+        if p is not None and F.style.tall_first > 0 and _covers_opening(F, p):
+            F.remove_last()  # no wardrobe in front of a window
+            p = None
         if p is not None:
             tall.append(p)
+
+
+def _covers_opening(F: Furnisher, p: Placed) -> bool:
+    """Whether a piece standing at a wall hides one of the wall's openings (its footprint
+    within 0.3 m of the wall and overlapping the opening along it)."""
+    for w in F.room.walls:
+        for o in w.openings:
+            a, b = w.point(o.s0, o.y0, -0.01), w.point(o.s1, o.y1, 0.3)
+            lo, hi = np.minimum(a, b), np.maximum(a, b)
+            if np.all(p.hi > lo + _TOL) and np.all(p.lo < hi - _TOL):
+                return True
+    return False
 
 
 _SOFT_MIX = ["pillow", "clothes", "clothes", "bag", "books", "pillow"]  # on beds and sofas
@@ -901,15 +930,17 @@ def furnish(room: Room, scene_type: str, rng: np.random.Generator, *, clutter: f
     rng = np.random.default_rng(rng)
     F = Furnisher(room, rng, visible=visible, focus=focus, obstacles=obstacles,
                   floor_sampler=floor_sampler, camera_xz=camera_xz, style=style)
+    if style.tall_first > 0 and style.tall > 0 and camera_yaw is not None:
+        _tall_storage(F, rng, _n(rng, style.tall, clutter), _TALL[scene_type], camera_yaw)
     _RECIPES[scene_type](F, rng, clutter)
     _window_dressing(F, rng, 0.8)
-    if style.tall > 0 and camera_yaw is not None:
+    if style.tall_first <= 0 and style.tall > 0 and camera_yaw is not None:
         _tall_storage(F, rng, _n(rng, style.tall, clutter), _TALL[scene_type], camera_yaw)
     if style.near > 0 and camera_yaw is not None:
         for _ in range(_n(rng, style.near, clutter)):
             cat = str(rng.choice(_NEAR[scene_type]))
             shape = build_object(cat, rng, coffee=bool(rng.random() < 0.4)) if cat == "table" else build_object(cat, rng)
-            p = F.near_camera(shape, camera_yaw)
+            p = F.near_camera(shape, camera_yaw, distance=(0.3, style.near_max))
             if p is not None and cat in ("table", "desk") and rng.random() < 0.7:
                 _chair_at(F, rng, build_object("chair", rng), p, distance=float(rng.uniform(0.0, 0.2)),
                           side=str(rng.choice(["front", "back", "left", "right"])), yaw_jitter=0.3)

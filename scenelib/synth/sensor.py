@@ -66,10 +66,16 @@ class KinectModel:
         and dark surfaces in coherent blobs (not salt and pepper on lit
         walls), dropout on dark surfaces from a higher albedo, far dropout
         from 4.5 m, and the invalid band at the left and right borders.
+        synthrooms/6: dark surfaces drop out from a higher albedo luminance (0.25).
         """
         if version == "synthrooms/3":
             return cls()
-        return cls(dark_lum=0.12, far=(4.5, 9.0), far_max=0.9, far_blob_px=10.0,
+        if version in ("synthrooms/4", "synthrooms/5"):
+            return cls(dark_lum=0.12, far=(4.5, 9.0), far_max=0.9, far_blob_px=10.0,
+                       border_px=(8.0, 36.0, 0.0, 14.0))
+        # synthrooms/6: dark wood, dark paint and black plastic drop out in patches (the real
+        # Kinect v1 frames lose most of a dark bookshelf), not only near-black surfaces
+        return cls(dark_lum=0.25, far=(4.5, 9.0), far_max=0.9, far_blob_px=10.0,
                    border_px=(8.0, 36.0, 0.0, 14.0))
 
 

@@ -78,6 +78,8 @@ def test_noisy_gravity_is_one_to_three_degrees_off():
 _V3_HASHES = {1: "32a1fe893919ad9a54de31bd88e1a3517b5fb4b95af57d81703d191e827f629c"}
 #: made by the synthrooms/4 generator before synthrooms/5 existed (seed 3, scene 1, 160x120)
 _V4_HASHES = {1: "67c820e418307a3d0241d1358ebd9eab3f33094ef9eab9134959f7a832528a09"}
+#: made by the synthrooms/5 generator before synthrooms/6 existed (seed 3, scene 1, 160x120)
+_V5_HASHES = {1: "cd9d11934677c8ae2588fcc80948583fc8cb59557bbe3a2e76f7b11b30d6a0f1"}
 
 
 def _scene_hash(s) -> str:
@@ -100,9 +102,12 @@ def test_old_generator_version_reproduces_its_scenes():
     v4 = generate_scene(3, 1, SynthConfig(width=160, height=120, version="synthrooms/4"))
     assert v4.attrs["generator"] == "synthrooms/4" and v4.frame.gravity is None
     assert _scene_hash(v4) == _V4_HASHES[1]
+    v5 = generate_scene(3, 1, SynthConfig(width=160, height=120, version="synthrooms/5"))
+    assert v5.attrs["generator"] == "synthrooms/5" and v5.frame.gravity is None
+    assert _scene_hash(v5) == _V5_HASHES[1]
     new = generate_scene(3, 1, SynthConfig(width=160, height=120))
-    assert new.attrs["generator"] == "synthrooms/5"
-    assert _scene_hash(new) not in (_V3_HASHES[1], _V4_HASHES[1])
+    assert new.attrs["generator"] == "synthrooms/6" and new.frame.gravity is None
+    assert _scene_hash(new) not in (_V3_HASHES[1], _V4_HASHES[1], _V5_HASHES[1])
 
 
 def test_gt_render_reproduces_clean_depth_and_maps(scenes):
@@ -626,3 +631,71 @@ def test_v5_keeps_walls_away_from_the_lens_and_shows_more_layout():
                 near.append(np.hypot(p[:, 0], p[:, 2]).min() if len(p) else np.inf)
     assert np.mean(nsurf["synthrooms/5"]) >= np.mean(nsurf["synthrooms/4"]) + 0.4, nsurf
     assert min(near) > 0.6, near
+
+
+# -- synthrooms/6: tall storage first, clear of the windows ---------------------------------------
+
+def test_v6_tall_storage_first_clear_of_windows():
+    """With ``tall_first`` the tall pieces keep clear of the windows and doors of their wall."""
+    from scenelib.synth.placement import Furnisher, FurnishStyle, _covers_opening, _overlap, _tall_storage
+    from scenelib.synth.room import make_room
+
+    n_tall = 0
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        room = make_room(rng, shape="rectangle", size=(4.5, 5.0), height=2.6, windows=2, doors=1, shelves=0,
+                         soffit_prob=0.0)
+        w = next(w for w in room.walls if w.normal[1] < -0.9)
+        cam = np.array([0.5 * (w.p0[0] + w.p1[0]), float(w.p0[1]) - 3.0])
+        F = Furnisher(room, rng, camera_xz=cam, style=FurnishStyle(tall=2.0, tall_first=1.0))
+        _tall_storage(F, rng, 4, ["wardrobe", "cabinet", "refrigerator"], camera_yaw=0.0)
+        for p in F.objects:
+            n_tall += 1
+            assert not _covers_opening(F, p), p.category
+            others = [q.boxes for q in F.objects if q is not p]
+            assert not others or not _overlap(p.boxes, np.concatenate(others))
+    assert n_tall >= 8, n_tall
+
+
+def test_remove_last_frees_the_space_again():
+    from scenelib.synth.placement import Furnisher
+    from scenelib.synth.room import make_room
+
+    rng = np.random.default_rng(0)
+    room = make_room(rng, shape="rectangle", size=(4.0, 4.0), height=2.6, windows=0, doors=0, shelves=0,
+                     soffit_prob=0.0)
+    F = Furnisher(room, rng)
+    shape = build_object("box", rng)
+    n_boxes = len(F._all)
+    assert F.try_add(shape, 0.0, np.array([2.0, 0.0, 2.0])) is not None
+    assert F.try_add(shape, 0.0, np.array([2.0, 0.0, 2.0])) is None      # taken
+    F.remove_last()
+    assert len(F.objects) == 0 and len(F._all) == n_boxes
+    assert F.try_add(shape, 0.0, np.array([2.0, 0.0, 2.0])) is not None  # free again
+
+
+def test_v6_scenes_supported_not_floating_not_interpenetrating():
+    """More synthrooms/6 scenes on the 3D GT: no object below the floor, none floating, none overlapping."""
+    for i in range(8, 12):
+        s = generate_scene(13, i, SynthConfig(width=40, height=30))
+        assert s.attrs["generator"] == "synthrooms/6" and s.frame.gravity is None
+        R = s.gt.room_from_camera
+        floor_y = (np.array([l.polygon for l in s.gt.layouts if l.label == 1][0]) @ R.T)[:, 1].mean()
+        walls = [l for l in s.gt.layouts if l.label >= 3]
+        pts = np.concatenate([l.polygon for l in s.gt.layouts]) @ R.T
+        grid = VoxelGrid.around(pts.min(0) - 0.1, pts.max(0) + 0.1, 0.03)
+        grid = VoxelGrid(tuple(np.array(grid.origin) + [0.0041, 0.0057, 0.0023]), grid.size, grid.shape)
+        count = np.zeros(grid.shape, np.int16)
+        for o, sup in zip(s.gt.objects, s.attrs["support"]):
+            v = o.camera_vertices() @ R.T
+            count += voxelize_mesh(v, o.faces, grid)
+            assert v[:, 1].min() >= floor_y - 1e-6, o.category
+            if sup == -1:
+                assert v[:, 1].min() == pytest.approx(floor_y, abs=1e-6), o.category
+            elif sup == -2:
+                cv = o.camera_vertices()
+                assert min(np.abs(cv @ w.plane[:3] + w.plane[3]).min() for w in walls) < 0.02, o.category
+            else:
+                pv = s.gt.objects[sup].camera_vertices() @ R.T
+                assert np.isclose(pv[:, 1], v[:, 1].min(), atol=2e-5).any(), o.category
+        assert count.max() <= 1, "objects interpenetrate"
