@@ -322,11 +322,16 @@ def _fronts(b: _Builder, w, y0, y1, zf, cols: int, rows: int, mat: int, handle: 
                 b.box(hx, hx + 0.02, (p + q) / 2 - 0.07, (p + q) / 2 + 0.07, zf + 0.018, zf + 0.038, handle)
 
 
-def _cabinet(b: _Builder, wall: bool = False, tall: bool = False) -> None:
+def _cabinet(b: _Builder, wall: bool = False, tall: bool = False, depth: float | None = None,
+             height: float | None = None) -> None:
     if wall:
         w, h, d = b.u(0.5, 1.6), b.u(0.5, 0.9), b.u(0.3, 0.38)
     elif tall:  # a wardrobe, pantry or tall storage cabinet: closed doors, taller than the camera
         w, d, h = b.u(0.5, 2.0), b.u(0.45, 0.65), b.u(1.75, 2.3)
+        if depth is not None:  # as deep as the piece beside it in a run
+            d = float(np.clip(depth, 0.35, 0.8))
+        if height is not None:  # fitted: up to the ceiling
+            h = float(np.clip(height, 1.5, 3.2))
     else:
         w, d = b.u(0.4, 1.3), b.u(0.35, 0.62)
         h = b.rng.choice([b.u(0.55, 0.95), b.u(1.6, 2.2)], p=[0.5, 0.5])
@@ -638,7 +643,7 @@ def build_object(category: str, rng: np.random.Generator, **variant) -> ObjectSh
     rng : numpy.random.Generator
     **variant
         Builder-specific switches: ``coffee=`` (table), ``floor=`` (lamp),
-        ``wall=`` / ``tall=`` (cabinet: wall-hung / wardrobe), ``kind=`` (sink: pedestal|vanity|basin),
+        ``wall=`` / ``tall=`` (cabinet: wall-hung / wardrobe; ``depth=`` / ``height=`` a wardrobe's carcass depth / height), ``kind=`` (sink: pedestal|vanity|basin),
         ``width=``/``height=`` (curtain), ``height=`` (bookshelf: a wall-hung unit).
 
     Returns

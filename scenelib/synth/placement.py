@@ -81,6 +81,10 @@ class FurnishStyle:
         centre, less a third of its diagonal; the nearest is 0.3 m)
     tall_first : float, if > 0 the tall closed storage is placed before the scene type's own
         furniture (which then fills the walls around it), clear of the windows (synthrooms/6)
+    front_gap : float, metres, the largest gap between a piece put in front of wall furniture and
+        that furniture (the smallest is 0)
+    fitted : float, probability that a tall closed cabinet placed with ``tall_first`` reaches up
+        to the ceiling (fitted wardrobes and kitchen units)
     """
 
     big_clearance: float = 1.0
@@ -93,11 +97,13 @@ class FurnishStyle:
     exact_supports: float = 0.0
     near_max: float = 1.6
     tall_first: float = 0.0
+    front_gap: float = 0.5
+    fitted: float = 0.0
 
     @classmethod
     def from_preset(cls, preset: dict) -> "FurnishStyle":
         return cls(**{k: float(preset[k]) for k in ("big_clearance", "front", "cover", "under", "near", "big",
-                                                    "tall", "exact_supports", "near_max", "tall_first") if k in preset})
+                                                    "tall", "exact_supports", "near_max", "tall_first", "front_gap", "fitted") if k in preset})
 
 
 @dataclass(eq=False)
@@ -229,6 +235,10 @@ class Furnisher:
         """Back of the object against a wall, front facing into the room (snug into a corner
         with probability ``corner``; clear of the wall's windows and doors if ``clear_openings``)."""
         room = self.room
+        if self.style.tall_first > 0 and role == "wall" and walls is None and s_range is None and _closed_tall(shape):
+            p = self._join_run(shape)
+            if p is not None:
+                return p
         ks = list(range(len(room.walls))) if walls is None else list(walls)
         lengths = np.array([room.walls[k].length for k in ks])
         ks = [k for k, L in zip(ks, lengths) if L > shape.size[0] + 0.05]
@@ -259,6 +269,24 @@ class Furnisher:
             p = self.try_add(shape, yaw, pos, role=role, support=-2 if role == "on_wall" else -1)
             if p is not None:
                 p.wall = k
+                return p
+        return None
+
+    def _join_run(self, shape: ObjectShape) -> Placed | None:
+        """Beside a tall closed piece already at a wall (synthrooms/6): runs of wardrobes and
+        kitchen units show their fronts only, their sides touch the next piece."""
+        runs = [p for p in self.objects if p.role == "wall" and p.wall >= 0 and _closed_tall(p.shape)
+                and abs(p.shape.size[2] - shape.size[2]) < 0.06]
+        for i in self.rng.permutation(len(runs))[:4]:
+            a = runs[int(i)]
+            for side in self.rng.permutation(["left", "right"]):
+                p = self.beside(shape, a, str(side), gap=(0.0, 0.02))
+                if p is None:
+                    continue
+                p.wall = a.wall
+                if _covers_opening(self, p):
+                    self.remove_last()
+                    continue
                 return p
         return None
 
@@ -792,12 +820,13 @@ _TALL = {  # tall closed storage: a piece seen from the front only hides its who
 }
 
 
-def _tall_shape(cat: str, rng) -> ObjectShape:
+def _tall_shape(cat: str, rng, depth: float | None = None, height: float | None = None) -> ObjectShape:
     if cat == "refrigerator":
         return build_object("refrigerator", rng)
-    shape = build_object("cabinet", rng, tall=True)
+    kw = {k: v for k, v in (("depth", depth), ("height", height)) if v is not None}
+    shape = build_object("cabinet", rng, tall=True, **kw)
     if cat == "cabinet" and shape.size[0] > 1.1:  # a storage cabinet, not a wardrobe: narrower
-        shape = build_object("cabinet", rng, tall=True)
+        shape = build_object("cabinet", rng, tall=True, **kw)
     return shape
 
 
@@ -815,12 +844,27 @@ def _tall_storage(F: Furnisher, rng, count: int, cats: list[str], camera_yaw: fl
     tall = [p for p in F.objects if p.role == "wall" and p.shape.size[1] > 1.5]
     clear = F.style.tall_first > 0
     for _ in range(count):
-        shape = _tall_shape(str(rng.choice(cats)), rng)
-        half = shape.size[0] / 2
         p = None
-        if tall and rng.random() < 0.7:  # a run: beside a tall piece already there
-            a = tall[int(rng.integers(len(tall)))]
-            p = F.beside(shape, a, str(rng.choice(["left", "right"])), gap=(0.0, 0.02))
+        if clear:  # synthrooms/6: a piece joining a run is as deep as its neighbour, on either side;
+            # most are fitted up to the ceiling (no hidden strip of free space above them)
+            cat = str(rng.choice(cats))
+            fit = F.room.height - float(rng.uniform(0.005, 0.02)) if rng.random() < F.style.fitted else None
+            if tall and rng.random() < 0.7:
+                a = tall[int(rng.integers(len(tall)))]
+                shape = _tall_shape(cat, rng, depth=float(a.shape.size[2]) - 0.03, height=fit)
+                for side in rng.permutation(["left", "right"]):
+                    p = F.beside(shape, a, str(side), gap=(0.0, 0.01))
+                    if p is not None:
+                        p.wall = a.wall
+                        break
+            else:
+                shape = _tall_shape(cat, rng, height=fit)
+        else:
+            shape = _tall_shape(str(rng.choice(cats)), rng)
+            if tall and rng.random() < 0.7:  # a run: beside a tall piece already there
+                a = tall[int(rng.integers(len(tall)))]
+                p = F.beside(shape, a, str(rng.choice(["left", "right"])), gap=(0.0, 0.02))
+        half = shape.size[0] / 2
         for k in rng.permutation(facing) if p is None and F.camera_xz is not None else []:
             # across from the camera: the camera stands between the piece's side planes
             w = F.room.walls[int(k)]
@@ -838,6 +882,11 @@ def _tall_storage(F: Furnisher, rng, count: int, cats: list[str], camera_yaw: fl
             p = None
         if p is not None:
             tall.append(p)
+
+
+def _closed_tall(shape: ObjectShape) -> bool:
+    """Tall closed storage: a cabinet or refrigerator taller than 1.5 m."""
+    return shape.category in ("cabinet", "refrigerator") and shape.size[1] > 1.5
 
 
 def _covers_opening(F: Furnisher, p: Placed) -> bool:
@@ -882,7 +931,7 @@ def _in_front(F: Furnisher, rng, count: int, cats: list[str]) -> None:
             # facing() keeps half the width free; this piece keeps the anchor's orientation, so its
             # back (and the corners a turn swings out) must clear the anchor's front
             turn = np.hypot(*shape.size[[0, 2]]) / 2 * np.sin(jit) if jit > 0.2 else 0.02
-            dist = float(rng.uniform(0.0, 0.5)) + max(0.0, -shape.lo[2] - shape.size[0] / 2) + turn
+            dist = float(rng.uniform(0.0, F.style.front_gap)) + max(0.0, -shape.lo[2] - shape.size[0] / 2) + turn
             p = F.facing(shape, a, distance=dist, side="front", face_anchor=False, lateral=lat, yaw_jitter=jit)
             if p is not None:
                 if cat == "box" and rng.random() < 0.5:  # boxes are stacked
