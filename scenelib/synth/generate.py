@@ -32,8 +32,11 @@ __all__ = ["DIFFICULTIES", "PRESETS", "VERSIONS", "GRAVITY_MODES", "SynthConfig"
 #: 5: objects harder to see (tall closed storage across from the camera, big middle-ground
 #: pieces, more in front of the wall furniture and on its tops), box-outs on the walls,
 #: lower ceilings and no wall close to the lens (more layout surfaces in view).
-#: 6: objects as hard to see as NYU's (more tall closed storage at the walls facing the camera,
-#: pieces closer in front of the camera, fewer in the middle ground).
+#: 6: objects as hard to see as NYU's: tall closed storage placed first on the walls facing the
+#: camera, in runs of equal depth, mostly fitted up to the ceiling, clear of the windows (the
+#: scene type's own wardrobes join the runs); fewer pieces in the middle ground, near the camera
+#: and in front of the wall furniture (and closer to it); dark surfaces lose their depth from a
+#: higher albedo.
 GENERATOR_VERSION = "synthrooms/6"
 #: Generator versions that can still be produced by name (``SynthConfig(version=...)``).
 VERSIONS = ("synthrooms/3", "synthrooms/4", "synthrooms/5", "synthrooms/6")
@@ -86,11 +89,13 @@ _PRESETS_V5 = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_
                         "height": (1.0, 1.55), "big_clearance": 0.3, "front": 5.0, "cover": 4.0, "under": 0.7,
                         "near": 1.5, "big": 1.0, "tall": 3.0, "jogs": 0.8, "ceiling": (2.3, 3.0), "near_wall": 1.0,
                         "exact_supports": 1.0}}
-#: synthrooms/6 presets. Besides the v5 knobs: near_max (m) the farthest a piece close in
-#: front of the camera stands (v4/v5: 1.6).
-_V6_NYU = {"clutter": 2.0, "focus": 0.9, "near_clear": 0.3, "view_range": (2.2, 4.6), "middle": 0.7,
+#: synthrooms/6 presets. Besides the v5 knobs (see ``placement.FurnishStyle``): tall_first places
+#: the tall closed storage before the scene type's furniture, fitted the share of it fitted up to
+#: the ceiling, front_gap (m) the largest gap between a piece in front of wall furniture and that
+#: furniture (v4/v5: 0.5).
+_V6_NYU = {"clutter": 2.0, "focus": 0.9, "near_clear": 0.3, "view_range": (2.2, 4.6), "middle": 0.5,
            "height": (1.0, 1.55), "big_clearance": 0.35, "front": 3.5, "front_gap": 0.3, "cover": 2.0,
-           "under": 0.6, "near": 0.6, "near_max": 1.6, "big": 0.5, "tall": 3.0, "tall_first": 1.0, "fitted": 0.7,
+           "under": 0.6, "near": 0.3, "big": 0.5, "tall": 3.0, "tall_first": 1.0, "fitted": 0.9,
            "jogs": 0.8, "ceiling": (2.3, 3.0),
            "near_wall": 1.0, "exact_supports": 1.0}
 _PRESETS_V6 = {"easy": dict(_PRESETS_V5["easy"]),

@@ -391,11 +391,12 @@ def test_cli_synth_writes_dataset(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_calibrated_to_nyu():
-    """At the default difficulty over >= 40 test scenes (see stats.py).
+    """At the default difficulty over >= 40 test scenes (see stats.py), every figure in NYU's band.
 
-    The bbox figures are checked against the level synthrooms/5 reaches (precision near
-    NYU's 0.54; recall below synthrooms/4's but still above NYU's 0.262); the layout
-    surfaces per image reach NYU's 4-8.
+    Bands: occluded pixels 0.55-0.75 (NYU 0.66), gap 0.55-0.95 m (0.74), sensor freespace
+    recall 0.70-0.90 (0.804), visible layout depth error 0.01-0.08 m (0.059), 4-8 layout
+    surfaces per image, ``bbox`` occupancy precision 0.54 ± 0.12 and recall 0.26 ± 0.08
+    (NYU 0.537 / 0.262; synthrooms/5 gave recall 0.357 here).
     """
     from scenelib.synth.stats import evaluation_stats, image_stats, summarize
 
@@ -412,14 +413,12 @@ def test_calibrated_to_nyu():
     print("SynthRooms test split calibration:", sm)
     assert 0.55 <= sm["occluded_frac"] <= 0.75, sm
     assert 0.55 <= sm["gap_m"] <= 0.95, sm
-    # NYU 0.804 (band 0.70-0.90); synthrooms/5 sits at the band's lower edge: 0.683 here,
-    # 0.720 / 0.692 on the test / train split of seed 23 at 640x480 (docs/synthrooms.md)
-    assert 0.66 <= sm["freespace_recall"] <= 0.90, sm
+    assert 0.70 <= sm["freespace_recall"] <= 0.90, sm
     # stats.py's scope opens the windows (their rays leave the room), the evaluation closes them
     assert abs(sm["freespace_recall"] - sm["sensor_freespace_recall"]) < 0.02, sm
     assert 0.01 <= sm["sensor_visible_err_m"] <= 0.08, sm
-    assert 0.38 <= sm["bbox_precision"] <= 0.66, sm  # NYU 0.537; measured 0.44 here, 0.49 / 0.53 at 640x480 seed 23
-    assert sm["bbox_recall"] < 0.50, sm               # NYU 0.262; measured 0.357 here, 0.515 / 0.450 at seed 23
+    assert 0.42 <= sm["bbox_precision"] <= 0.66, sm
+    assert 0.18 <= sm["bbox_recall"] <= 0.34, sm
     assert 4.0 <= sm["layout_surfaces"] <= 8.0, sm
 
 
