@@ -1,7 +1,7 @@
 """Contact sheet: SynthRooms frames (colour + raw Kinect depth) beside the real RGB-D frames.
 
     python benchmarks/synth_contact_sheet.py OUT.png [--seed 21] [--scenes 12] [--size 320x240]
-        [--version synthrooms/6] [--real DIR] [--thumb 200]
+        [--version synthrooms/6] [--real DIR] [--thumb 200] [--colors 256]
 
 Each tile is the colour image above its raw depth (turbo colour map, 0.5-6 m; missing depth
 black), so the holes of the depth model can be compared with the real sensors' at a glance. The
@@ -55,6 +55,7 @@ def main(argv=None) -> int:
                     help="folder of real frames (default: $SCENE3D_SHARED_DATA/real or ../shared/data/real)")
     ap.add_argument("--thumb", type=int, default=200, help="tile width in pixels")
     ap.add_argument("--cols", type=int, default=4)
+    ap.add_argument("--colors", type=int, default=0, help="quantise to this many colours (smaller PNG)")
     a = ap.parse_args(argv)
     w, h = (int(x) for x in a.size.lower().split("x"))
     cfg = SynthConfig(width=w, height=h, **({"version": a.version} if a.version else {}))
@@ -77,6 +78,8 @@ def main(argv=None) -> int:
         t = t.resize((tw, th)) if t.size != (tw, th) else t
         sheet.paste(t, ((k % a.cols) * (tw + 4), (k // a.cols) * (th + 4)))
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    if a.colors:
+        sheet = sheet.quantize(colors=a.colors, method=Image.Quantize.MEDIANCUT)
     sheet.save(a.out, optimize=True)
     print(f"wrote {a.out} ({sheet.size[0]}x{sheet.size[1]}, {len(tiles)} tiles)")
     return 0
