@@ -80,7 +80,8 @@ class FurnishStyle:
     near_max : float, metres, the farthest a piece close in front of the camera stands (its
         centre, less a third of its diagonal; the nearest is 0.3 m)
     tall_first : float, if > 0 the tall closed storage is placed before the scene type's own
-        furniture (which then fills the walls around it), clear of the windows (synthrooms/6)
+        furniture (which then fills the walls around it; in bathrooms after the fittings),
+        clear of the windows (synthrooms/6)
     front_gap : float, metres, the largest gap between a piece put in front of wall furniture and
         that furniture (the smallest is 0)
     fitted : float, probability that a tall closed cabinet placed with ``tall_first`` reaches up
@@ -979,11 +980,13 @@ def furnish(room: Room, scene_type: str, rng: np.random.Generator, *, clutter: f
     rng = np.random.default_rng(rng)
     F = Furnisher(room, rng, visible=visible, focus=focus, obstacles=obstacles,
                   floor_sampler=floor_sampler, camera_xz=camera_xz, style=style)
-    if style.tall_first > 0 and style.tall > 0 and camera_yaw is not None:
+    # a bathroom's fittings (bathtub, toilet, sink) need its walls first
+    first = style.tall_first > 0 and scene_type != "bathroom"
+    if first and style.tall > 0 and camera_yaw is not None:
         _tall_storage(F, rng, _n(rng, style.tall, clutter), _TALL[scene_type], camera_yaw)
     _RECIPES[scene_type](F, rng, clutter)
     _window_dressing(F, rng, 0.8)
-    if style.tall_first <= 0 and style.tall > 0 and camera_yaw is not None:
+    if not first and style.tall > 0 and camera_yaw is not None:
         _tall_storage(F, rng, _n(rng, style.tall, clutter), _TALL[scene_type], camera_yaw)
     if style.near > 0 and camera_yaw is not None:
         for _ in range(_n(rng, style.near, clutter)):
