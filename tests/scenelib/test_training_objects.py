@@ -21,7 +21,7 @@ CFG = ObjectTrainConfig(codebook_k=24, max_descriptors=4000)
 def scenes():
     from scenelib.synth import SynthConfig, generate_scene
 
-    cfg = SynthConfig(width=160, height=120)
+    cfg = SynthConfig(width=160, height=120, version="synthrooms/5")  # the scenes its thresholds were set on
     out = [generate_scene(3, i, cfg) for i in range(14)]
     train = [s for s in out if s.split == "train"][:7]
     test = [s for s in out if s.split == "test"][:4]
