@@ -114,6 +114,17 @@ class FitConfig:
         ICP ignores rendered model points outside the region that lie behind
         the observed depth by more than ``occlusion_tol`` · depth (they are
         occluded, nothing observed can match them).
+    stretch : str
+        After alignment, stretch the best pose along the model's own axes so
+        that its box covers the region's robust (2nd-98th percentile) visible
+        extent: an exemplar of another size or proportions than the object
+        (the six scales are uniform) otherwise leaves part of the object it
+        explains uncovered. "cost": keep the stretched pose when its
+        FittingCost is not higher; "always"; "off": the paper's uniform
+        scales only.
+    stretch_max : float
+        No axis is stretched by more than this factor (that axis is left as
+        is): a region much larger than the model is another object.
     """
 
     c_missing: float = 0.3
@@ -134,6 +145,8 @@ class FitConfig:
     support_gap: float = 0.05
     hidden_fraction: float = 0.5
     occlusion_tol: float = 0.05
+    stretch: str = "cost"
+    stretch_max: float = 1.5
 
 
 # --------------------------------------------------------------------------- geometry helpers
@@ -893,6 +906,30 @@ def _icp_block(P: np.ndarray, valid: np.ndarray, active: np.ndarray, R: np.ndarr
     return t
 
 
+def _stretched_pose(pose: np.ndarray, vertices: np.ndarray, scale: float, theta: float, rd: _RegionData,
+                    cfg: FitConfig) -> np.ndarray | None:
+    """The pose stretched along the model's own axes to cover the region's robust visible extent."""
+    R = rd.R
+    Ry = rotation_y(theta)
+    c = R @ pose[:3, 3]
+    Q = rd.pts_cam @ R.T
+    L = (Q - c) @ Ry / float(scale)                 # object-frame coordinates of the visible points
+    v = np.asarray(vertices, np.float64)
+    vmin, vmax = v.min(0), v.max(0)
+    lo, hi = np.percentile(L, 2, axis=0), np.percentile(L, 98, axis=0)
+    nlo, nhi = np.minimum(vmin, lo), np.maximum(vmax, hi)
+    f = (nhi - nlo) / np.maximum(vmax - vmin, 1e-6)
+    bad = f > cfg.stretch_max
+    nlo[bad], nhi[bad], f[bad] = vmin[bad], vmax[bad], 1.0
+    if np.all(f <= 1.0 + 1e-6) and np.allclose(nlo, vmin):
+        return None
+    o = nlo - vmin * f
+    out = np.eye(4)
+    out[:3, :3] = R.T @ (Ry * float(scale)) @ np.diag(f)
+    out[:3, 3] = R.T @ (Ry @ (float(scale) * o) + c)
+    return out
+
+
 def _masked_median(d: np.ndarray, ok: np.ndarray) -> np.ndarray:
     """Median of each row of ``d`` over its ``ok`` entries (as ``np.median``); inf for a row without any."""
     x = np.sort(np.where(ok, d, np.inf), axis=1)
@@ -957,6 +994,8 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         raise ValueError(f"room_from_camera must be (3, 3), got {R.shape}")
     if len(cfg.scales) == 0 or len(cfg.rotations_deg) == 0:
         raise ValueError("FitConfig needs at least one scale and one rotation")
+    if cfg.stretch not in ("off", "cost", "always"):
+        raise ValueError(f"FitConfig.stretch must be 'off', 'cost' or 'always', got {cfg.stretch!r}")
     rd = _prepare_region(depth, camera, mask if mask.dtype == bool else mask.astype(bool), R, cfg, float(floor_y))
     if rd is None or len(candidates) == 0:
         return []
@@ -1016,6 +1055,12 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         for h, cost in enumerate(_model_costs(cs, aligned, rd, cfg)):
             if best is None or cost < best[0] - 1e-12:
                 best = (cost, aligned[h], scales[h], hyps[h][1])
+        if cfg.stretch != "off":
+            st = _stretched_pose(best[1], ex.vertices, best[2], best[3], rd, cfg)
+            if st is not None:
+                c2 = _model_costs(cs, [st], rd, cfg)[0]
+                if cfg.stretch == "always" or c2 <= best[0]:
+                    best = (c2, st, best[2], best[3])
         out.append(FitCandidate(str(ex.id), best[1], float(best[0]), float(best[2]), float(best[3]),
                                 region=int(region), rank=int(k), init_cost=float(init_cost)))
     out.sort(key=lambda f: (f.cost, f.rank))
