@@ -1,7 +1,8 @@
 """Per-cause breakdown of the fitted models' occupancy on a workspace split.
 
     python benchmarks/diagnose_fitting.py -w WS [--dataset synthrooms] [--split test] [--limit 8]
-        [--proposals annotated] [--cache DIR] [--set FIELD=VALUE ...] [--json OUT]
+        [--proposals annotated] [--cache DIR] [--set FIELD=VALUE ...] [--compose FIELD=VALUE ...]
+        [--json OUT]
 
 Runs pre-processing, layout, regions and retrieval once per image (kept under
 ``--cache`` as arrays + JSON, so re-runs with other fitting settings start at
@@ -15,7 +16,8 @@ fitting), then fitting and composition with the current code, and prints
   pose; category accuracy; drops by composition; occlusion / truncation).
 
 ``--set`` overrides :class:`scenelib.fitting.FitConfig` fields (e.g.
-``--set icp_iterations=20``).
+``--set icp_iterations=20``), ``--compose`` those of
+:class:`scenelib.composition.CompositionConfig` (e.g. ``--compose confine=false``).
 """
 
 from __future__ import annotations
@@ -64,14 +66,14 @@ def _cpu() -> float:
     return t.user + t.system
 
 
-def _parse_set(items) -> dict:
+def _parse_set(items, cls=FitConfig, option="--set") -> dict:
     from scenelib.config import parse_field_text
 
     out = {}
     for it in items or []:
         k, _, v = it.partition("=")
         try:
-            out[k] = parse_field_text(FitConfig, k, v, where=f"--set {k}")
+            out[k] = parse_field_text(cls, k, v, where=f"{option} {k}")
         except ValueError as e:
             raise SystemExit(str(e)) from None
     return out
@@ -94,6 +96,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--cache", default=None, help="folder for the cached upstream stages")
     ap.add_argument("--set", action="append", help="FitConfig FIELD=VALUE")
+    ap.add_argument("--compose", action="append", help="CompositionConfig FIELD=VALUE")
     ap.add_argument("--json", default=None, help="write the per-object rows and summary here")
     ap.add_argument("--no-diagnose", action="store_true")
     args = ap.parse_args()
@@ -108,6 +111,7 @@ def main() -> None:
         raise SystemExit(f"--proposals auto needs a region_merge model under model id {args.model_id!r} "
                          f"in {args.workspace} (run `scene3d train`)")
     fit_cfg = FitConfig(**_parse_set(args.set))
+    comp_cfg = CompositionConfig(**_parse_set(args.compose, CompositionConfig, "--compose"))
     cache = Path(args.cache or Path(args.workspace) / "diagnose-cache")
     cache.mkdir(parents=True, exist_ok=True)
     ids = ds.image_ids(split=args.split)[args.skip:args.skip + args.limit]
@@ -152,7 +156,7 @@ def main() -> None:
         c0 = _cpu()
         fits = fitting_stage(frame, pre, reg, ret, objects, fit_cfg)
         c1 = _cpu()
-        comp = composition_stage(frame, pre, lay.surfaces, reg, fits, objects, CompositionConfig())
+        comp = composition_stage(frame, pre, lay.surfaces, reg, fits, objects, comp_cfg)
         c2 = _cpu()
         cpu["fitting"].append(c1 - c0)
         cpu["composition"].append(c2 - c1)
@@ -182,7 +186,8 @@ def main() -> None:
             diags += d
         print(f"[{i}/{len(ids)}] {image_id}: {'; '.join(line)}; fitting {c1 - c0:.1f} s CPU, "
               f"composition {c2 - c1:.1f} s CPU", flush=True)
-    print(f"\nFitConfig overrides: {_parse_set(args.set)}")
+    print(f"\nFitConfig overrides: {_parse_set(args.set)}; CompositionConfig overrides: "
+          f"{_parse_set(args.compose, CompositionConfig, '--compose')}")
     for m, t in totals.items():
         print(f"{m:<16} " + "  ".join(f"{k} {Ratio(*v).value:.3f}" for k, v in t.items()))
     print(f"CPU s / image: fitting {np.mean(cpu['fitting']):.2f}, composition {np.mean(cpu['composition']):.2f}")

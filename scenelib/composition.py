@@ -80,6 +80,10 @@ class CompositionConfig:
         or the floor is compressed onto it. The depth constrains only what the
         camera sees of an object; the selection cost is that of the selected
         models before confinement.
+    snap_walls : float, metres
+        After confinement, an object whose hidden back stops at most this far
+        short of a wall is extended to it
+        (:meth:`scenelib.scene.SceneModel.snap_to_walls`); 0 = off.
     term_weights : (4,) float
         Weights of the (depth, object, region, overlap3d) terms; the paper
         weights them uniformly ("uniform weighting to work at least as well
@@ -100,6 +104,7 @@ class CompositionConfig:
     closure_weight: float = 1.0
     term_weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
     confine: bool = True
+    snap_walls: float = 0.25
 
     def __post_init__(self) -> None:
         w = tuple(float(x) for x in self.term_weights)
@@ -749,8 +754,10 @@ def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Se
     R = np.eye(3) if room_from_camera is None else np.asarray(room_from_camera, np.float64)
     scene = SceneModel(camera, R, [layouts[i] for i in lay_idx], out_objects)
     # the depth constrains what the camera sees of an object, not its hidden back or bottom
-    notes = scene.confine_objects(evidence=[_region_points(prep, prep.n_layouts + int(i)) for i in obj_idx]) \
-        if cfg.confine else []
+    evidence = [_region_points(prep, prep.n_layouts + int(i)) for i in obj_idx]
+    notes = scene.confine_objects(evidence=evidence) if cfg.confine else []
+    if cfg.snap_walls > 0:
+        notes += scene.snap_to_walls(cfg.snap_walls, evidence=evidence)
     terms = dict(zip(TERM_NAMES, (float(x) for x in st.terms)))
     terms["total"] = float(st.terms.sum())
     return Composition(scene, lay_idx, obj_idx, terms, prep.stride, notes)

@@ -353,6 +353,31 @@ def _confine_pass(o: SceneObject, V: np.ndarray, bounds: list, tol: float, min_f
     return changed
 
 
+def _snap_pass(o: SceneObject, V: np.ndarray, bounds: list, cam: np.ndarray, max_gap: float, max_factor: float,
+               notes: list[str], E: np.ndarray | None = None) -> bool:
+    """:meth:`SceneModel.snap_to_walls` for one object; edits room-frame ``V`` in place."""
+    changed = False
+    for srf, axis, sgn, c, lo, hi, others, holes in bounds:
+        if srf.name in ("floor", "ceiling"):
+            continue
+        ctr = 0.5 * (V.min(0) + V.max(0))[others]
+        if not np.all((ctr >= lo) & (ctr <= hi)) or any(np.all((ctr >= a) & (ctr <= b)) for a, b in holes):
+            continue
+        u = sgn * (V[:, axis] - c)                                # distance from the wall, room side positive
+        u_min, u_max = float(u.min()), float(u.max())
+        if not (0.0 < u_min <= max_gap) or sgn * (cam[axis] - c) <= u_max:
+            continue                 # touching, through, far from the wall, or its wall side faces the camera
+        if E is not None and len(E) and float((sgn * (E[:, axis] - c)).min()) < u_min:
+            continue                 # something of the object was seen nearer the wall than the model reaches
+        factor = u_max / (u_max - u_min)
+        if factor > max_factor:
+            continue
+        V[:, axis] = c + sgn * (u_max - (u_max - u) * factor)
+        changed = True
+        notes.append(f"object {o.id} ({o.category}) {u_min:.2f} m from the {srf.name}: extended to it")
+    return changed
+
+
 @dataclass
 class SceneModel:
     """A complete 3D scene: layout surfaces and objects in the camera frame.
@@ -460,6 +485,21 @@ class SceneModel:
                 T[1, 3] = -float(np.min(np.concatenate(pts) @ R[1]))
         return T
 
+    def _surface_bounds(self, R: np.ndarray, t: np.ndarray) -> list:
+        """Per axis-aligned layout surface: (surface, axis, inward sign, offset, rectangle lo / hi, others, holes)."""
+        bounds = []
+        for srf in self.layouts:
+            P = srf.polygon @ R.T + t
+            n = R @ (srf.plane[:3] / np.linalg.norm(srf.plane[:3]))     # inward normal, room frame
+            axis = int(np.argmax(np.abs(n)))
+            if abs(n[axis]) < 0.99:
+                continue
+            others = [a for a in range(3) if a != axis]
+            holes = [((h @ R.T + t)[:, others].min(0), (h @ R.T + t)[:, others].max(0)) for h in srf.holes]
+            bounds.append((srf, axis, float(np.sign(n[axis])), float(P[:, axis].mean()),
+                           P[:, others].min(0), P[:, others].max(0), others, holes))
+        return bounds
+
     def confine_objects(self, tol: float = 0.02, min_factor: float = 0.3,
                         evidence: Sequence[np.ndarray | None] | None = None) -> list[str]:
         """Keep every object inside the room its layout bounds (floor, walls, ceiling).
@@ -495,17 +535,7 @@ class SceneModel:
         T = self.room_transform()
         R, t = T[:3, :3], T[:3, 3]
         notes: list[str] = []
-        bounds = []
-        for srf in self.layouts:
-            P = srf.polygon @ R.T + t
-            n = R @ (srf.plane[:3] / np.linalg.norm(srf.plane[:3]))     # inward normal, room frame
-            axis = int(np.argmax(np.abs(n)))
-            if abs(n[axis]) < 0.99:
-                continue
-            others = [a for a in range(3) if a != axis]
-            holes = [((h @ R.T + t)[:, others].min(0), (h @ R.T + t)[:, others].max(0)) for h in srf.holes]
-            bounds.append((srf, axis, float(np.sign(n[axis])), float(P[:, axis].mean()),
-                           P[:, others].min(0), P[:, others].max(0), others, holes))
+        bounds = self._surface_bounds(R, t)
         if evidence is not None and len(evidence) != len(self.objects):
             raise ValueError(f"evidence must have one entry per object ({len(self.objects)}), got {len(evidence)}")
         for k, o in enumerate(self.objects):
@@ -525,6 +555,46 @@ class SceneModel:
                 cam = (V - t) @ R                                   # room → camera
                 Ti = np.linalg.inv(o.object_to_camera)
                 o.vertices = cam @ Ti[:3, :3].T + Ti[:3, 3]
+        return notes
+
+    def snap_to_walls(self, max_gap: float = 0.25, max_factor: float = 2.0,
+                      evidence: Sequence[np.ndarray | None] | None = None) -> list[str]:
+        """Extend objects whose hidden back stops just short of a wall to the wall.
+
+        Furniture stands against the walls; the depth shows only the side a
+        piece turns to the camera, and an exemplar of a shallower piece leaves
+        a gap behind it. For each wall (within its rectangle, outside its
+        openings) an object whose extreme towards the wall lies between 0 and
+        ``max_gap`` in front of it, whose wall side is hidden from the camera
+        (the camera is farther from that wall than the whole object) and on
+        which nothing was observed nearer the wall (``evidence``, as in
+        :meth:`confine_objects`) is stretched along the wall normal about its
+        other extreme until it touches the wall, unless that would stretch it
+        by more than ``max_factor``. Poses stay rigid: the object-frame
+        vertices change.
+
+        Returns
+        -------
+        list of str, one note per change.
+        """
+        if not self.layouts or not self.objects:
+            return []
+        if evidence is not None and len(evidence) != len(self.objects):
+            raise ValueError(f"evidence must have one entry per object ({len(self.objects)}), got {len(evidence)}")
+        T = self.room_transform()
+        R, t = T[:3, :3], T[:3, 3]
+        bounds = self._surface_bounds(R, t)
+        notes: list[str] = []
+        for k, o in enumerate(self.objects):
+            if len(o.vertices) == 0:
+                continue
+            V = o.camera_vertices() @ R.T + t
+            E = None
+            if evidence is not None and evidence[k] is not None:
+                E = np.asarray(evidence[k], np.float64).reshape(-1, 3) @ R.T + t
+            if _snap_pass(o, V, bounds, t, max_gap, max_factor, notes, E):
+                Ti = np.linalg.inv(o.object_to_camera)
+                o.vertices = ((V - t) @ R) @ Ti[:3, :3].T + Ti[:3, 3]
         return notes
 
     # -- meshes and export ----------------------------------------------------
