@@ -90,7 +90,7 @@ class LayoutConfig:
         behind it, as for a room boundary) is added unless a kept plane of
         that class lies as far (beyond a kept plane it needs f1 ≥
         ``close_min_support_beyond``); a missing floor falls back to the prior's most
-        likely floor height below all points.
+        likely floor height, or the lowest observed point (0.5th percentile) if that lies lower.
     fill_gaps : bool
         Guarantee closure where depth is observed (not in the paper; see
         :func:`fill_gaps`): every connected component (≥ ``fill_min_pixels``

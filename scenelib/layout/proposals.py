@@ -259,7 +259,7 @@ def _close_room(pre: Preprocessed, cand: PlaneCandidates, keep: np.ndarray, mode
                 continue
             prior = models.prior_grid[int(np.argmax(models.prior_logpdf[0]))]
             lowest = float(np.percentile(ps.P[:, 1], 0.5))
-            o = min(prior, lowest - cfg.nms_dist) if prior < 0 else lowest - cfg.nms_dist
+            o = min(prior, lowest) if prior < 0 else lowest
             if o >= -cfg.min_offset:
                 continue
             F = plane_features(ps, 1, np.array([o]), cfg, models)

@@ -299,3 +299,18 @@ def test_floor_height_is_not_a_table_top_with_points_under_it():
     # without the floor's own points no floor is measured (rather than the table top)
     assert np.isnan(floor_height(np.vstack([top, sides]), np.vstack([np.tile(up, (6000, 1)),
                                                                      np.tile([0.0, 0.0, 1.0], (3000, 1))])))
+
+
+def test_unseen_floor_closes_at_the_lowest_point_when_the_prior_is_higher(trained):
+    # a level camera 2.4 m up in a 4 m deep room: the floor is out of view; the walls are seen
+    # down to about 1.6 m below the camera, lower than the prior's most likely floor
+    frame, _, _ = box_room(rotation(), floor=-2.4, front=-4.0, camera=CAM)
+    pre, lp = run(frame, trained)
+    assert not np.isfinite(pre.floor_y)
+    floors = by_label(lp, LAYOUT_LABELS["floor"])
+    assert len(floors) == 1 and "floor from the prior" in lp.message
+    ps = _point_set(pre)
+    lowest = float(np.percentile(ps.P[:, 1], 0.5))
+    prior = trained.planes.prior_grid[int(np.argmax(trained.planes.prior_logpdf[0]))]
+    assert lowest < prior
+    assert room_offset(lp, floors[0]) == pytest.approx(lowest, abs=0.01)
