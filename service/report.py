@@ -1,6 +1,5 @@
-"""The report of some runs: the paper's tables from the metrics Parquet, written as
-CSV / Markdown / a static HTML dashboard (``reports/<run>.html``), and the object
-retrieval confusion matrices (paper Fig. 6c)."""
+"""The report of a run: the HTML dashboard (:mod:`service.dashboard`), the paper's tables as
+CSV / Markdown beside it, and the object retrieval confusion matrices (paper Fig. 6c)."""
 
 from __future__ import annotations
 
@@ -16,44 +15,45 @@ from .errors import UserError
 __all__ = ["build_report", "confusion_csv", "confusion_png", "write_retrieval_confusion"]
 
 
-def _latest_run(table) -> str:
-    import pyarrow.compute as pc
+def build_report(ws, run_ids: list[str] | None = None, out: str | None = None, *, dataset: str | None = None,
+                 images: bool = True) -> dict:
+    """Write the dashboard of a run (:mod:`service.dashboard`) with ``.md`` / ``.csv`` tables beside it.
 
-    i = pc.index(table["created_at"], pc.max(table["created_at"])).as_py()
-    return table["run_id"][i].as_py()
+    Parameters
+    ----------
+    run_ids : the run reported, then the runs it is compared with (default: the latest
+        run of ``dataset``, compared with the run before it)
+    out : the ``.html`` file (default ``reports/<run>.html``); image pages go to ``<stem>_files/``
+    images : whether to write the per-image pages
 
-
-def build_report(ws, run_ids: list[str] | None = None, out: str | None = None) -> dict:
-    """Read rows, make the tables, write ``.html``/``.md``/``.csv``; return paths and the text."""
+    Returns
+    -------
+    dict with ``paths`` (html, md, csv, files, confusion_*), ``text`` (the terminal tables,
+    at most 100 columns), ``markdown`` (the headline table), ``tables``, ``run_id``,
+    ``compared`` and ``seconds`` (build time per phase)
+    """
     import fsspec
 
-    from scenelib.evaluation.tables import plot_pngs, summarize, to_csv, to_html, to_markdown, to_text
+    from scenelib.evaluation.tables import to_csv, to_markdown
 
-    table = ws.read_metrics(run_ids or None)
-    if table.num_rows == 0:
-        which = f"runs {', '.join(run_ids)}" if run_ids else "the workspace"
-        raise UserError(f"no metric rows in {which} (run `scene3d evaluate` first)")
-    if not run_ids:
-        run_ids = [_latest_run(table)]
-        table = ws.read_metrics(run_ids)
-    missing = sorted(set(run_ids) - set(table["run_id"].to_pylist()))
-    if missing:
-        raise UserError(f"no metric rows for run(s) {', '.join(missing)}")
-    tables = summarize(table.to_pylist())
-    name = "+".join(run_ids)
-    base = out[: -len(".html")] if out and out.endswith(".html") else (out or f"{ws.reports_dir}/{name}")
-    notes = [f"runs: {', '.join(run_ids)}",
-             "Pixels and voxels are pooled over the dataset (Σnum/Σden); segmentation MeanCov is the "
-             "mean of per-image values (RMRC); layout error is in percent."]
-    paths = {"html": base + ".html", "md": base + ".md", "csv": base + ".csv"}
-    texts = {"html": to_html(tables, title=f"scene3d report — {name}", notes=notes, images=plot_pngs(tables)),
-             "md": f"# scene3d report — {name}\n\n" + to_markdown(tables), "csv": to_csv(tables)}
-    for k, p in paths.items():
-        with fsspec.open(p, "w") as fh:
-            fh.write(texts[k])
-    # paper Fig. 6c: top-1 / top-10 retrieval confusion
-    paths.update({f"confusion_{k}": v for k, v in write_retrieval_confusion(ws, run_ids, base).items()})
-    return {"paths": paths, "text": to_text(tables), "tables": tables}
+    from .dashboard import build_dashboard
+    from .dashboard.build import resolve_runs
+
+    if out is not None and not out.endswith(".html"):
+        raise UserError(f"--out must name an .html file, got {out!r}")
+    primary = resolve_runs(ws, list(run_ids or []), dataset)[0]
+    base = out[: -len(".html")] if out else f"{ws.reports_dir}/{primary}"
+    confusion = write_retrieval_confusion(ws, [primary], base)
+    dash = build_dashboard(ws, list(run_ids or []), dataset=dataset, out=base + ".html", confusion=confusion,
+                           images=images)
+    paths = {"html": dash.html, "files": dash.folder, "md": base + ".md", "csv": base + ".csv"}
+    texts = {"md": f"# scene3d report — {primary}\n\n" + to_markdown(dash.tables), "csv": to_csv(dash.tables)}
+    for k, text in texts.items():
+        with fsspec.open(paths[k], "w") as fh:
+            fh.write(text)
+    paths.update({f"confusion_{k}": v for k, v in confusion.items()})
+    return {"paths": paths, "text": dash.text, "markdown": dash.headline_markdown, "tables": dash.tables,
+            "run_id": primary, "compared": dash.compared, "image_pages": dash.image_pages, "seconds": dash.seconds}
 
 
 # --------------------------------------------------------------------------- confusion matrices

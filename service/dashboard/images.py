@@ -1,0 +1,303 @@
+"""Per-image pictures of the drill-down pages, cached in the workspace.
+
+Every picture is cached under ``reports/cache/thumbs/<key>/`` where ``key`` names
+what it shows: the dataset image (its dataset, id and write time) for the input and
+ground-truth panels, plus the composition stage output's key for the model's
+panels. A rebuild after a run that recomputed nothing re-reads PNGs instead of
+rendering; a recomputed stage has a new key, hence new pictures.
+
+Depth panels of one image share one range (the perceptual ``viridis`` map, near =
+dark); signed errors use the diverging ``RdBu_r`` map, symmetric about 0, one
+range for both error panels.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from scenelib.config import stable_hash
+
+__all__ = ["StageView", "Panel", "image_panels", "colour_bar", "DEPTH_CMAP", "ERROR_CMAP", "RENDER_VERSION"]
+
+DEPTH_CMAP = "viridis"
+ERROR_CMAP = "RdBu_r"
+#: bump when the pictures change, so cached ones are not reused
+RENDER_VERSION = "dashboard-images/1"
+#: width (pixels) of a panel
+PANEL_WIDTH = 320
+_CACHE = "reports/cache/thumbs"
+_MISSING = np.array([40, 40, 40], np.uint8)
+
+
+@dataclass
+class StageView:
+    """The completion marker of one stage output, and a way to read it."""
+
+    key: str
+    status: str
+    message: str
+    seconds: float
+    _output: Any
+
+    def read(self) -> tuple[dict, dict]:
+        return self._output.read()
+
+
+def _stage_output(ws, run_id: str, image_id: str, stage: str) -> StageView | None:
+    """One stage output of one image in one run, or ``None`` if it was never (completely) written.
+
+    The one place the report reads stage outputs from.
+    """
+    from storage.errors import CorruptEntry, EntryNotFound
+
+    try:
+        out = ws.stage(run_id, image_id, stage)
+        m = out.marker()
+    except (EntryNotFound, CorruptEntry, ValueError, OSError):
+        return None
+    if not m:
+        return None
+    return StageView(key=str(m.get("key", "")), status=str(m.get("status", "")), message=str(m.get("message", "")),
+                     seconds=float(m.get("seconds") or 0.0), _output=out)
+
+
+@dataclass
+class Panel:
+    """One picture of an image page: PNG bytes (``None``: not computed) and its caption."""
+
+    kind: str
+    caption: str
+    png: bytes | None
+    note: str = ""
+
+
+# --------------------------------------------------------------------------- colouring
+def _cmap(name: str, t: np.ndarray) -> np.ndarray:
+    import matplotlib
+
+    rgba = matplotlib.colormaps[name](np.clip(t, 0, 1))
+    return (rgba[..., :3] * 255).astype(np.uint8)
+
+
+def _depth_image(d: np.ndarray, vmax: float) -> np.ndarray:
+    img = _cmap(DEPTH_CMAP, np.asarray(d, np.float32) / vmax)
+    img[~(d > 0)] = _MISSING
+    return img
+
+
+def _error_image(err: np.ndarray, emax: float) -> np.ndarray:
+    img = _cmap(ERROR_CMAP, 0.5 + 0.5 * np.asarray(err, np.float32) / emax)
+    img[~np.isfinite(err)] = _MISSING
+    return img
+
+
+def _layout_image(layout: np.ndarray) -> np.ndarray:
+    from scenelib.scene import LAYOUT_COLOURS
+
+    return LAYOUT_COLOURS[np.clip(layout, 0, 5)]
+
+
+def _instance_image(instances: np.ndarray, none: int) -> np.ndarray:
+    """Instances in fixed pseudo-random colours (id-seeded), ``none`` pixels dark."""
+    ids = np.asarray(instances)
+    rng = np.random.default_rng(7)
+    top = int(ids.max()) + 1 if ids.size and ids.max() >= 0 else 1
+    pal = rng.integers(60, 256, (max(top, 1), 3)).astype(np.uint8)
+    img = np.empty(ids.shape + (3,), np.uint8)
+    img[:] = _MISSING
+    m = (ids != none) & (ids >= 0)
+    img[m] = pal[ids[m]]
+    return img
+
+
+def colour_bar(name: str, width: int = 256, height: int = 12) -> bytes:
+    """A horizontal colour bar of ``name`` as PNG bytes."""
+    t = np.linspace(0, 1, width)[None].repeat(height, 0)
+    return _png(_cmap(name, t), resize=False)
+
+
+def _png(img: np.ndarray, *, resize: bool = True) -> bytes:
+    from PIL import Image
+
+    im = Image.fromarray(np.ascontiguousarray(img))
+    if resize and im.width > PANEL_WIDTH:
+        im = im.resize((PANEL_WIDTH, round(im.height * PANEL_WIDTH / im.width)), Image.NEAREST)
+    buf = io.BytesIO()
+    im.save(buf, format="PNG", optimize=False, compress_level=6)
+    return buf.getvalue()
+
+
+# --------------------------------------------------------------------------- cache
+class _Cache:
+    def __init__(self, ws, key: str) -> None:
+        self.fs = ws.fs
+        self.dir = f"{ws.root}/{_CACHE}/{key}"
+
+    def get(self, names: list[str]) -> dict[str, bytes] | None:
+        """All of ``names`` (+ meta.json) from the cache, or ``None`` if any is missing."""
+        if not self.fs.exists(f"{self.dir}/meta.json"):
+            return None
+        out = {}
+        for n in names + ["meta.json"]:
+            try:
+                with self.fs.open(f"{self.dir}/{n}", "rb") as fh:
+                    out[n] = fh.read()
+            except FileNotFoundError:
+                return None
+        return out
+
+    def put(self, files: dict[str, bytes], meta: dict) -> None:
+        self.fs.makedirs(self.dir, exist_ok=True)
+        for n, b in files.items():
+            with self.fs.open(f"{self.dir}/{n}", "wb") as fh:
+                fh.write(b)
+        with self.fs.open(f"{self.dir}/meta.json", "w") as fh:   # last: marks the entry complete
+            json.dump(meta, fh)
+
+
+_MODEL = ["labels.png", "layout_depth.png", "layout_err.png", "depth.png", "depth_err.png", "instances.png",
+          "top.png", "oblique.png"]
+
+
+def _input_pictures(frame, gt) -> tuple[dict[str, bytes], dict]:
+    from scenelib.render import render
+
+    obs = frame.depth
+    files: dict[str, bytes] = {"rgb.png": _png(frame.rgb)}
+    ref = [obs[obs > 0]]
+    gt_layout = None
+    if gt is not None:
+        gt_layout = render(gt, frame.camera, what="layout")
+        ref.append(gt_layout.depth[gt_layout.depth > 0])
+    ref = np.concatenate(ref) if ref else np.zeros(0)
+    vmax = max(1.0, float(np.percentile(ref, 99))) if ref.size else 1.0
+    files["depth.png"] = _png(_depth_image(obs, vmax))
+    meta: dict[str, Any] = {"vmax": vmax, "has_gt": gt is not None, "shape": list(obs.shape),
+                            "valid_depth": float(np.mean(obs > 0))}
+    if gt_layout is not None:
+        files["gt_labels.png"] = _png(_layout_image(gt_layout.layout))
+        files["gt_layout_depth.png"] = _png(_depth_image(gt_layout.depth, vmax))
+    inst = frame.instances
+    if inst is not None:
+        files["gt_instances.png"] = _png(_instance_image(np.asarray(inst, np.int64) - 1, -1))
+    return files, meta
+
+
+def _model_pictures(frame, gt, scene, vmax: float) -> tuple[dict[str, bytes], dict]:
+    from scenelib.preview import model_views
+    from scenelib.render import render
+
+    lay = render(scene, frame.camera, what="layout")
+    full = render(scene, frame.camera, what="both")
+    files = {"labels.png": _png(_layout_image(lay.layout)),
+             "layout_depth.png": _png(_depth_image(lay.depth, vmax)),
+             "depth.png": _png(_depth_image(full.depth, vmax)),
+             "instances.png": _png(_instance_image(full.instance, -1))}
+    obs = frame.depth
+    depth_err = np.where((obs > 0) & (full.depth > 0), full.depth - obs, np.nan)
+    layout_err = np.full(obs.shape, np.nan, np.float32)
+    if gt is not None:
+        g = render(gt, frame.camera, what="layout").depth
+        layout_err = np.where((g > 0) & (lay.depth > 0), lay.depth - g, np.nan)
+    both = np.abs(np.concatenate([depth_err[np.isfinite(depth_err)], layout_err[np.isfinite(layout_err)]]))
+    emax = max(0.05, float(np.percentile(both, 98))) if both.size else 0.05
+    files["depth_err.png"] = _png(_error_image(depth_err, emax))
+    files["layout_err.png"] = _png(_error_image(layout_err, emax))
+    h, w = obs.shape
+    views = model_views(frame, scene, width=PANEL_WIDTH, height=round(PANEL_WIDTH * h / w))
+    files["top.png"] = _png(views["top"])
+    files["oblique.png"] = _png(views["oblique"])
+    meta = {"emax": emax, "objects": len(scene.objects), "layouts": len(scene.layouts),
+            "has_layout_err": gt is not None}
+    return files, meta
+
+
+def image_panels(ws, run_id: str, dataset: str, image_id: str) -> tuple[list[Panel], dict]:
+    """The pictures of one image's page and the facts under them (depth range, error range …).
+
+    Rendered once per (dataset image, composition output) and cached; a missing
+    or failed composition gives "not computed" model panels.
+    """
+    from scenelib.scene import SceneModel
+    from storage.errors import CorruptEntry, DatasetNotFound, EntryNotFound
+
+    try:
+        ds = ws.dataset(dataset)
+        version = ds.image_version(image_id)
+    except (DatasetNotFound, EntryNotFound, CorruptEntry, ValueError):
+        return [Panel("rgb", "input colour", None, f"image {image_id} is not in dataset {dataset}")], {}
+    in_key = stable_hash([RENDER_VERSION, dataset, image_id, version], 24)
+    frame = gt = None
+    cache = _Cache(ws, f"in-{in_key}")
+    inputs = cache.get([])
+    if inputs is not None:
+        meta = json.loads(inputs["meta.json"])
+        names = ["rgb.png", "depth.png"] + (["gt_labels.png", "gt_layout_depth.png"] if meta.get("has_gt") else [])
+        inputs = cache.get(names + (["gt_instances.png"] if meta.get("has_instances") else []))
+    if inputs is None:
+        frame, gt = ds.read_frame(image_id), ds.read_gt(image_id)
+        files, meta = _input_pictures(frame, gt)
+        meta["has_instances"] = "gt_instances.png" in files
+        cache.put(files, meta)
+        inputs = {**files, "meta.json": json.dumps(meta).encode()}
+    meta = json.loads(inputs["meta.json"])
+    vmax = float(meta["vmax"])
+    facts: dict[str, Any] = {"vmax": vmax, "valid_depth": meta.get("valid_depth")}
+
+    comp = _stage_output(ws, run_id, image_id, "composition")
+    model: dict[str, bytes] | None = None
+    why = "not computed (no composition output)"
+    if comp is not None and comp.status != "ok":
+        why = f"not computed (composition {comp.status}: {comp.message})"
+    elif comp is not None:
+        mcache = _Cache(ws, f"model-{stable_hash([in_key, comp.key], 24)}")
+        model = mcache.get(_MODEL)
+        if model is None:
+            try:
+                _, attrs = comp.read()
+                scene = SceneModel.from_dict(attrs["scene"])
+            except (EntryNotFound, CorruptEntry, KeyError, ValueError) as e:
+                why = f"not computed (composition output unreadable: {e})"
+            else:
+                if frame is None:
+                    frame, gt = ds.read_frame(image_id), ds.read_gt(image_id)
+                files, mmeta = _model_pictures(frame, gt, scene, vmax)
+                mcache.put(files, mmeta)
+                model = {**files, "meta.json": json.dumps(mmeta).encode()}
+    if model is not None:
+        mmeta = json.loads(model["meta.json"])
+        facts.update(emax=float(mmeta["emax"]), objects=mmeta["objects"], layouts=mmeta["layouts"])
+
+    def m(name: str, caption: str, note: str = "") -> Panel:
+        return Panel(name, caption, model.get(name) if model else None, note if model else why)
+
+    def i(name: str, caption: str, note: str = "") -> Panel:
+        have = inputs.get(name)
+        return Panel(name, caption, have, note if have else "no ground truth stored")
+
+    panels = [
+        i("rgb.png", "input colour"),
+        i("depth.png", "input depth", f"{facts['valid_depth']:.0%} of pixels valid"
+          if facts.get("valid_depth") is not None else ""),
+        m("depth.png", "model depth (same range)"),
+        m("depth_err.png", "model − input depth"),
+        i("gt_labels.png", "GT layout labels"),
+        m("labels.png", "predicted layout labels"),
+        i("gt_layout_depth.png", "GT layout depth (same range)"),
+        m("layout_depth.png", "predicted layout depth (same range)"),
+        m("layout_err.png", "predicted − GT layout depth",
+          "" if not model or json.loads(model["meta.json"]).get("has_layout_err") else "no GT"),
+        i("gt_instances.png", "GT instances"),
+        m("instances.png", "model instances"),
+        m("top.png", "3D model from above (grey: observed points, red: camera)"),
+        m("oblique.png", "3D model from behind and above the camera"),
+    ]
+    # the model's and the input's pictures share file names: tell them apart
+    for p in panels:
+        p.kind = ("model-" if p.caption.startswith(("model", "predicted", "3D")) else "input-") + p.kind
+    return panels, facts
