@@ -43,6 +43,17 @@ cmd="${1:-demo}"
 shift || true
 case "$cmd" in
   test)
+    # the report's browser test drives Debian's Chromium (headless); installed once, as root
+    if [ ! -x /usr/bin/chromium ]; then
+      if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        echo "[setup] installing chromium for the report's browser test"
+        export DEBIAN_FRONTEND=noninteractive
+        apt-get update -qq </dev/null >/dev/null
+        apt-get install -y -qq --no-install-recommends chromium </dev/null >/dev/null
+      else
+        echo "[setup] warning: /usr/bin/chromium missing (apt-get install chromium); the browser test is skipped" >&2
+      fi
+    fi
     exec "$venv/bin/python" -m pytest -q "$@" ;;
   *)
     exec "$venv/bin/scene3d" "$cmd" "$@" ;;

@@ -10,14 +10,14 @@ import time
 from collections import defaultdict
 from dataclasses import dataclass, field
 
-from scenelib.evaluation.tables import Table, TableSpec, TABLES, plot_pngs, summarize
+from scenelib.evaluation.tables import TABLES, Table, TableSpec, summarize
 
 from ..errors import UserError
 from . import html as H
 from .catalog import FAMILY_NOTES, HEADLINE, MEMORY_METRICS, higher_is_better, method_note, metric_note
 from .data import IMAGE_COLUMNS, RunInfo, config_diff, image_rows, load_runs, pipeline_method, run_pools
 from .images import ERROR_CMAP, DEPTH_CMAP, colour_bar, image_panels
-from .plots import cached, distributions_plot, stage_seconds_plot, trends_plot
+from .plots import bars_plot, cached, distributions_plot, stage_seconds_plot, trends_plot
 from .text import fit_table
 
 __all__ = ["Dashboard", "build_dashboard", "resolve_runs", "report_tables", "compare_tables", "headline_pairs",
@@ -176,9 +176,8 @@ def _family_label(t: Table) -> str:
 
 
 def _bar_plots(cells: list) -> dict[str, str]:
-    """The bar charts of the paper's tables (:func:`plot_pngs`), from their cells."""
-    specs = {s.family: s for s in TABLES}
-    return plot_pngs([Table(specs[fam], list(cols), [tuple(r) for r in rows]) for fam, _, cols, rows in cells])
+    """The bar charts of the paper's tables, from their cells: ``{title: data URI}``."""
+    return {title: bars_plot(title, list(cols), [tuple(r) for r in rows]) for _, title, cols, rows in cells}
 
 
 def _paper_section(ws, tables: list[Table]) -> str:
@@ -198,7 +197,7 @@ def _paper_section(ws, tables: list[Table]) -> str:
                         f"</td>" + "".join(H.num_cell(v, t.spec.digits) for v in vals) + "</tr>")
         rows.append("<tr class='muted'><td class='l'>images</td>" + "".join(f"<td>{n}</td>" for n in t.n_images)
                     + "</tr>")
-        img = plots.get(t.spec.family) if t.spec.family not in ("timing", "status") else None
+        img = plots.get(t.spec.title)
         parts.append(f"<h3>{H.esc(t.title)}</h3><p class='note'>{H.esc(FAMILY_NOTES.get(fam, ''))}</p>"
                      "<div class='tables'>"
                      + H.table(head, rows, titles=[""] + [method_note(c) for c in t.columns])

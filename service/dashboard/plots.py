@@ -10,7 +10,7 @@ from typing import Sequence
 __all__ = ["cached", "figure_uri", "trends_plot", "distributions_plot", "stage_seconds_plot"]
 
 #: bump when the plots change, so cached ones are not reused
-PLOT_VERSION = "dashboard-plots/1"
+PLOT_VERSION = "dashboard-plots/3"
 
 
 def cached(ws, fn, *args):
@@ -124,5 +124,24 @@ def stage_seconds_plot(seconds: dict[str, list[float]]) -> str:
         lab.set_horizontalalignment("right")
     ax.tick_params(axis="y", labelsize=7)
     ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    return figure_uri(fig)
+
+
+def bars_plot(title: str, columns: list[str], rows: list[tuple[str, str, list[float]]]) -> str:
+    """A table as grouped bars: one group per row (metric), one bar per column (method),
+    the legend beside the axes."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(max(4.2, 2.6 + 0.22 * max(1, len(columns)) * len(rows)), 2.6))
+    width = 0.8 / max(len(columns), 1)
+    for j, c in enumerate(columns):
+        xs = [i - 0.4 + (j + 0.5) * width for i in range(len(rows))]
+        ys = [0.0 if math.isnan(v[j]) else v[j] for _, _, v in rows]
+        ax.bar(xs, ys, width, label=c)
+    ax.set_xticks(range(len(rows)), [label for _, label, _ in rows], fontsize=8)
+    ax.tick_params(axis="y", labelsize=7)
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     fig.tight_layout()
     return figure_uri(fig)
