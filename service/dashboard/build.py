@@ -15,8 +15,9 @@ from scenelib.evaluation.tables import TABLES, Table, TableSpec, summarize
 from ..errors import UserError
 from . import html as H
 from .catalog import FAMILY_NOTES, HEADLINE, MEMORY_METRICS, higher_is_better, method_note, metric_note
-from .data import IMAGE_COLUMNS, RunInfo, config_diff, image_rows, load_runs, pipeline_method, run_pools
-from .images import ERROR_CMAP, DEPTH_CMAP, colour_bar, image_panels
+from .data import (IMAGE_COLUMNS, RunInfo, config_diff, image_rows, load_runs, pipeline_method, run_pools,
+                   stage_names)
+from .images import DEPTH_CMAP, ERROR_CMAP, colour_bar, image_panels
 from .plots import bars_plot, cached, distributions_plot, stage_seconds_plot, trends_plot
 from .text import fit_table
 
@@ -437,8 +438,6 @@ def build_dashboard(ws, run_ids: list[str] | None = None, *, dataset: str | None
     t = time.perf_counter()
     errors = ws.read_errors([primary]).to_pylist()
     imgs = image_rows(rows, errors, method)
-    from .data import stage_names
-
     stages = stage_names()
     dist = cached(ws, distributions_plot, [(name, [r.values[name] for r in imgs])
                                            for name in ("layout err %", "layout depth err m", "occupancy F")])

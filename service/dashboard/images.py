@@ -27,7 +27,7 @@ __all__ = ["StageView", "Panel", "image_panels", "colour_bar", "DEPTH_CMAP", "ER
 DEPTH_CMAP = "viridis"
 ERROR_CMAP = "RdBu_r"
 #: bump when the pictures change, so cached ones are not reused
-RENDER_VERSION = "dashboard-images/1"
+RENDER_VERSION = "dashboard-images/2"
 #: width (pixels) of a panel
 PANEL_WIDTH = 320
 _CACHE = "reports/cache/thumbs"
@@ -174,8 +174,8 @@ def _input_pictures(frame, gt) -> tuple[dict[str, bytes], dict]:
     if gt is not None:
         gt_layout = render(gt, frame.camera, what="layout")
         ref.append(gt_layout.depth[gt_layout.depth > 0])
-    ref = np.concatenate(ref) if ref else np.zeros(0)
-    vmax = max(1.0, float(np.percentile(ref, 99))) if ref.size else 1.0
+    # one range for every depth panel: up to the far end of the observed depth and of the GT room
+    vmax = max([1.0] + [float(np.percentile(r, 99)) for r in ref if r.size])
     files["depth.png"] = _png(_depth_image(obs, vmax))
     meta: dict[str, Any] = {"vmax": vmax, "has_gt": gt is not None, "shape": list(obs.shape),
                             "valid_depth": float(np.mean(obs > 0))}

@@ -225,3 +225,16 @@ def test_image_pages_say_not_computed_without_stage_outputs(ws, tmp_path):
     assert page.count("<img ") >= 2                                           # input colour and depth
     shot = next((tmp_path / "rep_files" / "img").iterdir())
     assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_command_prints_100_columns_and_one_line_errors(ws, tmp_path, capsys):
+    from flows.cli import main
+
+    assert main(["report", "--run-id", "r2", "--run-id", "r1", "--out", str(tmp_path / "c.html"), "--no-images",
+                 "--workspace", ws.url]) == 0
+    out = capsys.readouterr().out
+    assert max(len(x) for x in out.splitlines() if not x.startswith("report: ")) <= 100   # paths aside
+    assert "Layout error (pixel %, 5 classes) — run r2" in out and f"report: {tmp_path / 'c.html'}" in out
+    assert main(["report", "--dataset", "nyu", "--workspace", ws.url]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: no runs of dataset 'nyu' with metric rows (datasets with runs: toy)"]
