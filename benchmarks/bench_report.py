@@ -119,21 +119,27 @@ def main() -> None:
     ap.add_argument("--images", type=int, default=600)
     ap.add_argument("--runs", type=int, default=30)
     ap.add_argument("--scenes", type=int, default=24)
-    ap.add_argument("--keep", help="Build the benchmark workspace here and keep it.")
+    ap.add_argument("--keep", help="Build the benchmark workspace here and keep it (reused if it exists: "
+                                   "then 'first' re-renders only pictures not cached yet).")
     args = ap.parse_args()
     from service.report import build_report
     from storage import Workspace
 
     tmp = args.keep or tempfile.mkdtemp(prefix="scene3d-bench-report-")
     t = time.perf_counter()
-    ids, runs = make_workspace(f"{tmp}/ws", args.images, args.runs, args.scenes)
+    if args.keep and Path(f"{tmp}/ws/metrics").exists():      # made by an earlier run of the benchmark
+        ws = Workspace(f"{tmp}/ws")
+        ids = ws.dataset("benchrooms").image_ids()
+        runs = sorted(r["run_id"] for r in ws.read_runs().to_pylist())
+    else:
+        ids, runs = make_workspace(f"{tmp}/ws", args.images, args.runs, args.scenes)
     setup = time.perf_counter() - t
     ws = Workspace(f"{tmp}/ws")
     out = f"{tmp}/out/report.html"
     res = {}
     for name in ("first", "cached"):
         t = time.perf_counter()
-        rep = build_report(ws, None, out)
+        rep = build_report(ws, [runs[-1], runs[-2]], out)
         res[name] = (time.perf_counter() - t, rep["seconds"], rep["image_pages"])
     # one more nightly run: its rows only are pooled anew
     extra = f"{runs[-1]}-next"
@@ -144,7 +150,7 @@ def main() -> None:
     rep = build_report(ws, [runs[-1], extra], out)
     res["new run"] = (time.perf_counter() - t, rep["seconds"], rep["image_pages"])
     print(f"machine: {machine()}")
-    print(f"workspace: {args.images} images x {args.runs} runs, "
+    print(f"workspace: {len(ids)} images x {len(runs)} runs, "
           f"{len(SPEC and metric_rows(rng, ids[:1], 0, '', '', when))} metric rows per image and run "
           f"(set-up {setup:.0f} s)")
     for name, (total, phases, pages) in res.items():

@@ -4,7 +4,6 @@ and one page per image in a folder beside it."""
 
 from __future__ import annotations
 
-import hashlib
 import math
 import time
 from collections import defaultdict
@@ -299,11 +298,11 @@ def _image_page(ws, run_id: str, dataset: str, row, rows_of_image: list[dict], s
     panels, facts = image_panels(ws, run_id, dataset, row.image_id)
     figs = []
     for p in panels:
-        if p.png is None:
+        if p.load is None or p.name is None:
             figs.append(f"<figure><div class='missing'>{H.esc(p.note or 'not computed')}</div>"
                         f"<figcaption>{H.esc(p.caption)}</figcaption></figure>")
         else:
-            src = put_png(p.png)
+            src = put_png(p.name, p.load)
             figs.append(f"<figure><img alt='{H.esc(p.caption)}' src='{src}'><figcaption>{H.esc(p.caption)}"
                         + (f" — {H.esc(p.note)}" if p.note else "") + "</figcaption></figure>")
     scales = []
@@ -425,7 +424,8 @@ def build_dashboard(ws, run_ids: list[str] | None = None, *, dataset: str | None
     ds_name = _dataset_of(info, pools[primary]) or ""
     comps = []
     for o in others:
-        rows_o = ws.read_metrics([o]).to_pylist()
+        # the other run's figures from its cached per-run sums (the same pooled figures, see .data)
+        rows_o = [dict(r, run_id=o, image_id=None) for r in pools[o]]
         tables_o, method_o = report_tables(rows_o), pipeline_method(rows_o)
         comps.append({"other": o, "cmp": compare_tables(tables, tables_o), "ma": method, "mb": method_o,
                       "heads": headline_pairs(tables, tables_o, method, method_o)})
@@ -449,11 +449,11 @@ def build_dashboard(ws, run_ids: list[str] | None = None, *, dataset: str | None
     t = time.perf_counter()
     written: set[str] = set(p.rsplit("/", 1)[-1] for p in fs.ls(f"{folder}/img", detail=False))
 
-    def put_png(png: bytes) -> str:
-        name = hashlib.sha1(png).hexdigest()[:20] + ".png"
+    def put_png(name: str, load) -> str:
+        """The picture ``name`` in the folder (copied from the cache once: names are unique)."""
         if name not in written:
             with fs.open(f"{folder}/img/{name}", "wb") as fh:
-                fh.write(png)
+                fh.write(load())
             written.add(name)
         return f"img/{name}"
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 import io
 import json
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -68,11 +68,13 @@ def _stage_output(ws, run_id: str, image_id: str, stage: str) -> StageView | Non
 
 @dataclass
 class Panel:
-    """One picture of an image page: PNG bytes (``None``: not computed) and its caption."""
+    """One picture of an image page: a unique name, a way to get its PNG bytes (``None``: not
+    computed) and its caption."""
 
     kind: str
     caption: str
-    png: bytes | None
+    name: str | None
+    load: Callable[[], bytes] | None
     note: str = ""
 
 
@@ -134,30 +136,37 @@ def _png(img: np.ndarray, *, resize: bool = True) -> bytes:
 
 # --------------------------------------------------------------------------- cache
 class _Cache:
+    """One cache entry: PNG files and ``meta.json`` (written last, listing the files)."""
+
     def __init__(self, ws, key: str) -> None:
         self.fs = ws.fs
+        self.key = key
         self.dir = f"{ws.root}/{_CACHE}/{key}"
 
-    def get(self, names: list[str]) -> dict[str, bytes] | None:
-        """All of ``names`` (+ meta.json) from the cache, or ``None`` if any is missing."""
-        if not self.fs.exists(f"{self.dir}/meta.json"):
-            return None
-        out = {}
-        for n in names + ["meta.json"]:
-            try:
-                with self.fs.open(f"{self.dir}/{n}", "rb") as fh:
-                    out[n] = fh.read()
-            except FileNotFoundError:
-                return None
-        return out
+    def _loader(self, name: str) -> Callable[[], bytes]:
+        def load() -> bytes:
+            with self.fs.open(f"{self.dir}/{name}", "rb") as fh:
+                return fh.read()
+        return load
 
-    def put(self, files: dict[str, bytes], meta: dict) -> None:
+    def get(self) -> tuple[dict, dict[str, Callable[[], bytes]]] | None:
+        """``(meta, {file: loader})`` of a complete entry, or ``None``."""
+        try:
+            with self.fs.open(f"{self.dir}/meta.json", "r") as fh:
+                meta = json.load(fh)
+        except (FileNotFoundError, json.JSONDecodeError):
+            return None
+        return meta, {n: self._loader(n) for n in meta.get("files", [])}
+
+    def put(self, files: dict[str, bytes], meta: dict) -> tuple[dict, dict[str, Callable[[], bytes]]]:
         self.fs.makedirs(self.dir, exist_ok=True)
         for n, b in files.items():
             with self.fs.open(f"{self.dir}/{n}", "wb") as fh:
                 fh.write(b)
+        meta = {**meta, "files": sorted(files)}
         with self.fs.open(f"{self.dir}/meta.json", "w") as fh:   # last: marks the entry complete
             json.dump(meta, fh)
+        return meta, {n: (lambda b=b: b) for n, b in files.items()}
 
 
 _MODEL = ["labels.png", "layout_depth.png", "layout_err.png", "depth.png", "depth_err.png", "instances.png",
@@ -230,34 +239,28 @@ def image_panels(ws, run_id: str, dataset: str, image_id: str) -> tuple[list[Pan
         ds = ws.dataset(dataset)
         version = ds.image_version(image_id)
     except (DatasetNotFound, EntryNotFound, CorruptEntry, ValueError):
-        return [Panel("rgb", "input colour", None, f"image {image_id} is not in dataset {dataset}")], {}
+        return [Panel("rgb", "input colour", None, None, f"image {image_id} is not in dataset {dataset}")], {}
     in_key = stable_hash([RENDER_VERSION, dataset, image_id, version], 24)
     frame = gt = None
     cache = _Cache(ws, f"in-{in_key}")
-    inputs = cache.get([])
-    if inputs is not None:
-        meta = json.loads(inputs["meta.json"])
-        names = ["rgb.png", "depth.png"] + (["gt_labels.png", "gt_layout_depth.png"] if meta.get("has_gt") else [])
-        inputs = cache.get(names + (["gt_instances.png"] if meta.get("has_instances") else []))
-    if inputs is None:
+    entry = cache.get()
+    if entry is None:
         frame, gt = ds.read_frame(image_id), ds.read_gt(image_id)
-        files, meta = _input_pictures(frame, gt)
-        meta["has_instances"] = "gt_instances.png" in files
-        cache.put(files, meta)
-        inputs = {**files, "meta.json": json.dumps(meta).encode()}
-    meta = json.loads(inputs["meta.json"])
+        entry = cache.put(*_input_pictures(frame, gt))
+    meta, inputs = entry
     vmax = float(meta["vmax"])
     facts: dict[str, Any] = {"vmax": vmax, "valid_depth": meta.get("valid_depth")}
 
     comp = _stage_output(ws, run_id, image_id, "composition")
-    model: dict[str, bytes] | None = None
+    model: dict[str, Callable[[], bytes]] | None = None
+    mcache: _Cache | None = None
     why = "not computed (no composition output)"
     if comp is not None and comp.status != "ok":
         why = f"not computed (composition {comp.status}: {comp.message})"
     elif comp is not None:
         mcache = _Cache(ws, f"model-{stable_hash([in_key, comp.key], 24)}")
-        model = mcache.get(_MODEL)
-        if model is None:
+        mentry = mcache.get()
+        if mentry is None:
             try:
                 _, attrs = comp.read()
                 scene = SceneModel.from_dict(attrs["scene"])
@@ -266,19 +269,21 @@ def image_panels(ws, run_id: str, dataset: str, image_id: str) -> tuple[list[Pan
             else:
                 if frame is None:
                     frame, gt = ds.read_frame(image_id), ds.read_gt(image_id)
-                files, mmeta = _model_pictures(frame, gt, scene, vmax)
-                mcache.put(files, mmeta)
-                model = {**files, "meta.json": json.dumps(mmeta).encode()}
-    if model is not None:
-        mmeta = json.loads(model["meta.json"])
-        facts.update(emax=float(mmeta["emax"]), objects=mmeta["objects"], layouts=mmeta["layouts"])
+                mentry = mcache.put(*_model_pictures(frame, gt, scene, vmax))
+        if mentry is not None:
+            mmeta, model = mentry
+            facts.update(emax=float(mmeta["emax"]), objects=mmeta["objects"], layouts=mmeta["layouts"],
+                         has_layout_err=mmeta.get("has_layout_err"))
 
     def m(name: str, caption: str, note: str = "") -> Panel:
-        return Panel(name, caption, model.get(name) if model else None, note if model else why)
+        if model and name in model and mcache is not None:
+            return Panel(name, caption, f"{mcache.key}-{name}", model[name], note)
+        return Panel(name, caption, None, None, why)
 
     def i(name: str, caption: str, note: str = "") -> Panel:
-        have = inputs.get(name)
-        return Panel(name, caption, have, note if have else "no ground truth stored")
+        if name in inputs:
+            return Panel(name, caption, f"{cache.key}-{name}", inputs[name], note)
+        return Panel(name, caption, None, None, "no ground truth stored")
 
     panels = [
         i("rgb.png", "input colour"),
@@ -290,8 +295,7 @@ def image_panels(ws, run_id: str, dataset: str, image_id: str) -> tuple[list[Pan
         m("labels.png", "predicted layout labels"),
         i("gt_layout_depth.png", "GT layout depth (same range)"),
         m("layout_depth.png", "predicted layout depth (same range)"),
-        m("layout_err.png", "predicted − GT layout depth",
-          "" if not model or json.loads(model["meta.json"]).get("has_layout_err") else "no GT"),
+        m("layout_err.png", "predicted − GT layout depth", "" if facts.get("has_layout_err") else "no GT"),
         i("gt_instances.png", "GT instances"),
         m("instances.png", "model instances"),
         m("top.png", "3D model from above (grey: observed points, red: camera)"),
