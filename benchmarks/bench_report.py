@@ -130,7 +130,7 @@ def main() -> None:
     if args.keep and Path(f"{tmp}/ws/metrics").exists():      # made by an earlier run of the benchmark
         ws = Workspace(f"{tmp}/ws")
         ids = ws.dataset("benchrooms").image_ids()
-        runs = sorted(r["run_id"] for r in ws.read_runs().to_pylist())
+        runs = sorted(r["run_id"] for r in ws.read_runs().to_pylist())    # the nightly runs (with records)
     else:
         ids, runs = make_workspace(f"{tmp}/ws", args.images, args.runs, args.scenes)
     setup = time.perf_counter() - t
@@ -142,7 +142,7 @@ def main() -> None:
         rep = build_report(ws, [runs[-1], runs[-2]], out)
         res[name] = (time.perf_counter() - t, rep["seconds"], rep["image_pages"])
     # one more nightly run: its rows only are pooled anew
-    extra = f"{runs[-1]}-next"
+    extra = f"{runs[-1]}-next-{dt.datetime.now(dt.timezone.utc):%H%M%S}"
     rng = np.random.default_rng(1)
     when = dt.datetime.now(dt.timezone.utc)
     ws.write_metric_rows(metric_rows(rng, ids, len(runs), "next", "0.1.0+next", when), run_id=extra)
