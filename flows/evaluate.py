@@ -4,16 +4,22 @@
       └─ evaluate_images  (Dask task runner: one task per image, ``image/{id}``)
            └─ its stage tasks, nested: preprocess/img ─► layout/img ─► … ─► scoring/img
               (or one Dask task per (image, stage) with ``granularity="stage"``)
-      └─ metric rows, errors, the runs row, a Prefect artifact
+      └─ the run's manifest, metric rows, errors, its attempt's runs row, a Prefect artifact
 
-Re-running with the same ``run_id`` loads every (image, stage) whose stored
-marker carries the same key and computes the rest: after a config change, that
-stage and everything downstream; after new images, only those; after a crash,
-what had no marker. ``force`` recomputes from a stage on.
+Stage outputs are stored once under their key (config, inputs, image, code,
+models) and shared by every run: a run, whatever its id, loads every (image,
+stage) whose output is stored under the key it computes and computes the rest —
+after a config change, that stage and everything downstream; after new images,
+only those; after a crash, what had no output. ``force`` recomputes from a stage
+on. Each attempt is one row of the runs table (``running`` when it starts, then
+``completed``, ``failed`` or ``interrupted``); at its end the run's metric, error
+and manifest partitions hold one row per key, and an attempt that changed nothing
+rewrites none of them.
 """
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from prefect import flow, get_run_logger
@@ -21,8 +27,8 @@ from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.futures import as_completed
 
 from scenelib.config import config_to_dict, stable_hash
-from service.records import (headline_metrics, image_status, metric_rows, run_record, runs_row,
-                             stage_seconds_history, utc_now)
+from service.records import (attempt_row, headline_metrics, image_status, manifest_rows, metric_rows,
+                             new_attempt_id, run_record, runs_row, stage_seconds_history, utc_now)
 from service.runs import prepare_run
 from storage import Workspace
 from tasks.keys import run_code_version
@@ -65,8 +71,32 @@ def _failed(image_id: str, stage: str, e: BaseException) -> StageOutcome:
                         message=f"{stage}: {type(e).__name__}: {text}")
 
 
+class _ManifestWriter:
+    """Appends the manifest rows of computed outputs while a run goes on, at most one file
+    per ``every`` seconds, so that an interrupted run still names what it wrote (the
+    whole manifest is merged into one file when the run ends)."""
+
+    def __init__(self, ws: Workspace, run_id: str, attempt: str, every: float = 2.0) -> None:
+        self.ws, self.run_id, self.attempt, self.every = ws, run_id, attempt, every
+        self.pending: list[StageOutcome] = []
+        self.last = time.monotonic()
+
+    def add(self, out: StageOutcome) -> None:
+        if out.computed and out.key:
+            self.pending.append(out)
+        if self.pending and time.monotonic() - self.last >= self.every:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.pending:
+            self.ws.write_manifest_rows(manifest_rows(self.pending, attempt=self.attempt), run_id=self.run_id)
+            self.pending = []
+        self.last = time.monotonic()
+
+
 @flow(name="evaluate-images", validate_parameters=False, log_prints=False)
-def evaluate_images(spec: RunSpec, image_ids: list[str], granularity: str = "image") -> list[StageOutcome]:
+def evaluate_images(spec: RunSpec, image_ids: list[str], granularity: str = "image",
+                    attempt: str = "") -> list[StageOutcome]:
     """Run every (image, stage) pair of the run over the flow's task runner; collect outcomes.
 
     Pairs whose stored output is already valid (:func:`tasks.run.valid_outcomes`)
@@ -87,6 +117,9 @@ def evaluate_images(spec: RunSpec, image_ids: list[str], granularity: str = "ima
     A task that still fails after its retries (a transient fault that did not go
     away) fails only its image: the stage is recorded as ``failed`` and the
     image's downstream stages as ``skipped``; the run goes on.
+
+    The outputs computed are appended to the run's manifest as they come (``attempt``
+    names who computed them), every 2 s at most.
     """
     if granularity not in ("image", "stage"):
         raise ValueError(f"granularity must be 'image' or 'stage', got {granularity!r}")
@@ -95,10 +128,12 @@ def evaluate_images(spec: RunSpec, image_ids: list[str], granularity: str = "ima
     outcomes: dict[tuple[str, str], StageOutcome] = valid_outcomes(spec, image_ids)
     for (_, stage), out in outcomes.items():
         progress.update(stage, out.status, out.computed)
+    manifest = _ManifestWriter(Workspace(spec.workspace), spec.run_id, attempt)
 
     def record(image_id: str, stage: str, out: StageOutcome) -> None:
         outcomes[(image_id, stage)] = out
         progress.update(stage, out.status, out.computed)
+        manifest.add(out)
         if out.status == "failed":
             logger.warning("image %s failed: %s", image_id, out.message)
 
@@ -152,6 +187,7 @@ def evaluate_images(spec: RunSpec, image_ids: list[str], granularity: str = "ima
                                     message=f"{stage}: skipped, input stage {failed_up[0]!r} failed")
                        if failed_up else _failed(image_id, stage, e))
             record(image_id, stage, out)
+    manifest.flush()
     progress.finish()
     logger.info("run %s: %s", spec.run_id, progress.line())
     order = {s.name: i for i, s in enumerate(spec.stages)}
@@ -197,7 +233,7 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
                      force: list[str] | None = None, configs: dict[str, dict] | None = None,
                      stages: list[str] | None = None, seed: int = 0,
                      workspace: str | None = None, image_ids: list[str] | None = None,
-                     granularity: str = "image") -> dict:
+                     granularity: str = "image", methods: list[str] | None = None) -> dict:
     """Run the pipeline over a dataset split and record metrics, errors and the run.
 
     Parameters
@@ -222,6 +258,11 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
         ``{stage: {field: value}}`` config overrides.
     stages : list of str, optional
         Subset of registered stages (plus their inputs).
+    methods : list of str, optional
+        Instead of ``stages``: the methods (pipeline methods, registered baselines) and
+        evaluations (``retrieval_eval``, ``proposals_eval``) to score; the run executes
+        the stages they read and loads models only for those
+        (:func:`tasks.frame.plan_methods`). Default: every default stage.
     image_ids : list of str, optional
         Explicit images instead of the split.
     granularity : {"image", "stage"}
@@ -238,24 +279,43 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
     logger = get_run_logger()
     ws, url, ids, run_id, model_id, spec = prepare_run(
         workspace=workspace, dataset=dataset, split=split, limit=limit, image_ids=image_ids, run_id=run_id,
-        model_id=model_id, stages=stages, configs=configs, seed=seed, force=force, proposals=proposals)
+        model_id=model_id, stages=stages, configs=configs, seed=seed, force=force, proposals=proposals,
+        methods=methods)
     split = split or None
     if missing_stages():
         logger.info("stages not implemented (left out): %s", ", ".join(missing_stages()))
     config = {"stages": {s.name: config_to_dict(spec.configs[s.name]) for s in spec.stages},
               "model_id": model_id, "seed": seed, "proposals": proposals, "limit": limit,
               "force": sorted(spec.force)}
+    if methods is not None:
+        config["methods"] = list(methods)
     chash = stable_hash(config["stages"])
     code = run_code_version(spec.stages)
     started = utc_now()
-
-    runner = task_runner(workers=workers, scheduler=scheduler)
-    outcomes = evaluate_images.with_options(task_runner=runner)(spec, ids, granularity)
+    attempt = new_attempt_id(started)
+    split_name = split or "all"
+    moved = ws.migrate_legacy_outputs()
+    if moved:
+        logger.info("moved %d stage outputs of the older per-run layout to the shared store", moved)
+    ws.write_run_record(attempt_row(run_id=run_id, attempt=attempt, dataset=dataset, split=split_name,
+                                    started_at=started, status="running", code_version=code,
+                                    config_hash=chash, config=config))
+    try:
+        runner = task_runner(workers=workers, scheduler=scheduler)
+        outcomes = evaluate_images.with_options(task_runner=runner)(spec, ids, granularity, attempt)
+    except BaseException as e:
+        status = "interrupted" if isinstance(e, (KeyboardInterrupt, SystemExit)) else "failed"
+        ws.write_run_record(attempt_row(run_id=run_id, attempt=attempt, dataset=dataset, split=split_name,
+                                        started_at=started, status=status, code_version=code,
+                                        config_hash=chash, config=config, ended_at=utc_now()))
+        ws.compact_runs(run_id)
+        raise
 
     method = "ours_annotated" if proposals == "annotated" else "ours_auto"
-    rows = metric_rows(outcomes, run_id=run_id, dataset=dataset, split=split or "all",
+    rows = metric_rows(outcomes, run_id=run_id, dataset=dataset, split=split_name,
                        config_hash=chash, code_version=code, method=method)
-    ws.write_metric_rows(rows, run_id=run_id)
+    ws.write_manifest_rows(manifest_rows(outcomes, attempt=attempt), run_id=run_id, tidy=True)
+    ws.merge_metric_rows(rows, run_id=run_id)
     now = utc_now().isoformat()
     errors = [{"run_id": run_id, "image_id": o.image_id, "stage": o.stage, "message": o.message,
                "created_at": now} for o in outcomes if o.status == "failed"]
@@ -263,13 +323,14 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
                      "message": str(e.get("message", "")), "created_at": now}
                     for o in outcomes if o.status == "ok" for e in (o.summary or {}).get("errors", [])]
     if errors or stage_errors:
-        ws.write_errors(errors + stage_errors, run_id=run_id)
+        ws.merge_errors(errors + stage_errors, run_id=run_id)
     statuses = image_status(outcomes)
-    record = run_record(run_id=run_id, dataset=dataset, split=split or "all", config=config,
+    record = run_record(run_id=run_id, dataset=dataset, split=split_name, config=config,
                         code_version=code, started_at=started, finished_at=utc_now(),
-                        statuses=statuses, outcomes=outcomes,
-                        status="completed" if not errors else "completed_with_failures")
+                        statuses=statuses, outcomes=outcomes, status="completed", attempt=attempt,
+                        config_hash=chash)
     ws.write_run_record(runs_row(record))
+    ws.compact_runs(run_id)
     headline = headline_metrics(rows)
     _artifact(run_id, record, headline)
     logger.info("run %s: %d ok, %d failed, %d up to date; %d stages computed, %d reused",

@@ -1,4 +1,4 @@
-"""Run records: metric rows, the ``runs`` row and the Prefect artifact of a run.
+"""Run records: metric rows, the ``runs`` rows (one per attempt), manifest rows.
 
 Pure shaping of the outcomes a flow collected; the writes go through storage.
 """
@@ -7,13 +7,18 @@ from __future__ import annotations
 
 import json
 import math
+import uuid
 from collections import defaultdict
 from datetime import datetime, timezone
 from typing import Any, Iterable
 
 import pyarrow as pa
 
-__all__ = ["headline_metrics", "image_status", "metric_rows", "run_record", "runs_row", "utc_now"]
+__all__ = ["RUN_STATUSES", "attempt_row", "format_duration", "headline_metrics", "image_status", "manifest_rows",
+           "metric_rows", "new_attempt_id", "run_record", "runs_row", "utc_now"]
+
+#: The ``status`` of an attempt in the runs table.
+RUN_STATUSES = ("running", "completed", "failed", "interrupted")
 
 
 def utc_now() -> datetime:
@@ -104,17 +109,23 @@ def headline_metrics(rows: list[dict]) -> list[dict]:
     return out
 
 
+def new_attempt_id(started_at: datetime) -> str:
+    """A unique, time-sortable id of one attempt of a run: ``YYYYmmddTHHMMSS-<6 hex>``."""
+    return f"{started_at:%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:6]}"
+
+
 def run_record(*, run_id: str, dataset: str, split: str, config: dict, code_version: str,
                started_at: datetime, finished_at: datetime, statuses: dict[str, str],
-               outcomes: list, status: str) -> dict:
-    """The ``runs`` table row of one run.
+               outcomes: list, status: str, attempt: str = "", config_hash: str = "") -> dict:
+    """The summary of one attempt of a run (what the flow returns; :func:`runs_row` makes
+    its ``runs`` table row).
 
     ``images_ok`` + ``images_failed`` + ``images_skipped`` = ``images_total``,
     where skipped images were already complete (every stage reused).
     """
     return {
-        "run_id": run_id, "dataset": dataset, "split": split,
-        "config": json.dumps(config, sort_keys=True), "code_version": code_version,
+        "run_id": run_id, "attempt": attempt, "dataset": dataset, "split": split,
+        "config": json.dumps(config, sort_keys=True), "config_hash": config_hash, "code_version": code_version,
         "started_at": started_at.isoformat(), "finished_at": finished_at.isoformat(),
         "seconds": (finished_at - started_at).total_seconds(),
         "status": status,
@@ -130,12 +141,58 @@ def run_record(*, run_id: str, dataset: str, split: str, config: dict, code_vers
 
 
 def runs_row(record: dict) -> dict:
-    """The columns of the workspace ``runs`` table (storage schema) from a run record."""
-    return {"run_id": record["run_id"], "dataset": record["dataset"], "split": record["split"],
-            "config_json": record["config"], "code_version": record["code_version"],
-            "started_at": record["started_at"], "ended_at": record["finished_at"],
-            "n_ok": record["images_ok"], "n_failed": record["images_failed"],
-            "n_skipped": record["images_skipped"], "status": record["status"]}
+    """The ``runs`` table row (storage schema) of a finished attempt, from its run record.
+
+    ``n_ok`` counts the images without failure (computed now or reused), ``n_reused`` those
+    whose every stage was reused.
+    """
+    started = datetime.fromisoformat(record["started_at"])
+    ended = datetime.fromisoformat(record["finished_at"])
+    return {"run_id": record["run_id"], "attempt": record.get("attempt") or None,
+            "dataset": record["dataset"], "split": record["split"],
+            "started_at": started, "ended_at": ended, "duration_s": (ended - started).total_seconds(),
+            "n_ok": record["images_ok"] + record["images_skipped"], "n_failed": record["images_failed"],
+            "n_reused": record["images_skipped"], "stages_computed": record["stages_computed"],
+            "stages_reused": record["stages_reused"], "status": record["status"],
+            "code_version": record["code_version"], "config_hash": record.get("config_hash", ""),
+            "config_json": record["config"], "updated_at": utc_now()}
+
+
+def attempt_row(*, run_id: str, attempt: str, dataset: str, split: str, started_at: datetime, status: str,
+                code_version: str, config_hash: str, config: dict, ended_at: datetime | None = None,
+                counts: dict | None = None) -> dict:
+    """A ``runs`` table row of an attempt that has no run record: one starting (``running``)
+    or one stopped before it finished (``interrupted`` / ``failed``, with ``ended_at``)."""
+    if status not in RUN_STATUSES:
+        raise ValueError(f"run status must be one of {', '.join(RUN_STATUSES)}, got {status!r}")
+    row = {"run_id": run_id, "attempt": attempt, "dataset": dataset, "split": split, "started_at": started_at,
+           "ended_at": ended_at, "duration_s": (ended_at - started_at).total_seconds() if ended_at else None,
+           "status": status, "code_version": code_version, "config_hash": config_hash,
+           "config_json": json.dumps(config, sort_keys=True), "updated_at": utc_now()}
+    row.update(counts or {})
+    return row
+
+
+def manifest_rows(outcomes: Iterable, *, attempt: str) -> list[dict]:
+    """The manifest rows of a run's outcomes: which stored output (key) each (image, stage)
+    used, whether this attempt computed it; skipped stages have none."""
+    return [{"image_id": o.image_id, "stage": o.stage, "key": o.key, "status": o.status,
+             "computed": bool(o.computed), "attempt": attempt}
+            for o in outcomes if o.key and o.status in ("ok", "failed")]
+
+
+def format_duration(seconds: float | None) -> str:
+    """``0.4s``, ``12s``, ``3m12s``, ``1h05m``; ``-`` for none."""
+    if seconds is None or not math.isfinite(seconds):
+        return "-"
+    if seconds < 10:
+        return f"{seconds:.1f}s"
+    s = int(round(seconds))
+    if s < 60:
+        return f"{s}s"
+    if s < 3600:
+        return f"{s // 60}m{s % 60:02d}s"
+    return f"{s // 3600}h{s % 3600 // 60:02d}m"
 
 
 def stage_seconds_history(ws, dataset: str, stages: list[str],
@@ -159,7 +216,7 @@ def stage_seconds_history(ws, dataset: str, stages: list[str],
     runs = runs.filter(pc.equal(runs["dataset"], dataset)) if runs.num_rows else runs
     run_ids = None
     if runs.num_rows:
-        run_ids = runs.sort_by([("started_at", "descending")])["run_id"].to_pylist()[:recent_runs]
+        run_ids = list(dict.fromkeys(runs.sort_by([("started_at", "descending")])["run_id"].to_pylist()))[:recent_runs]
     t = ws.read_metrics(run_ids)
     if not t.num_rows:
         return {}

@@ -31,13 +31,17 @@ def default_run_id(dataset: str, split: str | None) -> str:
 
 def build_spec(*, workspace: str, dataset: str, run_id: str, stages: list[str] | None = None,
                configs: dict[str, dict] | None = None, model_id: str | None = None, seed: int = 0,
-               force: str | list[str] | None = None, proposals: str = "auto") -> RunSpec:
-    """Resolve stage names, config overrides and ``force`` into a :class:`RunSpec`.
+               force: str | list[str] | None = None, proposals: str = "auto",
+               methods: list[str] | None = None) -> RunSpec:
+    """Resolve stage names (or methods), config overrides and ``force`` into a :class:`RunSpec`.
 
     Parameters
     ----------
     stages : list of str, optional
         Stages to run (their inputs are added); default every registered stage.
+    methods : list of str, optional
+        Instead of ``stages``: the methods (and evaluations) to score; the run has the
+        stages they read (:func:`tasks.frame.plan_methods`).
     configs : dict, optional
         ``{stage: {field: value}}`` overrides of the stages' default configs.
     force : str or list of str, optional
@@ -47,7 +51,7 @@ def build_spec(*, workspace: str, dataset: str, run_id: str, stages: list[str] |
     """
     from tasks.frame import plan
 
-    ordered, cfgs = plan(stages, configs, proposals)
+    ordered, cfgs = plan(stages, configs, proposals, methods)
     chosen = {s.name for s in ordered}
     forced: set[str] = set()
     for f in ([force] if isinstance(force, str) else list(force or [])):
@@ -60,8 +64,12 @@ def build_spec(*, workspace: str, dataset: str, run_id: str, stages: list[str] |
 
 def prepare_run(*, workspace: str | None, dataset: str, split: str | None, limit: int | None,
                 image_ids: list[str] | None, run_id: str | None, model_id: str | None,
-                stages: list[str] | None, configs: dict | None, seed: int, force, proposals: str):
+                stages: list[str] | None, configs: dict | None, seed: int, force, proposals: str,
+                methods: list[str] | None = None):
     """Resolve a run's inputs, raising ``ValueError`` for any bad one *before* a flow starts.
+
+    The model id is resolved only when a stage of the run uses trained models (a run of
+    baselines needs none).
 
     Returns
     -------
@@ -81,9 +89,12 @@ def prepare_run(*, workspace: str | None, dataset: str, split: str | None, limit
     if not ids:
         raise ValueError(f"dataset {dataset!r} has no complete images" + (f" in split {split!r}" if split else ""))
     run_id = run_id or default_run_id(dataset, split)
-    model_id = resolve_model_id(ws, model_id, stages)
+    from tasks.frame import plan
+
+    planned, _ = plan(stages, configs, proposals, methods)
+    model_id = resolve_model_id(ws, model_id, [s.name for s in planned])
     spec = build_spec(workspace=url, dataset=dataset, run_id=run_id, stages=stages, configs=configs,
-                      model_id=model_id, seed=seed, force=force, proposals=proposals)
+                      model_id=model_id, seed=seed, force=force, proposals=proposals, methods=methods)
     if model_id and any(s.load_models is not None for s in spec.stages) and model_id not in ws.list_models():
         raise ValueError(f"model {model_id!r} is not in workspace {url} "
                          f"(models: {', '.join(ws.list_models()) or 'none'}; train with `scene3d train`)")
@@ -92,13 +103,14 @@ def prepare_run(*, workspace: str | None, dataset: str, split: str | None, limit
 
 def resolve_model_id(ws, model_id: str | None, stages: list[str] | None = None) -> str | None:
     """The model id to use: the given one, else — when a stage of the run needs
-    trained models — the workspace's only model (or the one named ``default``)."""
-    if model_id:
-        return model_id
+    trained models — the workspace's only model (or the one named ``default``);
+    ``None`` when no stage of the run uses models."""
     reg = registered()
-    names = list(stages) if stages else default_stages()
+    names = list(stages) if stages is not None else default_stages()
     if not any(reg[n].load_models is not None for n in names if n in reg):
         return None
+    if model_id:
+        return model_id
     models = ws.list_models()
     if "default" in models:
         return "default"
@@ -247,12 +259,17 @@ def run_plain_evaluation(ws, dataset: str, split: str, methods: list[str], *, ru
         n_ok += not bad
         status = f"failed in {errors[0]['stage']}: {errors[0]['message']}" if bad else "ok"
         echo(f"[{i}/{len(ids)}] {image_id}: {status} ({time.perf_counter() - t0:.1f} s)")
-    record = {"run_id": run_id, "dataset": dataset, "split": split,
-              "config": {"stages": stage_cfgs, "methods": methods, "model_id": model_id, "seed": seed,
-                         "proposals": proposals, "limit": limit, "runner": "plain-loop"},
-              "code_version": code, "started_at": started, "ended_at": _now(),
-              "n_ok": n_ok, "n_failed": n_failed, "n_skipped": 0,
-              "status": "ok" if n_failed == 0 else "partial"}
-    ws.write_run_record(record)
+    from .records import new_attempt_id
+
+    ended = _dt.datetime.now(_dt.timezone.utc)
+    begun = _dt.datetime.fromisoformat(started)
+    config = {"stages": stage_cfgs, "methods": methods, "model_id": model_id, "seed": seed,
+              "proposals": proposals, "limit": limit, "runner": "plain-loop"}
+    ws.compact_metrics(run_id)  # the per-image files -> one row per key
+    ws.write_run_record({"run_id": run_id, "attempt": new_attempt_id(begun), "dataset": dataset, "split": split,
+                         "config_json": config, "config_hash": chash, "code_version": code,
+                         "started_at": begun, "ended_at": ended, "duration_s": (ended - begun).total_seconds(),
+                         "n_ok": n_ok, "n_failed": n_failed, "n_reused": 0,
+                         "stages_computed": len(stages) * n_ok, "stages_reused": 0, "status": "completed"})
     return {"run_id": run_id, "images": len(ids), "ok": n_ok, "failed": n_failed,
             "seconds": time.perf_counter() - t_start}

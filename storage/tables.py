@@ -1,12 +1,21 @@
-"""Parquet tables of the workspace: metric rows, run records, error rows.
+"""Parquet tables of the workspace: metric rows, run attempts, error rows, run manifests.
 
 Each table is a Parquet dataset hive-partitioned by ``run_id``
-(``<table>/run_id=<id>/part-<uuid>.parquet``). Every write is one new file with
-a unique name, written under a temporary name and renamed, so a reader never
-sees half a file and concurrent writers never overwrite each other (pyarrow's default ``part-0.parquet`` silently overwrites). Re-writing a row
-with the same key appends a newer copy; readers keep the latest
-(``created_at`` / ``updated_at``), and :func:`compact` rewrites a partition
-deduplicated. The ``run_id`` column lives in the folder name only, so DuckDB's
+(``<table>/run_id=<id>/part-<name>.parquet``). Two ways to write:
+
+* :func:`write_rows` appends one new file with a unique name, written under a
+  temporary name and renamed, so a reader never sees half a file and concurrent
+  writers never overwrite each other. Re-writing a row with the same key appends
+  a newer copy; readers keep the latest (``created_at`` / ``updated_at``).
+* :func:`upsert` merges rows into the partition and leaves it *tidy*: one file
+  (``part-compacted.parquet``) holding exactly one row per key. Rows equal to the
+  stored ones (on the compared columns) change nothing, and an already tidy
+  partition with nothing new is not touched. The new file replaces the old one by
+  an atomic rename (a reader sees the old content or the new, never a mix); files
+  appended before are removed after it (a crash in between leaves rows twice,
+  which readers deduplicate and the next upsert or :func:`compact` removes).
+
+The ``run_id`` column lives in the folder name only, so DuckDB's
 ``read_parquet('metrics/*/*.parquet', hive_partitioning=true)`` reads it back.
 """
 
@@ -24,9 +33,12 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-__all__ = ["ERRORS", "METRICS", "RUNS", "TableSpec", "compact", "read_rows", "write_rows"]
+__all__ = ["COMPACTED", "ERRORS", "MANIFESTS", "METRICS", "RUNS", "TableSpec", "compact", "partition_files",
+           "partitions", "read_rows", "upsert", "write_rows"]
 
 _TS = pa.timestamp("us", tz="UTC")
+#: The one file of a tidy partition (see :func:`upsert`).
+COMPACTED = "part-compacted.parquet"
 
 
 @dataclass(frozen=True)
@@ -38,6 +50,8 @@ class TableSpec:
     required: tuple[str, ...]
     key: tuple[str, ...]
     order: str
+    #: column -> the column an older schema stored it under (read when the new one is absent)
+    renamed: tuple[tuple[str, str], ...] = ()
 
     @property
     def full_schema(self) -> pa.Schema:
@@ -60,14 +74,29 @@ METRICS = TableSpec(
 RUNS = TableSpec(
     name="runs",
     schema=pa.schema([
-        ("dataset", pa.string()), ("split", pa.string()), ("config_json", pa.string()),
-        ("code_version", pa.string()), ("started_at", _TS), ("ended_at", _TS),
-        ("n_ok", pa.int64()), ("n_failed", pa.int64()), ("n_skipped", pa.int64()),
-        ("status", pa.string()), ("updated_at", _TS),
+        ("attempt", pa.string()), ("dataset", pa.string()), ("split", pa.string()),
+        ("started_at", _TS), ("ended_at", _TS), ("duration_s", pa.float64()),
+        ("n_ok", pa.int64()), ("n_failed", pa.int64()), ("n_reused", pa.int64()),
+        ("stages_computed", pa.int64()), ("stages_reused", pa.int64()),
+        ("status", pa.string()), ("code_version", pa.string()), ("config_hash", pa.string()),
+        ("config_json", pa.string()), ("updated_at", _TS),
     ]),
     required=(),
-    key=("run_id",),
+    key=("run_id", "attempt"),
     order="updated_at",
+    renamed=(("n_reused", "n_skipped"),),  # the images whose every stage was reused
+)
+
+#: Which stage output each (image, stage) of a run used: the content-addressed key.
+MANIFESTS = TableSpec(
+    name="manifests",
+    schema=pa.schema([
+        ("image_id", pa.string()), ("stage", pa.string()), ("key", pa.string()), ("status", pa.string()),
+        ("computed", pa.bool_()), ("attempt", pa.string()), ("created_at", _TS),
+    ]),
+    required=("image_id", "stage", "key"),
+    key=("run_id", "image_id", "stage"),
+    order="created_at",
 )
 
 ERRORS = TableSpec(
@@ -108,6 +137,10 @@ def _coerce(spec: TableSpec, rows: Iterable[dict], run_id: str) -> pa.Table:
     for i, r in enumerate(rows):
         if not isinstance(r, dict):
             raise ValueError(f"{spec.name} row {i} must be a dict, got {type(r).__name__}")
+        for new, old in spec.renamed:  # a row of the older schema
+            if old in r:
+                r = {k: v for k, v in r.items() if k != old}
+                r.setdefault(new, rows[i][old])
         if "run_id" in r and r["run_id"] not in (None, run_id):
             raise ValueError(f"{spec.name} row {i} has run_id {r['run_id']!r}, written under {run_id!r}")
         missing = [k for k in spec.required if k not in r or r[k] is None]
@@ -135,6 +168,8 @@ def _coerce(spec: TableSpec, rows: Iterable[dict], run_id: str) -> pa.Table:
                         raise ValueError(f"{spec.name} row {i} {f.name} must be a number, got {v!r}") from None
             elif pa.types.is_integer(f.type):
                 v = None if v is None else int(v)
+            elif pa.types.is_boolean(f.type):
+                v = None if v is None else bool(v)
             else:
                 v = "" if v is None else str(v)
             cols[f.name].append(v)
@@ -187,6 +222,21 @@ def _files(fs, root: str, run_ids: list[str] | None) -> dict[str, list[str]]:
     return out
 
 
+def partitions(fs, root: str) -> list[str]:
+    """Run ids with at least one committed file in the table at ``root``."""
+    return sorted(_files(fs, root, None))
+
+
+def partition_files(fs, root: str, run_id: str) -> list[str]:
+    """The committed files of one partition (sorted; empty if there are none)."""
+    part = _partition(root, run_id)
+    try:
+        names = fs.ls(part, detail=False)
+    except FileNotFoundError:
+        return []
+    return sorted(f for f in names if f.endswith(".parquet") and not f.rsplit("/", 1)[-1].startswith((".", "_")))
+
+
 def _read_files(fs, spec: TableSpec, rid: str, files: list[str]) -> pa.Table:
     parts = []
     for f in files:
@@ -194,8 +244,10 @@ def _read_files(fs, spec: TableSpec, rid: str, files: list[str]) -> pa.Table:
             t = pq.read_table(fh)
         # Files written by an older schema: add missing columns as nulls, order as the spec.
         cols = {}
+        renamed = dict(spec.renamed)
         for fld in spec.schema:
-            cols[fld.name] = (t[fld.name].cast(fld.type) if fld.name in t.column_names
+            src = fld.name if fld.name in t.column_names else renamed.get(fld.name)
+            cols[fld.name] = (t[src].cast(fld.type) if src in t.column_names
                               else pa.nulls(t.num_rows, fld.type))
         parts.append(pa.table(cols, schema=spec.schema))
     t = pa.concat_tables(parts) if parts else spec.schema.empty_table()
@@ -237,22 +289,93 @@ def read_rows(fs, root: str, spec: TableSpec, run_ids: list[str] | str | None) -
     return t
 
 
+def _normal(v: Any) -> Any:
+    """A value as compared by :func:`upsert` (NaN equal to NaN)."""
+    if isinstance(v, float) and math.isnan(v):
+        return "nan"
+    return v
+
+
+def _replace_partition(fs, part: str, table: pa.Table, old_files: list[str]) -> None:
+    """Write ``table`` as the partition's one file (atomic rename over the previous one),
+    then remove the other ``old_files``."""
+    final = f"{part}/{COMPACTED}"
+    tmp = f"{part}/.{uuid.uuid4().hex}.parquet.tmp"
+    fs.makedirs(part, exist_ok=True)
+    try:
+        with fs.open(tmp, "wb") as fh:
+            pq.write_table(table, fh, compression="zstd")
+        fs.mv(tmp, final)  # local: os.rename, which replaces the old file atomically
+    finally:
+        if fs.exists(tmp):
+            fs.rm(tmp)
+    for f in old_files:
+        if f.rstrip("/").rsplit("/", 1)[-1] != COMPACTED:
+            try:
+                fs.rm(f)
+            except FileNotFoundError:
+                pass
+
+
+def upsert(fs, root: str, spec: TableSpec, rows: list[dict], *, run_id: str,
+           compare: tuple[str, ...]) -> int:
+    """Merge ``rows`` into the partition of ``run_id`` and leave it tidy (one file, one row
+    per key).
+
+    A row whose key is stored with equal ``compare`` columns is left as stored (with its
+    old ``created_at``); the others replace or add to the stored rows. Nothing is written
+    when no row changes and the partition already is one file.
+
+    Returns
+    -------
+    int
+        Rows added or changed (0: the partition was left as it was, or only tidied).
+    """
+    new = _coerce(spec, rows, run_id)
+    files = _files(fs, root, [run_id]).get(run_id, [])
+    old = (dedup(_read_files(fs, spec, run_id, files), spec).drop(["run_id"]) if files
+           else spec.schema.empty_table())
+    key = [k for k in spec.key if k != "run_id"]
+
+    def index(t: pa.Table) -> dict[tuple, tuple]:
+        ks = list(zip(*(t[k].to_pylist() for k in key))) if t.num_rows else []
+        cs = list(zip(*(t[c].to_pylist() for c in compare))) if t.num_rows else []
+        return {k: tuple(_normal(v) for v in c) for k, c in zip(ks, cs)}
+
+    stored = index(old)
+    new = dedup(new.add_column(0, "run_id", pa.array([run_id] * new.num_rows, pa.string())), spec).drop(["run_id"])
+    incoming = index(new)
+    changed = [k not in stored or stored[k] != c for k, c in incoming.items()]
+    n_changed = int(sum(changed))
+    if n_changed == 0 and len(files) <= 1:
+        return 0
+    if n_changed:
+        new_keys = set(k for k, ch in zip(incoming, changed) if ch)
+        ks = list(zip(*(new[k].to_pylist() for k in key)))
+        take = [i for i, k in enumerate(ks) if k in new_keys]
+        merged = pa.concat_tables([old, new.take(pa.array(take, pa.int64()))])
+        merged = dedup(merged.add_column(0, "run_id", pa.array([run_id] * merged.num_rows, pa.string())),
+                       spec).drop(["run_id"])
+    else:
+        merged = old
+    merged = merged.sort_by([(k, "ascending") for k in key]) if merged.num_rows else merged
+    _replace_partition(fs, _partition(root, run_id), merged, files)
+    return n_changed
+
+
 def compact(fs, root: str, spec: TableSpec, run_id: str) -> int:
     """Rewrite the partition of ``run_id`` as one deduplicated file; return its row count.
 
-    Safe against concurrent writers: only the files listed at the start are
-    removed, after the compacted file has been committed.
+    The compacted file replaces the partition's previous one by an atomic rename; the
+    files listed at the start are removed after that (rows appended meanwhile by a
+    concurrent writer stay in their own file).
     """
     files = _files(fs, root, [run_id]).get(run_id, [])
     if not files:
         return 0
     t = dedup(_read_files(fs, spec, run_id, files), spec).drop(["run_id"])
-    part = _partition(root, run_id)
-    name = f"part-{uuid.uuid4().hex}"
-    tmp, final = f"{part}/.{name}.parquet.tmp", f"{part}/{name}.parquet"
-    with fs.open(tmp, "wb") as fh:
-        pq.write_table(t, fh, compression="zstd")
-    fs.mv(tmp, final)
-    for f in files:
-        fs.rm(f)
+    key = [k for k in spec.key if k != "run_id"]
+    t = t.sort_by([(k, "ascending") for k in key]) if t.num_rows else t
+    if len(files) > 1 or files[0].rstrip("/").rsplit("/", 1)[-1] != COMPACTED:
+        _replace_partition(fs, _partition(root, run_id), t, files)
     return t.num_rows

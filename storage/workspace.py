@@ -4,22 +4,34 @@ Zarr 3, metric / run / error rows in Parquet, reports as files.
 ::
 
     <workspace>/store.zarr/datasets/{dataset}/{image_id}/  rgb, depth, depth_raw, labels, instances, gt/...
-    <workspace>/store.zarr/runs/{run_id}/{image_id}/{stage}/
+    <workspace>/store.zarr/outputs/{stage}/{key}/           one stage output, stored once under its key
     <workspace>/store.zarr/models/{model_id}/{name}/
+    <workspace>/store.zarr/runs/{run_id}/{image_id}/{stage}/  (older workspaces; migrated to outputs/)
     <workspace>/metrics/run_id=.../*.parquet
-    <workspace>/runs/run_id=.../*.parquet
+    <workspace>/runs/run_id=.../*.parquet                   one row per attempt of a run
     <workspace>/errors/run_id=.../*.parquet
+    <workspace>/manifests/run_id=.../*.parquet              (image, stage, key) each run used
     <workspace>/reports/
 
 Completion markers: a group (image, stage output, model part) counts only once
 its marker attribute is written, *after* all its arrays. Writers replace only
 the one group they write, so several processes may write different images,
 stages or models of one store at once.
+
+Stage outputs are content-addressed: the group of an output is named by its key
+(the hash of config, inputs, image, code and models), so every run whose key
+matches reuses it, and a run's manifest says which outputs it used. An output is
+written under ``tmp/`` and renamed into place (on a local workspace an atomic
+``rename``); when two processes compute the same key at once, one rename wins and
+the other process discards its copy.
 """
 
 from __future__ import annotations
 
+import datetime as _dt
 import os
+import threading
+from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 import fsspec
@@ -34,7 +46,7 @@ from . import tables
 from .errors import CorruptEntry, DatasetNotFound, EntryNotFound
 from .zarr_io import StoreHandle, array_names, check_name, now_utc, read_array, write_arrays
 
-__all__ = ["Dataset", "StageOutput", "Workspace", "FRAME_ARRAYS", "IMAGE_FORMAT"]
+__all__ = ["Dataset", "GcReport", "StageOutput", "Workspace", "FRAME_ARRAYS", "IMAGE_FORMAT"]
 
 IMAGE_FORMAT = "scene3d.image/1"
 #: Arrays of a :class:`Frame` stored under their attribute names.
@@ -42,6 +54,27 @@ FRAME_ARRAYS = ("rgb", "depth", "depth_raw", "labels", "instances")
 _MARKER = "_complete"
 _GT = "gt"
 _RESERVED = set(FRAME_ARRAYS) | {_GT}
+_OUTPUTS = "outputs"
+_LEGACY_RUNS = "runs"
+#: metric / error / manifest columns compared by the tidy merge (equal rows are not rewritten)
+_METRIC_COMPARE = ("dataset", "split", "value", "num", "den", "config_hash", "code_version")
+_ERROR_COMPARE = ("message",)
+_MANIFEST_COMPARE = ("key", "status")
+#: a ``running`` attempt younger than this protects every output written since it started from gc
+_RUNNING_GRACE = _dt.timedelta(hours=24)
+
+
+@dataclass
+class GcReport:
+    """What :meth:`Workspace.collect_garbage` kept and removed (or would remove)."""
+
+    kept_runs: list[str]
+    referenced: int
+    removed: list[tuple[str, str]] = field(default_factory=list)
+    removed_bytes: int = 0
+    kept_outputs: int = 0
+    kept_bytes: int = 0
+    dry_run: bool = False
 
 
 class Workspace:
@@ -73,6 +106,8 @@ class Workspace:
         elif not create:
             raise FileNotFoundError(f"workspace {self.url} does not exist")
         self.store = StoreHandle(self.fs, f"{self.root}/store.zarr", self._url_of("store.zarr"))
+        self._lock = threading.Lock()
+        self._manifests: dict[str, tuple[tuple[str, ...], dict[tuple[str, str], str]]] = {}
 
     def __repr__(self) -> str:
         return f"Workspace({self.url!r})"
@@ -112,18 +147,161 @@ class Workspace:
             raise DatasetNotFound(name, self.list_datasets(), self.url)
         self.store.delete(f"datasets/{name}")
 
-    # -- stage outputs --------------------------------------------------------------
+    # -- stage outputs ----------------------------------------------------------------
+    def output(self, stage: str, key: str) -> "StageOutput":
+        """The content-addressed output of ``stage`` under ``key`` (shared by every run)."""
+        check_name(stage, "stage name")
+        check_name(key, "stage key")
+        return StageOutput(self, f"{_OUTPUTS}/{stage}/{key}", what=f"stage {stage}: output {key}",
+                           atomic=True)
+
     def stage(self, run_id: str, image_id: str, stage: str) -> "StageOutput":
-        """The output slot of one stage of one image in one run."""
+        """The output one stage of one image had in run ``run_id``: the content-addressed
+        output its manifest names, else (a workspace of the older layout, or a slot
+        written directly) ``runs/{run_id}/{image_id}/{stage}``."""
         check_name(run_id, "run id")
         check_name(image_id, "image id")
         check_name(stage, "stage name")
-        return StageOutput(self, f"runs/{run_id}/{image_id}/{stage}",
+        key = self._manifest_index(run_id).get((image_id, stage))
+        if key is not None:
+            out = self.output(stage, key)
+            out.what = f"run {run_id}: image {image_id}: stage {stage}"
+            out.image_id = image_id
+            return out
+        return StageOutput(self, f"{_LEGACY_RUNS}/{run_id}/{image_id}/{stage}",
                            what=f"run {run_id}: image {image_id}: stage {stage}", image_id=image_id)
 
     def list_stage_runs(self) -> list[str]:
-        """Run ids with stage outputs in the Zarr store."""
-        return self.store.child_names("runs")
+        """Run ids with stage outputs: those with a manifest and those of the older layout."""
+        legacy = self.store.child_names(_LEGACY_RUNS)
+        return sorted(set(legacy) | set(tables.partitions(self.fs, self._path_of("manifests"))))
+
+    def list_outputs(self) -> list[tuple[str, str]]:
+        """Every stored (stage, key), sorted."""
+        return [(st, k) for st in self.store.child_names(_OUTPUTS) for k in self.store.child_names(f"{_OUTPUTS}/{st}")]
+
+    def _manifest_index(self, run_id: str) -> dict[tuple[str, str], str]:
+        files = tuple(tables.partition_files(self.fs, self._path_of("manifests"), run_id))
+        with self._lock:
+            hit = self._manifests.get(run_id)
+            if hit is not None and hit[0] == files:
+                return hit[1]
+        index: dict[tuple[str, str], str] = {}
+        if files:
+            t = self.read_manifest(run_id)
+            for i, s_, k in zip(t["image_id"].to_pylist(), t["stage"].to_pylist(), t["key"].to_pylist()):
+                index[(i, s_)] = k
+        with self._lock:
+            self._manifests[run_id] = (files, index)
+        return index
+
+    def write_manifest_rows(self, rows: list[dict], *, run_id: str, tidy: bool = False) -> int:
+        """Record which output each (image, stage) of ``run_id`` used: rows ``image_id, stage,
+        key, status, computed, attempt``. ``tidy``: merge into the partition's one file
+        (rows equal on key and status are not rewritten); else append a file. Returns the
+        rows written."""
+        rid = check_name(run_id, "run id")
+        if tidy:
+            return tables.upsert(self.fs, self._path_of("manifests"), tables.MANIFESTS, rows, run_id=rid,
+                                 compare=_MANIFEST_COMPARE)
+        return tables.write_rows(self.fs, self._path_of("manifests"), tables.MANIFESTS, rows, run_id=rid)
+
+    def read_manifest(self, run_ids: list[str] | str | None = None) -> pa.Table:
+        """The manifest rows (latest per run, image, stage) of some runs, or of every run."""
+        return tables.read_rows(self.fs, self._path_of("manifests"), tables.MANIFESTS, run_ids)
+
+    def migrate_legacy_outputs(self) -> int:
+        """Move the stage outputs of the older layout (``runs/{run_id}/{image_id}/{stage}``,
+        one copy per run) to the content-addressed ``outputs/{stage}/{key}``, recording each
+        in its run's manifest; returns how many were moved or found already there.
+
+        Idempotent and safe to interrupt: the manifest rows are written before the moves,
+        an output already stored under its key is kept and the duplicate removed, failed
+        or unmarked (interrupted) outputs are dropped.
+        """
+        n = 0
+        for run_id in self.store.child_names(_LEGACY_RUNS):
+            entries: list[tuple[str, str, dict]] = []
+            for image_id in self.store.child_names(f"{_LEGACY_RUNS}/{run_id}"):
+                for stage in self.store.child_names(f"{_LEGACY_RUNS}/{run_id}/{image_id}"):
+                    path = f"{_LEGACY_RUNS}/{run_id}/{image_id}/{stage}"
+                    try:
+                        m = StageOutput(self, path, what=path).marker()
+                    except CorruptEntry:
+                        m = None
+                    entries.append((image_id, stage, m or {}))
+            good = [(i, st, m) for i, st, m in entries if m.get("status") == "ok" and m.get("key")]
+            if good:
+                self.write_manifest_rows([{"image_id": i, "stage": st, "key": str(m["key"]), "status": "ok",
+                                           "computed": True, "attempt": "migrated",
+                                           "created_at": m.get("written_at")} for i, st, m in good],
+                                         run_id=run_id, tidy=True)
+            for image_id, stage, m in entries:
+                src = f"{_LEGACY_RUNS}/{run_id}/{image_id}/{stage}"
+                if m.get("status") == "ok" and m.get("key"):
+                    key = str(m["key"])
+                    dst = self.output(stage, key)
+                    if dst.marker() is None or dst.marker().get("status") != "ok":
+                        self.store.publish(src, dst.path, replace=lambda attrs: not _ok(attrs))
+                    n += 1
+                self.store.delete(src)
+            self.store.delete(f"{_LEGACY_RUNS}/{run_id}")
+        if not self.store.child_names(_LEGACY_RUNS):
+            self.store.delete(_LEGACY_RUNS)
+        return n
+
+    def collect_garbage(self, keep_runs: int | None = None, *, dry_run: bool = False) -> GcReport:
+        """Remove the stage outputs no kept run references.
+
+        Kept runs: the ``keep_runs`` runs whose latest attempt started last (``None``: every
+        run), plus every run with a ``running`` attempt started in the last 24 hours (its
+        manifest may still be growing: everything written since it started is kept too).
+        Outputs of the older layout are migrated first. Returns a :class:`GcReport`;
+        ``dry_run`` removes nothing.
+        """
+        if keep_runs is not None and keep_runs < 0:
+            raise ValueError(f"--keep-runs must be >= 0, got {keep_runs}")
+        if not dry_run:
+            self.migrate_legacy_outputs()
+        runs = self.read_runs().to_pylist()
+        latest: dict[str, Any] = {}
+        for r in runs:
+            t = r.get("started_at") or r.get("updated_at")
+            if r["run_id"] not in latest or (t is not None and (latest[r["run_id"]] is None or t > latest[r["run_id"]])):
+                latest[r["run_id"]] = t
+        manifest_runs = set(tables.partitions(self.fs, self._path_of("manifests")))
+        for rid in manifest_runs - set(latest):
+            latest[rid] = None  # a manifest without a runs row: oldest
+        low = _dt.datetime.min.replace(tzinfo=_dt.timezone.utc)
+        order = sorted(latest, key=lambda rid: (latest[rid] or low, rid), reverse=True)
+        kept = order if keep_runs is None else order[:keep_runs]
+        now = now_utc()
+        running_since = [r["started_at"] for r in runs if r.get("status") == "running" and r.get("started_at")
+                         and now - r["started_at"] < _RUNNING_GRACE]
+        kept = sorted(set(kept) | {r["run_id"] for r in runs if r.get("status") == "running"
+                                    and r.get("started_at") in running_since})
+        protect_after = min(running_since) if running_since else None
+        ref = self.read_manifest(sorted(set(kept) & manifest_runs)) if set(kept) & manifest_runs else None
+        referenced = set() if ref is None else set(zip(ref["stage"].to_pylist(), ref["key"].to_pylist()))
+        report = GcReport(kept_runs=kept, referenced=len(referenced), dry_run=dry_run)
+        for stage, key in self.list_outputs():
+            size = self.store.size(f"{_OUTPUTS}/{stage}/{key}")
+            keep = (stage, key) in referenced
+            if not keep and protect_after is not None:
+                m = self.output(stage, key).marker()
+                written = _parse_time(m.get("written_at")) if m else None
+                keep = written is None or written >= protect_after
+            if keep:
+                report.kept_outputs += 1
+                report.kept_bytes += size
+                continue
+            report.removed.append((stage, key))
+            report.removed_bytes += size
+            if not dry_run:
+                self.store.delete(f"{_OUTPUTS}/{stage}/{key}")
+        if not dry_run:
+            self.store.clear_tmp(older_than=_dt.timedelta(hours=1))
+        return report
 
     # -- models ---------------------------------------------------------------------
     def save_model(self, model_id: str, name: str, arrays: Mapping[str, np.ndarray], meta: Mapping) -> None:
@@ -179,28 +357,49 @@ class Workspace:
         return tables.write_rows(self.fs, self._path_of("metrics"), tables.METRICS, rows,
                                  run_id=check_name(run_id, "run id"))
 
+    def merge_metric_rows(self, rows: list[dict], *, run_id: str) -> int:
+        """Merge metric rows into the partition of ``run_id`` and leave it tidy: one file, one
+        row per ``(image_id, method, family, metric)``. Rows equal to the stored ones
+        (value, num, den, config hash, code version) are not rewritten: a re-run that
+        changes nothing writes nothing. Returns the rows added or changed."""
+        return tables.upsert(self.fs, self._path_of("metrics"), tables.METRICS, rows,
+                             run_id=check_name(run_id, "run id"), compare=_METRIC_COMPARE)
+
     def read_metrics(self, run_ids: list[str] | str | None = None) -> pa.Table:
         """All metric rows (optionally of some runs), deduplicated: latest ``created_at`` wins."""
         return tables.read_rows(self.fs, self._path_of("metrics"), tables.METRICS, run_ids)
 
     def compact_metrics(self, run_id: str) -> int:
-        """Rewrite the metric partition of ``run_id`` as one deduplicated file; return its row count."""
+        """Rewrite the metric partition of ``run_id`` as one deduplicated file (atomic rename
+        over the previous one); return its row count."""
         return tables.compact(self.fs, self._path_of("metrics"), tables.METRICS,
                               check_name(run_id, "run id"))
 
     def write_run_record(self, record: dict) -> None:
-        """Write (or update: the latest write wins) the one row describing a run."""
+        """Write (or update: the latest write wins) the row of one attempt of a run,
+        keyed by ``run_id`` and ``attempt`` (see :data:`storage.tables.RUNS`)."""
         run_id = check_name(record.get("run_id", ""), "run record 'run_id'")
         tables.write_rows(self.fs, self._path_of("runs"), tables.RUNS, [record], run_id=run_id)
 
     def read_runs(self) -> pa.Table:
-        """One row per run (the latest record written for it)."""
+        """One row per attempt of every run (the latest record written for it). Rows of older
+        workspaces (one per run, no ``attempt``) read with the missing columns null."""
         return tables.read_rows(self.fs, self._path_of("runs"), tables.RUNS, None)
+
+    def compact_runs(self, run_id: str) -> int:
+        """Rewrite the runs partition of ``run_id`` as one file (one row per attempt)."""
+        return tables.compact(self.fs, self._path_of("runs"), tables.RUNS, check_name(run_id, "run id"))
 
     def write_errors(self, rows: list[dict], *, run_id: str) -> int:
         """Append error rows ``(image_id, stage, message)`` of ``run_id``."""
         return tables.write_rows(self.fs, self._path_of("errors"), tables.ERRORS, rows,
                                  run_id=check_name(run_id, "run id"))
+
+    def merge_errors(self, rows: list[dict], *, run_id: str) -> int:
+        """Merge error rows into the partition of ``run_id``, leaving it tidy (see
+        :meth:`merge_metric_rows`); returns the rows added or changed."""
+        return tables.upsert(self.fs, self._path_of("errors"), tables.ERRORS, rows,
+                             run_id=check_name(run_id, "run id"), compare=_ERROR_COMPARE)
 
     def read_errors(self, run_ids: list[str] | str | None = None) -> pa.Table:
         """Error rows (latest per run/image/stage)."""
@@ -451,11 +650,13 @@ class StageOutput:
     the key the caller computed (:meth:`is_done`).
     """
 
-    def __init__(self, ws: Workspace, path: str, *, what: str, image_id: str = "") -> None:
+    def __init__(self, ws: Workspace, path: str, *, what: str, image_id: str = "", atomic: bool = False) -> None:
         self.ws = ws
         self.path = path
         self.what = what
         self.image_id = image_id
+        #: written under ``tmp/`` and renamed into place; an ``ok`` output already there is kept
+        self.atomic = atomic
 
     def __repr__(self) -> str:
         return f"StageOutput({self.path!r})"
@@ -478,18 +679,25 @@ class StageOutput:
         if not isinstance(key, str) or not key:
             raise ValueError(f"{self.what}: key must be a non-empty string, got {key!r}")
         data = to_jsonable(dict(attrs or {}))  # fails before anything is touched
-        g = self.ws.store.fresh_group(self.path)  # the old output and its marker are gone
+        path = self.ws.store.temp_path() if self.atomic else self.path
+        g = self.ws.store.fresh_group(path)  # (in place: the old output and its marker are gone)
         write_arrays(g, dict(arrays or {}), what=self.what)
         # attrs and marker in one metadata document, after the arrays: some outputs carry
         # 60 KB of attrs (a composed scene), which Zarr takes ~25 ms to encode each time
         g.attrs.update({"data": data, _MARKER: {"key": key, "status": "ok", "seconds": float(seconds),
                                                 "message": "", "written_at": now_utc().isoformat()}})
+        if self.atomic:  # an ok output of the same key written meanwhile wins: it is equivalent
+            self.ws.store.publish(path, self.path, replace=lambda old: not _ok(old))
 
     def write_failure(self, key: str, message: str, *, seconds: float = 0.0) -> None:
-        """Replace this output by a ``failed`` marker (no arrays) carrying ``message``."""
-        self.ws.store.fresh_group(self.path, attributes={
+        """Replace this output by a ``failed`` marker (no arrays) carrying ``message``
+        (a content-addressed ``ok`` output is never replaced by a failure)."""
+        path = self.ws.store.temp_path() if self.atomic else self.path
+        self.ws.store.fresh_group(path, attributes={
             "data": {}, _MARKER: {"key": str(key), "status": "failed", "seconds": float(seconds),
                                   "message": str(message), "written_at": now_utc().isoformat()}})
+        if self.atomic:
+            self.ws.store.publish(path, self.path, replace=lambda old: not _ok(old))
 
     def read(self) -> tuple[dict[str, np.ndarray], dict]:
         """``(arrays, attrs)`` of an ``ok`` output.
@@ -527,6 +735,20 @@ class StageOutput:
 
     def delete(self) -> None:
         self.ws.store.delete(self.path)
+
+
+def _ok(attrs: dict | None) -> bool:
+    """Whether a group's attrs carry an ``ok`` completion marker."""
+    m = (attrs or {}).get(_MARKER)
+    return isinstance(m, dict) and m.get("status") == "ok"
+
+
+def _parse_time(v: Any) -> _dt.datetime | None:
+    try:
+        t = _dt.datetime.fromisoformat(str(v))
+    except ValueError:
+        return None
+    return t.replace(tzinfo=_dt.timezone.utc) if t.tzinfo is None else t
 
 
 # -- GT SceneModel <-> arrays + attrs -------------------------------------------------

@@ -10,9 +10,14 @@ from __future__ import annotations
 
 import asyncio
 import datetime as _dt
+import errno
 import json
+import os
 import re
+import shutil
+import uuid
 import warnings
+from typing import Callable
 from typing import Any, Mapping
 
 import fsspec
@@ -149,7 +154,90 @@ class StoreHandle:
         """Remove the subtree at ``path`` (relative to the store), if present."""
         full = f"{self.root}/{path}"
         if self.fs.exists(full):
-            self.fs.rm(full, recursive=True)
+            try:
+                self.fs.rm(full, recursive=True)
+            except FileNotFoundError:  # removed meanwhile by another process
+                pass
+
+    # -- atomic publication -------------------------------------------------------
+    def temp_path(self) -> str:
+        """A fresh path under ``tmp/`` to write a group before :meth:`publish` moves it."""
+        return f"tmp/{uuid.uuid4().hex}"
+
+    def publish(self, src: str, dst: str, *, replace: Callable[[dict | None], bool]) -> bool:
+        """Move the group written at ``src`` to ``dst`` (paths relative to the store).
+
+        On a local store the move is one ``rename``: a reader sees no group at ``dst`` or
+        the complete one. When ``dst`` exists already (another writer was first),
+        ``replace(attrs of dst)`` decides: False keeps it and discards ``src``; True moves
+        the old one aside (renamed away, then removed) and retries. Returns whether
+        ``src`` was published. On other filesystems (no atomic rename of a folder) the
+        group is moved in place; readers still only count it once its marker is there.
+        """
+        src_full, dst_full = f"{self.root}/{src}", f"{self.root}/{dst}"
+        local = _is_local(self.fs)
+        for _ in range(5):
+            if local:
+                os.makedirs(os.path.dirname(dst_full), exist_ok=True)
+                try:
+                    os.rename(src_full, dst_full)
+                    return True
+                except OSError as e:
+                    if e.errno not in (errno.EEXIST, errno.ENOTEMPTY):
+                        raise
+            elif not self.fs.exists(dst_full):
+                self.fs.mv(src_full, dst_full, recursive=True)
+                return True
+            try:
+                old = self.group_attrs(dst, what=dst)
+            except CorruptEntry:
+                old = None
+            if not replace(old):
+                self.delete(src)
+                return False
+            aside = f"{self.root}/{self.temp_path()}"
+            try:
+                if local:
+                    os.rename(dst_full, aside)
+                else:
+                    self.fs.mv(dst_full, aside, recursive=True)
+            except FileNotFoundError:
+                continue  # another writer moved it meanwhile: try again
+            if local:
+                shutil.rmtree(aside, ignore_errors=True)
+            else:
+                self.fs.rm(aside, recursive=True)
+        self.delete(src)
+        return False
+
+    def size(self, path: str) -> int:
+        """Bytes of the files under ``path`` (0 if absent)."""
+        full = f"{self.root}/{path}"
+        try:
+            return int(sum(self.fs.du(full, total=False).values()))
+        except FileNotFoundError:
+            return 0
+
+    def clear_tmp(self, older_than: _dt.timedelta) -> int:
+        """Remove the groups left under ``tmp/`` by writers killed before they published
+        (only those last modified longer than ``older_than`` ago); returns how many."""
+        n = 0
+        now = _dt.datetime.now(_dt.timezone.utc).timestamp()
+        try:
+            entries = self.fs.ls(f"{self.root}/tmp", detail=True)
+        except FileNotFoundError:
+            return 0
+        for e in entries:
+            mtime = e.get("mtime") or e.get("created")
+            if hasattr(mtime, "timestamp"):
+                mtime = mtime.timestamp()
+            if mtime is not None and now - float(mtime) < older_than.total_seconds():
+                continue
+            name = e["name"].rstrip("/").rsplit("/", 1)[-1]
+            if name != "zarr.json":
+                self.delete(f"tmp/{name}")
+                n += 1
+        return n
 
 
 def write_arrays(group: zarr.Group, arrays: Mapping[str, np.ndarray], *, what: str) -> list[str]:

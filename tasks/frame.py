@@ -28,9 +28,10 @@ from typing import Any, Callable, Iterable, Mapping
 
 from .cache import stored_form
 from .keys import stage_rng
-from .registry import Stage, default_stages, get_stage, order_stages
+from .registry import EVALUATIONS, METHOD_STAGES, SCORING, Stage, default_stages, get_stage, order_stages
 
-__all__ = ["FrameRun", "MODEL_STAGES", "PROPOSALS", "plan", "run_frame", "stage_models", "stage_closure"]
+__all__ = ["FrameRun", "MODEL_STAGES", "PROPOSALS", "MethodPlan", "plan", "plan_methods", "run_frame", "stage_models",
+           "stage_closure"]
 
 #: The stages that produce the scene model (scoring needs ground truth).
 MODEL_STAGES = ("preprocess", "layout", "regions", "retrieval", "fitting", "composition")
@@ -52,8 +53,76 @@ def stage_closure(names: Iterable[str] | None = None) -> list[Stage]:
     return order_stages(chosen.values())
 
 
+@dataclass(frozen=True)
+class MethodPlan:
+    """What a run of some methods executes (:func:`plan_methods`).
+
+    ``stages``: stage names to run (the scoring stage, the evaluations asked for and
+    every stage the methods read, without inputs added yet); ``scoring_inputs``: the
+    inputs the scoring stage gets (those of its declared inputs the methods read);
+    ``scoring``: scoring config fields (``baselines``, ``pipeline_methods``);
+    ``pipeline`` / ``baselines`` / ``evaluations``: the methods by kind.
+    """
+
+    stages: tuple[str, ...]
+    scoring_inputs: tuple[str, ...]
+    scoring: dict
+    pipeline: tuple[str, ...]
+    baselines: tuple[str, ...]
+    evaluations: tuple[str, ...]
+
+
+def plan_methods(methods: Iterable[str], proposals: str = "auto") -> MethodPlan:
+    """The stages a run of ``methods`` executes: the scoring stage with the transitive
+    inputs of what the methods read (:data:`tasks.registry.METHOD_STAGES`; a registered
+    method — a baseline — reads no stage output), plus the evaluations named
+    (:data:`tasks.registry.EVALUATIONS`).
+
+    ``ValueError`` naming an unknown method, or ``ours_auto`` / ``ours_annotated``
+    asked for against ``proposals``.
+    """
+    from scenelib.evaluation import get_method
+
+    names = [m.strip() for m in methods if m and m.strip()]
+    if not names:
+        raise ValueError("--methods must name at least one method")
+    want = {"ours_auto": "auto", "ours_annotated": "annotated"}
+    pipeline, baselines, evaluations = [], [], []
+    for m in dict.fromkeys(names):
+        if m in EVALUATIONS:
+            evaluations.append(m)
+        elif m in METHOD_STAGES:
+            if m in want and want[m] != proposals:
+                raise ValueError(f"method {m} is the pipeline with --proposals {want[m]}, "
+                                 f"but --proposals is {proposals}")
+            pipeline.append(m)
+        else:
+            try:
+                get_method(m)
+            except ValueError:
+                known = sorted(set(METHOD_STAGES) | set(EVALUATIONS))
+                raise ValueError(f"--methods: unknown method {m!r} (pipeline methods and evaluations: "
+                                 f"{', '.join(known)}; registered methods: "
+                                 f"{', '.join(_registered_methods())})") from None
+            baselines.append(m)
+    read = {s for m in pipeline for s in METHOD_STAGES[m]}
+    scoring = get_stage(SCORING)
+    closure = {s.name for s in stage_closure(read)} if read else set()
+    inputs = tuple(i for i in scoring.inputs if i in closure)
+    stages = (SCORING,) + tuple(sorted(read)) + tuple(EVALUATIONS[e] for e in evaluations)
+    return MethodPlan(stages=stages, scoring_inputs=inputs,
+                      scoring={"baselines": tuple(baselines), "pipeline_methods": tuple(pipeline)},
+                      pipeline=tuple(pipeline), baselines=tuple(baselines), evaluations=tuple(evaluations))
+
+
+def _registered_methods() -> list[str]:
+    from scenelib.evaluation import list_methods
+
+    return [m for m in list_methods() if m not in METHOD_STAGES]
+
+
 def plan(names: Iterable[str] | None = None, overrides: Mapping[str, Mapping[str, Any]] | None = None,
-         proposals: str = "auto") -> tuple[list[Stage], dict[str, Any]]:
+         proposals: str = "auto", methods: Iterable[str] | None = None) -> tuple[list[Stage], dict[str, Any]]:
     """The stages to run and their configs: the stages' defaults with ``overrides`` applied.
 
     Parameters
@@ -65,6 +134,11 @@ def plan(names: Iterable[str] | None = None, overrides: Mapping[str, Mapping[str
     proposals : {"auto", "annotated"}
         Sets the ``proposals`` field of every stage config that has one
         (unless ``overrides`` sets it).
+    methods : iterable of str, optional
+        Plan from methods instead of stage names (:func:`plan_methods`): the scoring
+        stage reads only what they read, its ``baselines`` and ``pipeline_methods`` are
+        set from them (an override of those is an error), and only the stages they
+        need run. Exclusive with ``names``.
 
     Returns
     -------
@@ -72,8 +146,21 @@ def plan(names: Iterable[str] | None = None, overrides: Mapping[str, Mapping[str
     """
     if proposals not in PROPOSALS:
         raise ValueError(f"--proposals must be 'auto' or 'annotated', got {proposals!r}")
-    stages = stage_closure(names)
     overrides = {k: dict(v or {}) for k, v in (overrides or {}).items()}
+    if methods is not None:
+        if names is not None:
+            raise ValueError("give the stages or the methods of a run, not both")
+        mp = plan_methods(methods, proposals)
+        clash = sorted(set(overrides.get(SCORING, {})) & set(mp.scoring))
+        if clash:
+            raise ValueError(f"--set scoring.{clash[0]}: set by --methods; name the methods there instead")
+        overrides.setdefault(SCORING, {}).update(mp.scoring)
+        scoring = dataclasses.replace(get_stage(SCORING), inputs=mp.scoring_inputs)
+        chosen = {s.name: s for s in stage_closure([n for n in mp.stages if n != SCORING])}
+        chosen[SCORING] = scoring
+        stages = order_stages(chosen.values())
+    else:
+        stages = stage_closure(names)
     unknown = sorted(set(overrides) - {s.name for s in stages})
     if unknown:
         raise ValueError(f"config given for stage(s) {unknown} not in this run ({', '.join(s.name for s in stages)})")

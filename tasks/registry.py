@@ -21,7 +21,10 @@ from typing import Any, Callable, Iterable, Mapping
 from scenelib.config import coerce_config, coerce_field
 
 __all__ = [
+    "EVALUATIONS",
+    "METHOD_STAGES",
     "PIPELINE",
+    "SCORING",
     "Stage",
     "StageImportError",
     "default_stages",
@@ -37,6 +40,25 @@ __all__ = [
 
 #: The per-image pipeline, in order.
 PIPELINE = ("preprocess", "layout", "regions", "retrieval", "fitting", "composition", "scoring")
+
+#: The stage that scores every method of a run (its inputs are what the run's methods read).
+SCORING = "scoring"
+
+#: What each method of the pipeline is scored from: the stage outputs the scoring stage
+#: reads for it (each with its own inputs, transitively). A method registered in
+#: ``scenelib.evaluation`` (the baselines) reads the frame and its declared ground truth
+#: only, no stage output; a new pipeline method is declared here.
+METHOD_STAGES: dict[str, tuple[str, ...]] = {
+    "ours_auto": ("composition",),       # the full model, automatic regions
+    "ours_annotated": ("composition",),  # the full model, ground-truth regions
+    "ours_layout": ("preprocess", "layout"),  # the layout stage alone
+    "visible_labeler": ("preprocess",),  # pre-processing's structure classes per pixel
+    "cc_segments": ("preprocess",),      # connected components of the structure-class map
+}
+
+#: Evaluations a run includes only when asked for (by name, beside the methods): the
+#: stage computing each one's metric rows.
+EVALUATIONS: dict[str, str] = {"retrieval_eval": "retrieval_eval", "proposals_eval": "proposals_eval"}
 
 #: Module that registers each built-in stage (imported lazily).
 _BUILTIN_MODULES = {name: f"tasks.{name}" for name in PIPELINE}

@@ -148,9 +148,9 @@ def _stored_summary(st) -> dict:
     return dict((attrs or {}).get("_summary") or {})
 
 
-def _output_key(spec: RunSpec, image_id: str, stage: str, key: str) -> tuple:
-    """Cache key of a stored stage output: valid exactly as long as its marker key."""
-    return ("stage", spec.workspace, spec.run_id, image_id, stage, key)
+def _output_key(spec: RunSpec, stage: str, key: str) -> tuple:
+    """Cache key of a stored stage output: its content address (shared by every run)."""
+    return ("stage", spec.workspace, stage, key)
 
 
 def _peak_rss_mb() -> float:
@@ -206,7 +206,7 @@ def execute_stage(spec: RunSpec, image_id: str, stage_name: str,
         out.peak_rss_mb = _peak_rss_mb()
         return out
     out.key = key
-    st = ws.stage(spec.run_id, image_id, stage_name)
+    st = ws.output(stage_name, key)
 
     if stage_name not in spec.force:
         marker = st.marker()
@@ -223,8 +223,8 @@ def execute_stage(spec: RunSpec, image_id: str, stage_name: str,
                           lambda: ds.read_frame(image_id))
         inputs: dict[str, Any] = {}
         for name in stage.inputs:
-            arrays, attrs = cache.get(_output_key(spec, image_id, name, upstream[name].key),
-                                      ws.stage(spec.run_id, image_id, name).read)
+            arrays, attrs = cache.get(_output_key(spec, name, upstream[name].key),
+                                      ws.output(name, upstream[name].key).read)
             inputs[name] = spec.stage(name).result_cls.from_store(arrays, attrs)
         if stage.needs_gt:
             inputs["gt"] = cache.get(("gt", spec.workspace, spec.dataset, image_id, dkey),
@@ -244,7 +244,7 @@ def execute_stage(spec: RunSpec, image_id: str, stage_name: str,
     attrs["_summary"] = summary
     attrs["_code_version"] = code_version(stage)
     st.write(arrays, attrs, key=key, seconds=seconds)
-    cache.put(_output_key(spec, image_id, stage_name, key), stored_form(arrays, attrs))
+    cache.put(_output_key(spec, stage_name, key), stored_form(arrays, attrs))
     out.computed, out.seconds, out.summary = True, seconds, summary
     out.peak_rss_mb = _peak_rss_mb()
     return out
@@ -360,7 +360,7 @@ def valid_outcomes(spec: RunSpec, image_ids: list[str]) -> dict[tuple[str, str],
             if s.name in spec.force or any(i not in keys for i in s.inputs):
                 continue
             key = stage_key(s, spec.configs[s.name], {i: keys[i] for i in s.inputs}, dkey, fingerprints[s.name])
-            st = ws.stage(spec.run_id, image_id, s.name)
+            st = ws.output(s.name, key)
             m = st.marker()
             if m and m.get("status") == "ok" and m.get("key") == key:
                 keys[s.name] = key

@@ -30,6 +30,10 @@ class ScoringConfig:
     Attributes
     ----------
     baselines : tuple of str, registered methods scored beside ours
+    pipeline_methods : tuple of str, the pipeline's methods to score, each when the stage
+        output it is scored from is an input of this run's scoring stage
+        (``tasks.registry.METHOD_STAGES``; ``ours_auto`` / ``ours_annotated`` only as
+        ``proposals`` says)
     layout_methods : bool, also score ``ours_layout`` (layout stage alone),
         ``visible_labeler`` (pre-processing's structure classes), paper Fig. 5, and
         ``cc_segments`` (components of the structure-class map), paper Fig. 7
@@ -38,6 +42,7 @@ class ScoringConfig:
     """
 
     baselines: tuple = ("sensor", "bbox", "box_layout", "gt_render")
+    pipeline_methods: tuple = ("ours_auto", "ours_annotated", "ours_layout", "visible_labeler", "cc_segments")
     proposals: str = "auto"
     layout_methods: bool = True
     voxel_size: float = 0.03
@@ -64,16 +69,19 @@ def compute(frame, upstream, models, cfg: ScoringConfig, rng) -> ScoreRows:
     if gt is None:
         raise ValueError(f"image {frame.image_id!r} has no 3D ground truth to score against")
     method = "ours_annotated" if cfg.proposals == "annotated" else "ours_auto"
+    wanted = set(cfg.pipeline_methods)
     comp = upstream.get("composition")  # the full model (layouts + objects) of the composition stage
-    scene = comp.scene if comp is not None else upstream["layout"].to_scene()
-    preds = {method: Prediction.from_scene(scene, method, layout=True,
-                                           objects=True if comp is not None else None)}
-    if cfg.layout_methods and "layout" in upstream:
+    preds = {}
+    if method in wanted and (comp is not None or "layout" in upstream):
+        scene = comp.scene if comp is not None else upstream["layout"].to_scene()
+        preds[method] = Prediction.from_scene(scene, method, layout=True, objects=True if comp is not None else None)
+    if cfg.layout_methods and "layout" in upstream and "ours_layout" in wanted:
         preds["ours_layout"] = ours_layout_prediction(upstream["layout"], upstream.get("preprocess"))
     if cfg.layout_methods and "preprocess" in upstream:
         pre = upstream["preprocess"]
-        preds["visible_labeler"] = visible_labeler_prediction(pre)
-        if np.isfinite(pre.sp_probs).any():  # pre-processed with the trained structure classifier
+        if "visible_labeler" in wanted:
+            preds["visible_labeler"] = visible_labeler_prediction(pre)
+        if "cc_segments" in wanted and np.isfinite(pre.sp_probs).any():  # with the trained structure classifier
             from scenelib.baselines import cc_segments_prediction
 
             preds["cc_segments"] = cc_segments_prediction(pre)

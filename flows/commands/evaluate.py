@@ -21,24 +21,24 @@ from ..app import WorkspaceOpt, app
 DEFAULT_METHODS = "sensor,bbox,box_layout,gt_render"
 
 
-def run_from_cli(workspace: str, *, dataset: str, split: str | None, baselines: list[str] | None,
+def run_from_cli(workspace: str, *, dataset: str, split: str | None, methods: list[str] | None,
                  run_id: str | None, limit: int | None, model_id: str | None, seed: int,
                  workers: int | None, scheduler: str | None, force: list[str] | None,
                  proposals: str, settings: list[str] | None = None, config_file: str | None = None,
                  echo=print, granularity: str = "image") -> dict:
     """What ``scene3d evaluate`` does: the flow with a live progress display.
 
-    ``baselines`` sets the scoring stage's ``baselines`` (the plain loop's ``--methods``).
+    ``methods``: the methods and evaluations to score; the run executes only the stages
+    they read (``None``: every default stage, scoring the pipeline's methods and the
+    default baselines, with the retrieval and proposal evaluations).
     """
-    from service.runs import PIPELINE_METHODS, parse_settings, prepare_run
+    from service.runs import parse_settings, prepare_run
 
     from ..display import live_progress
     from ..evaluate import evaluate_dataset
     from ..runtime import close_local_cluster, ensure_prefect_api
 
     configs = parse_settings(settings, config_file)
-    if baselines is not None:  # the pipeline's own methods are always scored, from its stages
-        configs.setdefault("scoring", {}).setdefault("baselines", [m for m in baselines if m not in PIPELINE_METHODS])
     if workers is not None and scheduler:
         raise ValueError("give either --workers or --scheduler, not both")
     if workers is not None and workers < 1:
@@ -48,14 +48,15 @@ def run_from_cli(workspace: str, *, dataset: str, split: str | None, baselines: 
     # bad input -> one clear error before Prefect starts (no flow-failure traceback)
     *_, run_id, model_id, _ = prepare_run(
         workspace=workspace, dataset=dataset, split=split, limit=limit, image_ids=None, run_id=run_id,
-        model_id=model_id, stages=None, configs=configs, seed=seed, force=force, proposals=proposals)
+        model_id=model_id, stages=None, configs=configs, seed=seed, force=force, proposals=proposals,
+        methods=methods)
     ensure_prefect_api()
     try:
         with live_progress(echo):
             return evaluate_dataset(dataset=dataset, model_id=model_id, run_id=run_id, limit=limit,
                                     proposals=proposals, split=split, workers=workers, scheduler=scheduler,
                                     force=force, configs=configs or None, seed=seed, workspace=workspace,
-                                    granularity=granularity)
+                                    granularity=granularity, methods=methods)
     finally:
         close_local_cluster()
 
@@ -78,7 +79,11 @@ def print_run_summary(res: dict, echo=print) -> None:
 @app.command("evaluate")
 def evaluate(dataset: str = typer.Option("synthrooms", "--dataset", "-d", help="Dataset name in the workspace."),
              split: str = typer.Option("test", "--split", help="Split to evaluate."),
-             methods: str = typer.Option(DEFAULT_METHODS, "--methods", help="Comma-separated registered methods."),
+             methods: str = typer.Option(
+                 None, "--methods",
+                 help="Comma-separated methods and evaluations to score (e.g. sensor,bbox or ours_auto,retrieval_eval); "
+                      "only the stages they read run. Default: the whole pipeline and the baselines "
+                      f"{DEFAULT_METHODS} (--plain: those baselines)."),
              run_id: str = typer.Option(None, "--run-id", help="Run id (default: eval-<dataset>-<split>-<time>)."),
              limit: int = typer.Option(None, "--limit", help="Evaluate only the first N images."),
              model_id: str = typer.Option(None, "--model-id", help="Trained models for methods that need them."),
@@ -101,13 +106,13 @@ def evaluate(dataset: str = typer.Option("synthrooms", "--dataset", "-d", help="
 
     from scenelib.evaluation.tables import summarize, to_text
 
-    names = [m.strip() for m in methods.split(",") if m.strip()]
-    if not names:
+    names = None if methods is None else [m.strip() for m in methods.split(",") if m.strip()]
+    if names is not None and not names:
         raise UserError("--methods must name at least one method")
     run_id = run_id or f"eval-{dataset}-{split}-{_dt.datetime.now(_dt.timezone.utc):%Y%m%d-%H%M%S}"
     ws = Workspace(workspace_url(workspace))
     if not plain:  # the orchestrated run (flows.evaluate, owned by orchestration)
-        res = run_from_cli(ws.url, dataset=dataset, split=split, baselines=names, run_id=run_id, limit=limit,
+        res = run_from_cli(ws.url, dataset=dataset, split=split, methods=names, run_id=run_id, limit=limit,
                            model_id=model_id, seed=seed, workers=workers, scheduler=scheduler, force=force,
                            proposals=proposals, settings=settings, config_file=config, echo=typer.echo,
                            granularity=granularity)
@@ -121,6 +126,7 @@ def evaluate(dataset: str = typer.Option("synthrooms", "--dataset", "-d", help="
                         f"{', '.join(ignored)} do not apply")
     from service.runs import parse_settings, run_plain_evaluation
 
+    names = names if names is not None else DEFAULT_METHODS.split(",")
     summary = run_plain_evaluation(ws, dataset, split, names, run_id=run_id, limit=limit, model_id=model_id,
                                    seed=seed, proposals=proposals,
                                    overrides=parse_settings(settings, config), echo=typer.echo)

@@ -48,19 +48,55 @@ def nightly_cmd(dataset: str = typer.Option("synthrooms", "--dataset", "-d", hel
     typer.echo(f"report: {res['report']['html']}")
 
 
+def runs_lines(rows: list[dict], width: int = 100) -> list[str]:
+    """The runs table as text lines of at most ``width`` columns: per run one line (id in
+    full, dataset / split, code version), then one line per attempt, oldest first."""
+    from service.records import format_duration
+
+    if not rows:
+        return ["no runs yet (scene3d evaluate)"]
+    low = "0000"
+
+    def when(r: dict) -> str:
+        t = r.get("started_at")
+        return t.isoformat() if t is not None else low
+
+    by_run: dict[str, list[dict]] = {}
+    for r in sorted(rows, key=when):
+        by_run.setdefault(str(r["run_id"]), []).append(r)
+    head = (f"  {'attempt':22s} {'started (UTC)':16s} {'took':>7s} {'status':11s} "
+            f"{'ok':>5s} {'fail':>5s} {'reused':>6s} {'computed':>8s} {'reused':>7s}")
+    lines = [f"{'':57s} {'images':>17s} {'stages':>16s}", head.rstrip()]
+    for run_id, attempts in by_run.items():
+        last = attempts[-1]
+        where = f"{last.get('dataset') or '?'}/{last.get('split') or '?'}"
+        code = str(last.get("code_version") or "")
+        first = f"{run_id}  {where}"
+        if code and len(first) + 8 + len(code) <= width:
+            first += f"  code {code}"
+        lines.append(first)
+        for r in attempts:
+            t = r.get("started_at")
+            started = f"{t:%Y-%m-%d %H:%M}" if t is not None else "-"
+            dur = r.get("duration_s")
+            if dur is None and r.get("started_at") is not None and r.get("ended_at") is not None:
+                dur = (r["ended_at"] - r["started_at"]).total_seconds()
+
+            def num(k: str) -> str:
+                return "-" if r.get(k) is None else str(r[k])
+
+            lines.append(f"  {str(r.get('attempt') or '-'):22s} {started:16s} {format_duration(dur):>7s} "
+                         f"{str(r.get('status') or '-'):11s} {num('n_ok'):>5s} {num('n_failed'):>5s} "
+                         f"{num('n_reused'):>6s} {num('stages_computed'):>8s} {num('stages_reused'):>7s}")
+    return lines
+
+
 @app.command("runs")
 def runs_cmd(workspace: str = WorkspaceOpt) -> None:
-    """List the runs of the workspace: id, dataset, images ok / failed / up to date, status, times."""
+    """List the runs of the workspace, each attempt on its own line: when it started, how long
+    it took, its status, images ok / failed / reused (every stage reused), stages computed /
+    reused."""
     from storage import Workspace
 
-    rows = sorted(Workspace(workspace_url(workspace)).read_runs().to_pylist(),
-                  key=lambda r: str(r.get("started_at") or ""))
-    if not rows:
-        typer.echo("no runs yet (scene3d evaluate)")
-        return
-    typer.echo(f"{'run':40s} {'dataset':14s} {'split':6s} {'ok':>5s} {'fail':>5s} {'uptd':>5s}  "
-               f"{'status':24s} started")
-    for r in rows:
-        typer.echo(f"{str(r['run_id'])[:40]:40s} {str(r['dataset'])[:14]:14s} {str(r['split'])[:6]:6s} "
-                   f"{r['n_ok'] or 0:5d} {r['n_failed'] or 0:5d} {r['n_skipped'] or 0:5d}  "
-                   f"{str(r['status'])[:24]:24s} {r['started_at']}")
+    for line in runs_lines(Workspace(workspace_url(workspace), create=False).read_runs().to_pylist()):
+        typer.echo(line)
