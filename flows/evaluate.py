@@ -24,6 +24,7 @@ from typing import Any
 
 from prefect import flow, get_run_logger
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
+from prefect.exceptions import ExternalSignal
 from prefect.futures import as_completed
 
 from scenelib.config import config_to_dict, stable_hash
@@ -304,7 +305,9 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
         runner = task_runner(workers=workers, scheduler=scheduler)
         outcomes = evaluate_images.with_options(task_runner=runner)(spec, ids, granularity, attempt)
     except BaseException as e:
-        status = "interrupted" if isinstance(e, (KeyboardInterrupt, SystemExit)) else "failed"
+        # SIGTERM arrives as SystemExit (flows.runtime.exit_on_sigterm) or, inside a flow run,
+        # as Prefect's TerminationSignal; Ctrl-C as KeyboardInterrupt
+        status = "interrupted" if isinstance(e, (KeyboardInterrupt, SystemExit, ExternalSignal)) else "failed"
         ws.write_run_record(attempt_row(run_id=run_id, attempt=attempt, dataset=dataset, split=split_name,
                                         started_at=started, status=status, code_version=code,
                                         config_hash=chash, config=config, ended_at=utc_now()))

@@ -148,12 +148,13 @@ class Workspace:
         self.store.delete(f"datasets/{name}")
 
     # -- stage outputs ----------------------------------------------------------------
-    def output(self, stage: str, key: str) -> "StageOutput":
-        """The content-addressed output of ``stage`` under ``key`` (shared by every run)."""
+    def output(self, stage: str, key: str, image_id: str = "") -> "StageOutput":
+        """The content-addressed output of ``stage`` under ``key`` (shared by every run);
+        ``image_id``, if given, names the image in messages and in the marker written."""
         check_name(stage, "stage name")
         check_name(key, "stage key")
-        return StageOutput(self, f"{_OUTPUTS}/{stage}/{key}", what=f"stage {stage}: output {key}",
-                           atomic=True)
+        what = f"image {image_id}: stage {stage}: output {key}" if image_id else f"stage {stage}: output {key}"
+        return StageOutput(self, f"{_OUTPUTS}/{stage}/{key}", what=what, image_id=image_id, atomic=True)
 
     def stage(self, run_id: str, image_id: str, stage: str) -> "StageOutput":
         """The output one stage of one image had in run ``run_id``: the content-addressed
@@ -164,9 +165,8 @@ class Workspace:
         check_name(stage, "stage name")
         key = self._manifest_index(run_id).get((image_id, stage))
         if key is not None:
-            out = self.output(stage, key)
+            out = self.output(stage, key, image_id)
             out.what = f"run {run_id}: image {image_id}: stage {stage}"
-            out.image_id = image_id
             return out
         return StageOutput(self, f"{_LEGACY_RUNS}/{run_id}/{image_id}/{stage}",
                            what=f"run {run_id}: image {image_id}: stage {stage}", image_id=image_id)
@@ -240,7 +240,7 @@ class Workspace:
                 src = f"{_LEGACY_RUNS}/{run_id}/{image_id}/{stage}"
                 if m.get("status") == "ok" and m.get("key"):
                     key = str(m["key"])
-                    dst = self.output(stage, key)
+                    dst = self.output(stage, key, image_id)
                     if dst.marker() is None or dst.marker().get("status") != "ok":
                         self.store.publish(src, dst.path, replace=lambda attrs: not _ok(attrs))
                     n += 1
@@ -684,8 +684,11 @@ class StageOutput:
         write_arrays(g, dict(arrays or {}), what=self.what)
         # attrs and marker in one metadata document, after the arrays: some outputs carry
         # 60 KB of attrs (a composed scene), which Zarr takes ~25 ms to encode each time
-        g.attrs.update({"data": data, _MARKER: {"key": key, "status": "ok", "seconds": float(seconds),
-                                                "message": "", "written_at": now_utc().isoformat()}})
+        marker = {"key": key, "status": "ok", "seconds": float(seconds), "message": "",
+                  "written_at": now_utc().isoformat()}
+        if self.atomic and self.image_id:
+            marker["image_id"] = self.image_id
+        g.attrs.update({"data": data, _MARKER: marker})
         if self.atomic:  # an ok output of the same key written meanwhile wins: it is equivalent
             self.ws.store.publish(path, self.path, replace=lambda old: not _ok(old))
 
@@ -693,9 +696,11 @@ class StageOutput:
         """Replace this output by a ``failed`` marker (no arrays) carrying ``message``
         (a content-addressed ``ok`` output is never replaced by a failure)."""
         path = self.ws.store.temp_path() if self.atomic else self.path
-        self.ws.store.fresh_group(path, attributes={
-            "data": {}, _MARKER: {"key": str(key), "status": "failed", "seconds": float(seconds),
-                                  "message": str(message), "written_at": now_utc().isoformat()}})
+        marker = {"key": str(key), "status": "failed", "seconds": float(seconds), "message": str(message),
+                  "written_at": now_utc().isoformat()}
+        if self.atomic and self.image_id:
+            marker["image_id"] = self.image_id
+        self.ws.store.fresh_group(path, attributes={"data": {}, _MARKER: marker})
         if self.atomic:
             self.ws.store.publish(path, self.path, replace=lambda old: not _ok(old))
 

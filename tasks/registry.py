@@ -77,7 +77,7 @@ class Stage:
     Parameters
     ----------
     name : str
-        Stage name; also the folder of its outputs, ``runs/{run}/{image}/{name}``.
+        Stage name; also the folder of its outputs, ``outputs/{name}/{key}``.
     config_cls : type
         Frozen dataclass of the stage's tunables (defaults are the paper's).
     inputs : tuple of str

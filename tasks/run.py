@@ -206,7 +206,7 @@ def execute_stage(spec: RunSpec, image_id: str, stage_name: str,
         out.peak_rss_mb = _peak_rss_mb()
         return out
     out.key = key
-    st = ws.output(stage_name, key)
+    st = ws.output(stage_name, key, image_id)
 
     if stage_name not in spec.force:
         marker = st.marker()
@@ -224,7 +224,7 @@ def execute_stage(spec: RunSpec, image_id: str, stage_name: str,
         inputs: dict[str, Any] = {}
         for name in stage.inputs:
             arrays, attrs = cache.get(_output_key(spec, name, upstream[name].key),
-                                      ws.output(name, upstream[name].key).read)
+                                      ws.output(name, upstream[name].key, image_id).read)
             inputs[name] = spec.stage(name).result_cls.from_store(arrays, attrs)
         if stage.needs_gt:
             inputs["gt"] = cache.get(("gt", spec.workspace, spec.dataset, image_id, dkey),

@@ -40,6 +40,16 @@ def markers(ws, run_id: str, image_ids, stages) -> dict:
     return {(i, s): ws.stage(run_id, i, s).marker() for i in image_ids for s in stages}
 
 
+def stored_pairs(ws) -> dict:
+    """``{(image, stage): marker}`` of every output in the shared store (whichever run wrote it)."""
+    out = {}
+    for stage, key in ws.list_outputs():
+        m = ws.output(stage, key).marker()
+        if m is not None:
+            out[(m.get("image_id"), stage)] = m
+    return out
+
+
 def kill_tree(pid: int) -> None:
     """SIGKILL a process and its descendants, each by its own PID."""
     import psutil

@@ -1,5 +1,5 @@
 """Crash and resume: the flow's process is SIGKILLed mid-run (with its workers);
-the re-run computes exactly the (image, stage) pairs that had no valid marker."""
+the re-run computes exactly the (image, stage) pairs that had no valid output in the store."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import toy_stages
-from helpers import kill_tree, markers, toy_dataset, wait_for
+from helpers import kill_tree, stored_pairs, toy_dataset, wait_for
 
 from flows.evaluate import evaluate_dataset
 from storage import Workspace
@@ -30,16 +30,15 @@ def test_killed_flow_resumes_with_only_the_missing_pairs(tmp_path):
                              env=dict(os.environ), stdout=log, stderr=subprocess.STDOUT, cwd=str(tmp_path))
     try:
         def some_done():
-            ms = markers(ws, "c1", ids, ["toy_score"])
-            k = sum(m is not None for m in ms.values())
+            k = sum(stage == "toy_score" for _, stage in stored_pairs(ws))
             return 2 <= k < n
         wait_for(some_done, 120, "part of the run to finish", poll=0.02)
     finally:
         kill_tree(child.pid)
         log.close()
     assert child.wait(10) is not None
-    before = markers(ws, "c1", ids, toy_stages.NAMES)
-    valid = {p for p, m in before.items() if m is not None and m["status"] == "ok"}
+    before = {(i, s): None for i in ids for s in toy_stages.NAMES}
+    valid = {p for p, m in stored_pairs(ws).items() if m["status"] == "ok"}  # what was written before the kill
     assert 0 < len(valid) < len(before), (len(valid), (tmp_path / "child.log").read_text()[-2000:])
 
     res = evaluate_dataset(dataset="toy", workspace=ws.url, run_id="c1", stages=toy_stages.NAMES,
