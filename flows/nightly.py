@@ -20,8 +20,12 @@ __all__ = ["nightly"]
 def nightly(dataset: str = "synthrooms", model_id: str | None = None, split: str | None = "test",
             limit: int | None = None, proposals: str = "auto", workers: int | None = None,
             scheduler: str | None = None, run_id: str | None = None, configs: dict[str, dict] | None = None,
-            workspace: str | None = None) -> dict:
+            workspace: str | None = None, methods: list[str] | None = None) -> dict:
     """Evaluate ``dataset`` (resumable) and write the report of that run.
+
+    Stage outputs are shared by runs, so a night whose code, configs, models and images
+    did not change computes nothing; ``methods`` limits the run to what they read (default:
+    every default stage).
 
     Returns
     -------
@@ -31,7 +35,7 @@ def nightly(dataset: str = "synthrooms", model_id: str | None = None, split: str
     run_id = run_id or f"nightly-{dataset}-{datetime.now(timezone.utc):%Y%m%d}"
     res = evaluate_dataset(dataset=dataset, model_id=model_id, run_id=run_id, limit=limit, split=split,
                            proposals=proposals, workers=workers, scheduler=scheduler, configs=configs,
-                           workspace=workspace)
+                           workspace=workspace, methods=methods)
     rep = report_flow(run_ids=[run_id], workspace=workspace)
     run = {k: v for k, v in res.items() if k not in ("outcomes",)}
     return {"run": run, "report": rep["paths"]}

@@ -674,8 +674,12 @@ class StageOutput:
         m = self.marker()
         return m is not None and m.get("status") == "ok" and m.get("key") == key
 
-    def write(self, arrays: Mapping[str, np.ndarray], attrs: Mapping, *, key: str, seconds: float) -> None:
-        """Replace this output: arrays and attrs first, then the ``ok`` marker."""
+    def write(self, arrays: Mapping[str, np.ndarray], attrs: Mapping, *, key: str, seconds: float,
+              overwrite: bool = False) -> None:
+        """Replace this output: arrays and attrs first, then the ``ok`` marker.
+
+        A content-addressed output already stored ``ok`` under the same key is kept (it is
+        equivalent; the first writer wins) unless ``overwrite`` (a forced recompute)."""
         if not isinstance(key, str) or not key:
             raise ValueError(f"{self.what}: key must be a non-empty string, got {key!r}")
         data = to_jsonable(dict(attrs or {}))  # fails before anything is touched
@@ -690,7 +694,7 @@ class StageOutput:
             marker["image_id"] = self.image_id
         g.attrs.update({"data": data, _MARKER: marker})
         if self.atomic:  # an ok output of the same key written meanwhile wins: it is equivalent
-            self.ws.store.publish(path, self.path, replace=lambda old: not _ok(old))
+            self.ws.store.publish(path, self.path, replace=lambda old: overwrite or not _ok(old))
 
     def write_failure(self, key: str, message: str, *, seconds: float = 0.0) -> None:
         """Replace this output by a ``failed`` marker (no arrays) carrying ``message``

@@ -1,5 +1,9 @@
 """The generic per-(image, stage) task: key, marker, load-or-compute, failure record.
 
+Outputs are content-addressed (``Workspace.output(stage, key)``): any run whose key
+matches loads the stored output, whatever its run id; the flow records in the run's
+manifest which outputs it used.
+
 :func:`execute_stage` is the whole logic as a plain function (also what the
 benchmarks' sequential loop and unit tests call); :data:`run_stage` is the
 Prefect task wrapping it, with retries for transient faults. A deterministic
@@ -243,7 +247,7 @@ def execute_stage(spec: RunSpec, image_id: str, stage_name: str,
     attrs = dict(attrs)
     attrs["_summary"] = summary
     attrs["_code_version"] = code_version(stage)
-    st.write(arrays, attrs, key=key, seconds=seconds)
+    st.write(arrays, attrs, key=key, seconds=seconds, overwrite=stage_name in spec.force)
     cache.put(_output_key(spec, stage_name, key), stored_form(arrays, attrs))
     out.computed, out.seconds, out.summary = True, seconds, summary
     out.peak_rss_mb = _peak_rss_mb()

@@ -1,7 +1,8 @@
 """``scene3d evaluate``: score registered methods (the baselines first) over a dataset split.
 
 By default the orchestrated, resumable run (``flows.evaluate``: Prefect over Dask,
-stage outputs stored); ``--plain`` runs the same stages with the same configs in
+stage outputs stored and shared by runs; ``--methods`` runs only the stages the methods
+read); ``--plain`` runs the same stages with the same configs in
 this process, one image after another (:func:`service.runs.run_plain_evaluation`),
 storing only the metric rows (``Workspace.write_metric_rows``) — for debugging a
 stage or timing it without the orchestration.

@@ -66,7 +66,7 @@ def runs_lines(rows: list[dict], width: int = 100) -> list[str]:
         by_run.setdefault(str(r["run_id"]), []).append(r)
     head = (f"  {'attempt':22s} {'started (UTC)':16s} {'took':>7s} {'status':11s} "
             f"{'ok':>5s} {'fail':>5s} {'reused':>6s} {'computed':>8s} {'reused':>7s}")
-    lines = [f"{'':57s} {'images':>17s} {'stages':>16s}", head.rstrip()]
+    lines = [f"{'':61s} {'images':>18s} {'stages':>16s}", head.rstrip()]
     for run_id, attempts in by_run.items():
         last = attempts[-1]
         where = f"{last.get('dataset') or '?'}/{last.get('split') or '?'}"

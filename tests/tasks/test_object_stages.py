@@ -52,6 +52,9 @@ def _run(ws, run_id, proposals, configs=None):
     outs = {}
     for s in spec.stages:
         outs[s.name] = execute_stage(spec, image, s.name, {n: outs[n] for n in s.inputs})
+    from service.records import manifest_rows
+
+    ws.write_manifest_rows(manifest_rows(outs.values(), attempt="test"), run_id=run_id)  # as the flow does
     return spec, image, outs
 
 
@@ -196,7 +199,8 @@ def test_worker_cache_gives_the_same_outputs_as_reading_the_store(ws):
     for run_id, clear in (("cached", False), ("uncached", True)):
         spec = build_spec(workspace=ws.url, dataset="synthrooms", run_id=run_id, model_id="default",
                           configs={"scoring": {"baselines": ["sensor"]}, "regions": {"num_proposals": 6},
-                                   "retrieval": {"k": 3}})
+                                   "retrieval": {"k": 3}},
+                          force="preprocess" if clear else None)  # outputs are shared: recompute them all
         image = ws.dataset("synthrooms").image_ids("test")[1]
         cache.clear()
         outs = {}
@@ -206,7 +210,8 @@ def test_worker_cache_gives_the_same_outputs_as_reading_the_store(ws):
             outs[s.name] = execute_stage(spec, image, s.name, {n: outs[n] for n in s.inputs})
             assert outs[s.name].status == "ok", outs[s.name].message
         hits = cache.hits
-        results[run_id] = {s.name: ws.stage(run_id, image, s.name).read() for s in spec.stages}
+        assert all(o.computed for o in outs.values())
+        results[run_id] = {s.name: ws.output(s.name, outs[s.name].key).read() for s in spec.stages}
         if clear:
             assert hits == 0
         else:
