@@ -304,6 +304,25 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
     try:
         runner = task_runner(workers=workers, scheduler=scheduler)
         outcomes = evaluate_images.with_options(task_runner=runner)(spec, ids, granularity, attempt)
+        method = "ours_annotated" if proposals == "annotated" else "ours_auto"
+        rows = metric_rows(outcomes, run_id=run_id, dataset=dataset, split=split_name,
+                           config_hash=chash, code_version=code, method=method)
+        ws.write_manifest_rows(manifest_rows(outcomes, attempt=attempt), run_id=run_id, tidy=True)
+        ws.merge_metric_rows(rows, run_id=run_id)
+        now = utc_now().isoformat()
+        errors = [{"run_id": run_id, "image_id": o.image_id, "stage": o.stage, "message": o.message,
+                   "created_at": now} for o in outcomes if o.status == "failed"]
+        stage_errors = [{"run_id": run_id, "image_id": o.image_id, "stage": str(e.get("stage", o.stage)),
+                         "message": str(e.get("message", "")), "created_at": now}
+                        for o in outcomes if o.status == "ok" for e in (o.summary or {}).get("errors", [])]
+        if errors or stage_errors:
+            ws.merge_errors(errors + stage_errors, run_id=run_id)
+        statuses = image_status(outcomes)
+        record = run_record(run_id=run_id, dataset=dataset, split=split_name, config=config,
+                            code_version=code, started_at=started, finished_at=utc_now(),
+                            statuses=statuses, outcomes=outcomes, status="completed", attempt=attempt,
+                            config_hash=chash)
+        ws.write_run_record(runs_row(record))
     except BaseException as e:
         # SIGTERM arrives as SystemExit (flows.runtime.exit_on_sigterm) or, inside a flow run,
         # as Prefect's TerminationSignal; Ctrl-C as KeyboardInterrupt
@@ -313,26 +332,6 @@ def evaluate_dataset(dataset: str = "synthrooms", model_id: str | None = None, r
                                         config_hash=chash, config=config, ended_at=utc_now()))
         ws.compact_runs(run_id)
         raise
-
-    method = "ours_annotated" if proposals == "annotated" else "ours_auto"
-    rows = metric_rows(outcomes, run_id=run_id, dataset=dataset, split=split_name,
-                       config_hash=chash, code_version=code, method=method)
-    ws.write_manifest_rows(manifest_rows(outcomes, attempt=attempt), run_id=run_id, tidy=True)
-    ws.merge_metric_rows(rows, run_id=run_id)
-    now = utc_now().isoformat()
-    errors = [{"run_id": run_id, "image_id": o.image_id, "stage": o.stage, "message": o.message,
-               "created_at": now} for o in outcomes if o.status == "failed"]
-    stage_errors = [{"run_id": run_id, "image_id": o.image_id, "stage": str(e.get("stage", o.stage)),
-                     "message": str(e.get("message", "")), "created_at": now}
-                    for o in outcomes if o.status == "ok" for e in (o.summary or {}).get("errors", [])]
-    if errors or stage_errors:
-        ws.merge_errors(errors + stage_errors, run_id=run_id)
-    statuses = image_status(outcomes)
-    record = run_record(run_id=run_id, dataset=dataset, split=split_name, config=config,
-                        code_version=code, started_at=started, finished_at=utc_now(),
-                        statuses=statuses, outcomes=outcomes, status="completed", attempt=attempt,
-                        config_hash=chash)
-    ws.write_run_record(runs_row(record))
     ws.compact_runs(run_id)
     headline = headline_metrics(rows)
     _artifact(run_id, record, headline)

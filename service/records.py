@@ -213,7 +213,9 @@ def stage_seconds_history(ws, dataset: str, stages: list[str],
     if not stages:
         return {}
     runs = ws.read_runs()
-    runs = runs.filter(pc.equal(runs["dataset"], dataset)) if runs.num_rows else runs
+    if runs.num_rows:  # attempts still running (this one, or one killed) have written no timings
+        runs = runs.filter(pc.and_(pc.equal(runs["dataset"], dataset),
+                                   pc.invert(pc.fill_null(pc.equal(runs["status"], "running"), False))))
     run_ids = None
     if runs.num_rows:
         run_ids = list(dict.fromkeys(runs.sort_by([("started_at", "descending")])["run_id"].to_pylist()))[:recent_runs]

@@ -227,14 +227,23 @@ def partitions(fs, root: str) -> list[str]:
     return sorted(_files(fs, root, None))
 
 
-def partition_files(fs, root: str, run_id: str) -> list[str]:
-    """The committed files of one partition (sorted; empty if there are none)."""
+def partition_files(fs, root: str, run_id: str) -> list[tuple[str, int, float, int]]:
+    """``(path, size, mtime, inode)`` of the committed files of one partition (sorted by path;
+    empty if there are none): a file replaced by :func:`upsert` keeps its name, not its
+    inode or mtime (the inode is 0 where the filesystem has none)."""
     part = _partition(root, run_id)
     try:
-        names = fs.ls(part, detail=False)
+        entries = fs.ls(part, detail=True)
     except FileNotFoundError:
         return []
-    return sorted(f for f in names if f.endswith(".parquet") and not f.rsplit("/", 1)[-1].startswith((".", "_")))
+    out = []
+    for e in entries:
+        name = e["name"]
+        if name.endswith(".parquet") and not name.rsplit("/", 1)[-1].startswith((".", "_")):
+            mtime = e.get("mtime") or e.get("LastModified") or e.get("created") or 0
+            out.append((name, int(e.get("size") or 0),
+                        float(mtime.timestamp() if hasattr(mtime, "timestamp") else mtime), int(e.get("ino") or 0)))
+    return sorted(out)
 
 
 def _read_files(fs, spec: TableSpec, rid: str, files: list[str]) -> pa.Table:

@@ -207,3 +207,21 @@ def test_a_workspace_of_the_per_run_layout_is_migrated_and_reused(ws):
     migrated = ws.stage("old", "img001", "toy_post")
     assert migrated.path.startswith("outputs/toy_post/")
     assert migrated.read()[1] == legacy[1]
+
+
+def test_an_attempt_whose_flow_raises_is_recorded_failed(ws, monkeypatch):
+    import flows.evaluate as fe
+
+    class Broken:
+        def with_options(self, **kw):
+            def run(*a, **k):
+                raise RuntimeError("the cluster went away")
+            return run
+
+    toy_dataset(ws, "toy", 1)
+    monkeypatch.setattr(fe, "evaluate_images", Broken())
+    with pytest.raises(RuntimeError, match="cluster went away"):
+        run(ws, "broken")
+    rows = attempts(ws, "broken")
+    assert [r["status"] for r in rows] == ["failed"] and rows[0]["ended_at"] is not None
+    assert len(glob.glob(os.path.join(ws.root, "runs", "run_id=broken", "*.parquet"))) == 1

@@ -136,3 +136,17 @@ def test_runs_table_one_row_per_attempt_and_older_rows_read(ws):
     assert o["attempt"] is None and o["config_hash"] is None  # columns the old rows lack: null
     assert ws.compact_runs("new") == 2 and len(_files(ws, "runs", "new")) == 1
     assert rows[0]["duration_s"] == 192.0
+
+
+def test_a_run_reads_the_output_its_manifest_names_now(ws):
+    """Workspace.stage follows the manifest, also after the manifest's one file is replaced."""
+    for key, value in (("a" * 24, 1), ("b" * 24, 2)):
+        ws.output("layout", key, "0001").write({"v": np.array([value])}, {}, key=key, seconds=0.0)
+    ws.write_manifest_rows([{"image_id": "0001", "stage": "layout", "key": "a" * 24, "status": "ok"}],
+                           run_id="r", tidy=True)
+    assert ws.stage("r", "0001", "layout").read_array("v").tolist() == [1]
+    ws.write_manifest_rows([{"image_id": "0001", "stage": "layout", "key": "b" * 24, "status": "ok"}],
+                           run_id="r", tidy=True)
+    st = ws.stage("r", "0001", "layout")
+    assert st.read_array("v").tolist() == [2] and st.marker()["image_id"] == "0001"
+    assert ws.stage("r", "0002", "layout").marker() is None  # not in the manifest: the old-layout slot
