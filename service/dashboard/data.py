@@ -35,7 +35,7 @@ class RunInfo:
     run_id: str
     dataset: str | None = None
     split: str | None = None
-    attempt: int | None = None
+    attempt: str | None = None
     started_at: _dt.datetime | None = None
     ended_at: _dt.datetime | None = None
     duration_s: float | None = None
@@ -73,8 +73,10 @@ def load_runs(ws) -> dict[str, RunInfo]:
     best: dict[str, dict] = {}
 
     def rank(r: dict) -> tuple:
-        stamp = _get(r, "updated_at") or _get(r, "ended_at") or _get(r, "started_at")
-        return (_get(r, "attempt") or 0, stamp.timestamp() if stamp else 0.0)
+        # an attempt's start orders it; its last update breaks ties (old one-row-per-run tables)
+        start = _get(r, "started_at")
+        stamp = _get(r, "updated_at") or _get(r, "ended_at") or start
+        return (start.timestamp() if start else 0.0, stamp.timestamp() if stamp else 0.0, str(_get(r, "attempt") or ""))
 
     for r in rows:
         rid = str(r.get("run_id"))
@@ -92,7 +94,7 @@ def load_runs(ws) -> dict[str, RunInfo]:
             duration = (ended - started).total_seconds()
         reused = _get(r, "n_reused")
         out[rid] = RunInfo(
-            run_id=rid, dataset=_get(r, "dataset"), split=_get(r, "split"), attempt=_get(r, "attempt"),
+            run_id=rid, dataset=_get(r, "dataset"), split=_get(r, "split"), attempt=_get(r, "attempt") or None,
             started_at=started, ended_at=ended, duration_s=duration, n_ok=_get(r, "n_ok"),
             n_failed=_get(r, "n_failed"), n_reused=reused if reused is not None else _get(r, "n_skipped"),
             status=_get(r, "status"), code_version=_get(r, "code_version"),

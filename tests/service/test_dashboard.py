@@ -157,15 +157,19 @@ def test_pooled_sums_are_recomputed_when_a_run_gets_new_rows(ws):
 def test_runs_table_with_one_row_per_attempt(ws, monkeypatch):
     cfg = json.dumps({"stages": {"layout": {"nms_dist": 0.3}}})
     rows = pa.Table.from_pylist([
-        {"run_id": "r3", "attempt": 1, "dataset": "toy", "split": "test", "started_at": T0, "ended_at": T0,
-         "duration_s": 5.0, "n_ok": 1, "n_failed": 1, "n_reused": 0, "stages_computed": 9, "stages_reused": 0,
-         "status": "failed", "code_version": "v1", "config_hash": "h1", "config_json": cfg},
-        {"run_id": "r3", "attempt": 2, "dataset": "toy", "split": "test", "started_at": T0, "ended_at": T0,
+        # the later attempt first: the order of the rows must not matter
+        {"run_id": "r3", "attempt": "20261201T031000-bbbbbb", "dataset": "toy", "split": "test",
+         "started_at": T0 + dt.timedelta(minutes=10), "ended_at": T0 + dt.timedelta(minutes=10, seconds=7),
          "duration_s": 7.0, "n_ok": 2, "n_failed": 0, "n_reused": 1, "stages_computed": 2, "stages_reused": 7,
-         "status": "completed", "code_version": "v1", "config_hash": "h2", "config_json": cfg}])
+         "status": "completed", "code_version": "v1", "config_hash": "h2", "config_json": cfg},
+        {"run_id": "r3", "attempt": "20261201T030000-aaaaaa", "dataset": "toy", "split": "test", "started_at": T0,
+         "ended_at": T0 + dt.timedelta(seconds=5),
+         "duration_s": 5.0, "n_ok": 1, "n_failed": 1, "n_reused": 0, "stages_computed": 9, "stages_reused": 0,
+         "status": "interrupted", "code_version": "v1", "config_hash": "h1", "config_json": cfg}])
     monkeypatch.setattr(ws, "read_runs", lambda: rows)
     (r3,) = load_runs(ws).values()
-    assert (r3.attempt, r3.status, r3.n_reused, r3.duration_s, r3.config_hash) == (2, "completed", 1, 7.0, "h2")
+    assert (r3.attempt, r3.status, r3.n_reused, r3.duration_s, r3.config_hash) == \
+        ("20261201T031000-bbbbbb", "completed", 1, 7.0, "h2")
     assert r3.config["stages"]["layout"]["nms_dist"] == 0.3
 
 
