@@ -55,6 +55,8 @@ def test_runs_share_outputs_and_the_documented_queries_read_them(synth_ws, tmp_p
     # the documented queries, verbatim, from the folder that holds `workspace/`
     blocks = doc_sql_blocks()
     assert len(blocks) == 2
+    readme = (DOC.parents[1] / "README.md").read_text(encoding="utf-8")
+    assert f"```sql\n{blocks[0]}```" in readme                # the README's query is this one
     here = tmp_path / "cwd"
     here.mkdir()
     os.symlink(ws.root, here / "workspace")
