@@ -353,6 +353,12 @@ def _confine_pass(o: SceneObject, V: np.ndarray, bounds: list, tol: float, min_f
     return changed
 
 
+def _set_room_vertices(o: SceneObject, V: np.ndarray, R: np.ndarray, t: np.ndarray) -> None:
+    """Store room-frame vertices ``V`` as ``o``'s object-frame vertices (its pose unchanged)."""
+    Ti = np.linalg.inv(o.object_to_camera)
+    o.vertices = ((V - t) @ R) @ Ti[:3, :3].T + Ti[:3, 3]
+
+
 def _snap_pass(o: SceneObject, V: np.ndarray, bounds: list, cam: np.ndarray, max_gap: float, max_factor: float,
                notes: list[str], E: np.ndarray | None = None) -> bool:
     """:meth:`SceneModel.snap_to_walls` for one object; edits room-frame ``V`` in place."""
@@ -485,6 +491,24 @@ class SceneModel:
                 T[1, 3] = -float(np.min(np.concatenate(pts) @ R[1]))
         return T
 
+    def _objects_in_room(self, evidence: Sequence[np.ndarray | None] | None):
+        """(R, t, surface bounds, iterator of (object, room-frame vertices, room-frame evidence or None))."""
+        if evidence is not None and len(evidence) != len(self.objects):
+            raise ValueError(f"evidence must have one entry per object ({len(self.objects)}), got {len(evidence)}")
+        T = self.room_transform()
+        R, t = T[:3, :3], T[:3, 3]
+
+        def items():
+            for k, o in enumerate(self.objects):
+                if len(o.vertices) == 0:
+                    continue
+                E = None
+                if evidence is not None and evidence[k] is not None:
+                    E = np.asarray(evidence[k], np.float64).reshape(-1, 3) @ R.T + t
+                yield o, o.camera_vertices() @ R.T + t, E
+
+        return R, t, self._surface_bounds(R, t), items()
+
     def _surface_bounds(self, R: np.ndarray, t: np.ndarray) -> list:
         """Per axis-aligned layout surface: (surface, axis, inward sign, offset, rectangle lo / hi, others, holes)."""
         bounds = []
@@ -532,19 +556,9 @@ class SceneModel:
         """
         if not self.layouts or not self.objects:
             return []
-        T = self.room_transform()
-        R, t = T[:3, :3], T[:3, 3]
+        R, t, bounds, objects = self._objects_in_room(evidence)
         notes: list[str] = []
-        bounds = self._surface_bounds(R, t)
-        if evidence is not None and len(evidence) != len(self.objects):
-            raise ValueError(f"evidence must have one entry per object ({len(self.objects)}), got {len(evidence)}")
-        for k, o in enumerate(self.objects):
-            if len(o.vertices) == 0:
-                continue
-            V = o.camera_vertices() @ R.T + t
-            E = None
-            if evidence is not None and evidence[k] is not None:
-                E = np.asarray(evidence[k], np.float64).reshape(-1, 3) @ R.T + t
+        for o, V, E in objects:
             changed = False
             for _ in range(3):
                 moved = _confine_pass(o, V, bounds, tol, min_factor, notes, E)
@@ -552,9 +566,7 @@ class SceneModel:
                 if not moved:
                     break
             if changed:
-                cam = (V - t) @ R                                   # room → camera
-                Ti = np.linalg.inv(o.object_to_camera)
-                o.vertices = cam @ Ti[:3, :3].T + Ti[:3, 3]
+                _set_room_vertices(o, V, R, t)
         return notes
 
     def snap_to_walls(self, max_gap: float = 0.25, max_factor: float = 2.0,
@@ -579,22 +591,11 @@ class SceneModel:
         """
         if not self.layouts or not self.objects:
             return []
-        if evidence is not None and len(evidence) != len(self.objects):
-            raise ValueError(f"evidence must have one entry per object ({len(self.objects)}), got {len(evidence)}")
-        T = self.room_transform()
-        R, t = T[:3, :3], T[:3, 3]
-        bounds = self._surface_bounds(R, t)
+        R, t, bounds, objects = self._objects_in_room(evidence)
         notes: list[str] = []
-        for k, o in enumerate(self.objects):
-            if len(o.vertices) == 0:
-                continue
-            V = o.camera_vertices() @ R.T + t
-            E = None
-            if evidence is not None and evidence[k] is not None:
-                E = np.asarray(evidence[k], np.float64).reshape(-1, 3) @ R.T + t
+        for o, V, E in objects:
             if _snap_pass(o, V, bounds, t, max_gap, max_factor, notes, E):
-                Ti = np.linalg.inv(o.object_to_camera)
-                o.vertices = ((V - t) @ R) @ Ti[:3, :3].T + Ti[:3, 3]
+                _set_room_vertices(o, V, R, t)
         return notes
 
     # -- meshes and export ----------------------------------------------------
