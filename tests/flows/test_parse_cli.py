@@ -14,8 +14,9 @@ from scenelib.preprocess import work_scale_for
 from service.errors import UserError
 from service.frames import load_frame, load_frame_folder
 
-REAL = Path(os.environ.get("SCENE3D_SHARED_DATA") or
-            Path(__file__).resolve().parents[2].parent / "shared" / "data") / "real"
+from ..shared_data import SHARED
+
+REAL = SHARED / "real"
 
 
 def _write(tmp_path, depth_mm, camera: dict | None = None):

@@ -15,7 +15,6 @@ at their defaults.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -24,8 +23,8 @@ import trimesh
 
 from service.frames import load_frame_folder, parse_frame
 
-SHARED = Path(os.environ.get("SCENE3D_SHARED_DATA") or
-              Path(__file__).resolve().parents[2].parent / "shared" / "data")
+from ..shared_data import SHARED
+
 REAL = SHARED / "real"
 pytestmark = pytest.mark.skipif(not REAL.is_dir(), reason=f"real frames not found at {REAL} "
                                                           f"(a clone without ../shared/data)")

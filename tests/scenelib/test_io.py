@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +11,7 @@ from scenelib.camera import backproject
 from scenelib.io.frames import find_frame_folders, gravity_from_rtilt, read_camera_json, read_frame_folder
 from scenelib.io.nyu import read_splits, unique_instances
 
-SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "data"
+from ..shared_data import SHARED
 
 
 def _shared(*parts):

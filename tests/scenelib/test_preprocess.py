@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,7 +17,9 @@ from .layout_rooms import box_room, rotation, trained  # noqa: F401 (fixture)
 
 CAM = NYU_CAMERA.scaled(0.25)          # 160×120
 CFG = PreprocessConfig(work_scale=2)   # 80×60 working resolution
-REAL = Path(__file__).resolve().parents[3] / "shared" / "data" / "real"
+from ..shared_data import SHARED
+
+REAL = SHARED / "real"
 
 
 def rot_angle(A: np.ndarray, B: np.ndarray) -> float:

@@ -15,6 +15,7 @@ from scenelib.synth.pose import (NYU_PITCH_RANGE_DEG, NYU_PITCH_SKEWNORM, camera
                                   wall_label)
 from scenelib.synth.sensor import KinectModel, kinect_depth
 from scenelib.voxel import VoxelGrid, voxelize_mesh
+from ..shared_data import SHARED
 
 SMALL_CFG = SynthConfig(width=160, height=120)
 
@@ -186,7 +187,7 @@ def test_dropout_concentrates_at_depth_edges(scenes):
     assert np.mean(rates_edge) > 3 * np.mean(rates_flat)
 
 
-NYU_ROTATIONS = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "nyu" / "camera_rotations_NYU.txt"
+NYU_ROTATIONS = SHARED / "nyu" / "camera_rotations_NYU.txt"
 
 
 def _nyu_pitches_deg(path: Path) -> np.ndarray:

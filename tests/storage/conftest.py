@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -11,12 +10,11 @@ import pytest
 from scenelib.camera import Camera
 from scenelib.scene import Frame
 
-REPO = Path(__file__).resolve().parents[2]
-SHARED = REPO.parent / "shared" / "data"
+from ..shared_data import SHARED
 
 
 def shared_path(*parts: str) -> Path:
-    """A path under ``<repo>/../shared/data``; skips the test when it is absent."""
+    """A path under the shared data (``../shared/data`` or ``$SCENE3D_SHARED_DATA``); skips when absent."""
     p = SHARED.joinpath(*parts)
     if not p.exists():
         pytest.skip(f"shared data {p} is absent (a clone without ../shared)")
