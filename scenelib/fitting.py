@@ -125,6 +125,10 @@ class FitConfig:
     stretch_max : float
         No axis is stretched by more than this factor (that axis is left as
         is): a region much larger than the model is another object.
+    stretch_min_thickness : float
+        Flat models (smallest extent below this fraction of the largest:
+        pictures, boards, screens) are not stretched: stretched over a
+        large region they explain its visible surface as a billboard.
     """
 
     c_missing: float = 0.3
@@ -147,6 +151,7 @@ class FitConfig:
     occlusion_tol: float = 0.05
     stretch: str = "cost"
     stretch_max: float = 1.5
+    stretch_min_thickness: float = 0.15
 
 
 # --------------------------------------------------------------------------- geometry helpers
@@ -916,6 +921,9 @@ def _stretched_pose(pose: np.ndarray, vertices: np.ndarray, scale: float, theta:
     L = (Q - c) @ Ry / float(scale)                 # object-frame coordinates of the visible points
     v = np.asarray(vertices, np.float64)
     vmin, vmax = v.min(0), v.max(0)
+    ext = vmax - vmin
+    if ext.min() < cfg.stretch_min_thickness * ext.max():
+        return None                 # a flat model stretched over a region is a billboard, not the object
     lo, hi = np.percentile(L, 2, axis=0), np.percentile(L, 98, axis=0)
     nlo, nhi = np.minimum(vmin, lo), np.maximum(vmax, hi)
     f = (nhi - nlo) / np.maximum(vmax - vmin, 1e-6)

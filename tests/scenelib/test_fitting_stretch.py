@@ -1,5 +1,7 @@
 """Fitting: stretching the aligned pose to the region's visible extent."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import trimesh
@@ -79,3 +81,20 @@ def test_stretch_is_capped():
     fit = fit_models(r.depth, CAM, mask, [ex], cfg, room_from_camera=scene.room_from_camera)[0]
     lo, hi = _room_box(fit, ex.vertices, scene.room_from_camera)
     assert hi[0] - lo[0] <= 0.7 * fit.scale * 1.2 + 1e-6
+
+
+def test_flat_models_are_not_stretched():
+    scene, r, _ = _wide_cabinet()
+    mask = r.instance == 2
+    flat = trimesh.creation.box([0.7, 0.8, 0.05])            # a board / picture-like exemplar
+    ex = Exemplar("lib/flat", "picture", np.asarray(flat.vertices), np.asarray(flat.faces),
+                  np.array([0.7, 0.8, 0.05]), np.zeros(1))
+    cfg = FitConfig(keep=1, stretch="always", scales=(1.0,), rotations_deg=(0.0,), init_scale_range=(0.6, 1.0))
+    fit = fit_models(r.depth, CAM, mask, [ex], cfg, room_from_camera=scene.room_from_camera)[0]
+    lo, hi = _room_box(fit, ex.vertices, scene.room_from_camera)
+    np.testing.assert_allclose(hi - lo, np.array([0.7, 0.8, 0.05]) * fit.scale, atol=1e-6)
+    # the same board with the guard off is stretched over the cabinet's front
+    loose = fit_models(r.depth, CAM, mask, [ex], replace(cfg, stretch_min_thickness=0.0),
+                       room_from_camera=scene.room_from_camera)[0]
+    lo2, hi2 = _room_box(loose, ex.vertices, scene.room_from_camera)
+    assert hi2[0] - lo2[0] > (hi[0] - lo[0]) + 0.1
