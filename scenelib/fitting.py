@@ -153,6 +153,14 @@ class FitConfig:
     stretch_max: float = 1.5
     stretch_min_thickness: float = 0.15
 
+    def __post_init__(self) -> None:
+        if self.stretch not in ("off", "cost", "always"):
+            raise ValueError(f"FitConfig.stretch must be 'off', 'cost' or 'always', got {self.stretch!r}")
+        if not self.stretch_max >= 1.0:
+            raise ValueError(f"FitConfig.stretch_max must be at least 1, got {self.stretch_max!r}")
+        if not 0.0 <= self.stretch_min_thickness < 1.0:
+            raise ValueError(f"FitConfig.stretch_min_thickness must lie in [0, 1), got {self.stretch_min_thickness!r}")
+
 
 # --------------------------------------------------------------------------- geometry helpers
 def rotation_y(theta_deg: float) -> np.ndarray:
@@ -914,19 +922,18 @@ def _icp_block(P: np.ndarray, valid: np.ndarray, active: np.ndarray, R: np.ndarr
 def _stretched_pose(pose: np.ndarray, vertices: np.ndarray, scale: float, theta: float, rd: _RegionData,
                     cfg: FitConfig) -> np.ndarray | None:
     """The pose stretched along the model's own axes to cover the region's robust visible extent."""
-    R = rd.R
-    Ry = rotation_y(theta)
-    c = R @ pose[:3, 3]
-    Q = rd.pts_cam @ R.T
-    L = (Q - c) @ Ry / float(scale)                 # object-frame coordinates of the visible points
     v = np.asarray(vertices, np.float64)
     vmin, vmax = v.min(0), v.max(0)
     ext = vmax - vmin
     if ext.min() < cfg.stretch_min_thickness * ext.max():
         return None                 # a flat model stretched over a region is a billboard, not the object
+    R = rd.R
+    Ry = rotation_y(theta)
+    c = R @ pose[:3, 3]
+    L = (rd.pts_cam @ R.T - c) @ Ry / float(scale)      # object-frame coordinates of the visible points
     lo, hi = np.percentile(L, 2, axis=0), np.percentile(L, 98, axis=0)
     nlo, nhi = np.minimum(vmin, lo), np.maximum(vmax, hi)
-    f = (nhi - nlo) / np.maximum(vmax - vmin, 1e-6)
+    f = (nhi - nlo) / np.maximum(ext, 1e-6)
     bad = f > cfg.stretch_max
     nlo[bad], nhi[bad], f[bad] = vmin[bad], vmax[bad], 1.0
     if np.all(f <= 1.0 + 1e-6) and np.allclose(nlo, vmin):
@@ -1002,8 +1009,6 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         raise ValueError(f"room_from_camera must be (3, 3), got {R.shape}")
     if len(cfg.scales) == 0 or len(cfg.rotations_deg) == 0:
         raise ValueError("FitConfig needs at least one scale and one rotation")
-    if cfg.stretch not in ("off", "cost", "always"):
-        raise ValueError(f"FitConfig.stretch must be 'off', 'cost' or 'always', got {cfg.stretch!r}")
     rd = _prepare_region(depth, camera, mask if mask.dtype == bool else mask.astype(bool), R, cfg, float(floor_y))
     if rd is None or len(candidates) == 0:
         return []

@@ -98,3 +98,9 @@ def test_flat_models_are_not_stretched():
                        room_from_camera=scene.room_from_camera)[0]
     lo2, hi2 = _room_box(loose, ex.vertices, scene.room_from_camera)
     assert hi2[0] - lo2[0] > (hi[0] - lo[0]) + 0.1
+
+
+@pytest.mark.parametrize("bad", [{"stretch": "sometimes"}, {"stretch_max": 0.9}, {"stretch_min_thickness": 1.0}])
+def test_bad_stretch_settings_are_rejected_when_the_config_is_made(bad):
+    with pytest.raises(ValueError, match=f"FitConfig.{next(iter(bad))}"):
+        FitConfig(**bad)
