@@ -173,7 +173,9 @@ _MODEL = ["labels.png", "layout_depth.png", "layout_err.png", "depth.png", "dept
           "top.png", "oblique.png"]
 
 
-def _input_pictures(frame, gt) -> tuple[dict[str, bytes], dict]:
+def _input_pictures(frame, gt) -> tuple[dict[str, bytes], dict, np.ndarray | None]:
+    """The input panels, their metadata and the GT layout depth (None without GT; reused by
+    :func:`_model_pictures`, not cached)."""
     from scenelib.render import render
 
     obs = frame.depth
@@ -194,10 +196,11 @@ def _input_pictures(frame, gt) -> tuple[dict[str, bytes], dict]:
     inst = frame.instances
     if inst is not None:
         files["gt_instances.png"] = _png(_instance_image(np.asarray(inst, np.int64) - 1, -1))
-    return files, meta
+    return files, meta, None if gt_layout is None else gt_layout.depth
 
 
-def _model_pictures(frame, gt, scene, vmax: float) -> tuple[dict[str, bytes], dict]:
+def _model_pictures(frame, gt, scene, vmax: float,
+                    gt_depth: np.ndarray | None = None) -> tuple[dict[str, bytes], dict]:
     from scenelib.preview import model_views
     from scenelib.render import render
 
@@ -211,7 +214,7 @@ def _model_pictures(frame, gt, scene, vmax: float) -> tuple[dict[str, bytes], di
     depth_err = np.where((obs > 0) & (full.depth > 0), full.depth - obs, np.nan)
     layout_err = np.full(obs.shape, np.nan, np.float32)
     if gt is not None:
-        g = render(gt, frame.camera, what="layout").depth
+        g = gt_depth if gt_depth is not None else render(gt, frame.camera, what="layout").depth
         layout_err = np.where((g > 0) & (lay.depth > 0), lay.depth - g, np.nan)
     both = np.abs(np.concatenate([depth_err[np.isfinite(depth_err)], layout_err[np.isfinite(layout_err)]]))
     emax = max(0.05, float(np.percentile(both, 98))) if both.size else 0.05
@@ -241,12 +244,13 @@ def image_panels(ws, run_id: str, dataset: str, image_id: str) -> tuple[list[Pan
     except (DatasetNotFound, EntryNotFound, CorruptEntry, ValueError):
         return [Panel("rgb", "input colour", None, None, f"image {image_id} is not in dataset {dataset}")], {}
     in_key = stable_hash([RENDER_VERSION, dataset, image_id, version], 24)
-    frame = gt = None
+    frame = gt = gt_depth = None
     cache = _Cache(ws, f"in-{in_key}")
     entry = cache.get()
     if entry is None:
         frame, gt = ds.read_frame(image_id), ds.read_gt(image_id)
-        entry = cache.put(*_input_pictures(frame, gt))
+        files, in_meta, gt_depth = _input_pictures(frame, gt)
+        entry = cache.put(files, in_meta)
     meta, inputs = entry
     vmax = float(meta["vmax"])
     facts: dict[str, Any] = {"vmax": vmax, "valid_depth": meta.get("valid_depth")}
@@ -269,7 +273,7 @@ def image_panels(ws, run_id: str, dataset: str, image_id: str) -> tuple[list[Pan
             else:
                 if frame is None:
                     frame, gt = ds.read_frame(image_id), ds.read_gt(image_id)
-                mentry = mcache.put(*_model_pictures(frame, gt, scene, vmax))
+                mentry = mcache.put(*_model_pictures(frame, gt, scene, vmax, gt_depth))
         if mentry is not None:
             mmeta, model = mentry
             facts.update(emax=float(mmeta["emax"]), objects=mmeta["objects"], layouts=mmeta["layouts"],
