@@ -92,10 +92,11 @@ _PRESETS_V5 = {"easy": {"clutter": 0.2, "focus": 0.45, "near_clear": 1.0, "view_
 #: synthrooms/6 presets. Besides the v5 knobs (see ``placement.FurnishStyle``): tall_first places
 #: the tall closed storage before the scene type's furniture, fitted the share of it fitted up to
 #: the ceiling, front_gap (m) the largest gap between a piece in front of wall furniture and that
-#: furniture (v4/v5: 0.5).
-_V6_NYU = {"clutter": 2.0, "focus": 0.9, "near_clear": 0.3, "view_range": (2.2, 4.6), "middle": 0.5,
-           "height": (1.0, 1.55), "big_clearance": 0.35, "front": 3.5, "front_gap": 0.3, "cover": 2.0,
-           "under": 0.6, "near": 0.3, "big": 0.5, "tall": 4.0, "tall_first": 1.0, "fitted": 0.9,
+#: furniture (v4/v5: 0.5), tall_min_dist (m) the least distance from the camera to tall storage.
+_V6_NYU = {"clutter": 2.0, "focus": 0.9, "near_clear": 0.3, "view_range": (2.2, 4.6), "middle": 1.0,
+           "height": (1.0, 1.55), "big_clearance": 0.35, "front": 4.5, "front_gap": 0.3, "cover": 2.0,
+           "under": 0.6, "near": 0.3, "big": 0.5, "tall": 4.5, "tall_first": 1.0, "fitted": 0.5,
+           "tall_min_dist": 1.5,
            "jogs": 0.8, "ceiling": (2.3, 3.0),
            "near_wall": 1.0, "exact_supports": 1.0}
 _PRESETS_V6 = {"easy": dict(_PRESETS_V5["easy"]),

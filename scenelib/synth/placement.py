@@ -86,6 +86,9 @@ class FurnishStyle:
         that furniture (the smallest is 0)
     fitted : float, probability that a tall closed cabinet placed with ``tall_first`` reaches up
         to the ceiling (fitted wardrobes and kitchen units)
+    tall_min_dist : float, metres, the least floor-plan distance between the camera and the
+        footprint of a piece of tall closed storage (0: no limit): a photographer steps back
+        from a wardrobe rather than fill the view with its doors (synthrooms/6)
     """
 
     big_clearance: float = 1.0
@@ -100,11 +103,13 @@ class FurnishStyle:
     tall_first: float = 0.0
     front_gap: float = 0.5
     fitted: float = 0.0
+    tall_min_dist: float = 0.0
 
     @classmethod
     def from_preset(cls, preset: dict) -> "FurnishStyle":
         return cls(**{k: float(preset[k]) for k in ("big_clearance", "front", "cover", "under", "near", "big",
-                                                    "tall", "exact_supports", "near_max", "tall_first", "front_gap", "fitted") if k in preset})
+                                                    "tall", "exact_supports", "near_max", "tall_first", "front_gap", "fitted", "tall_min_dist")
+                     if k in preset})
 
 
 @dataclass(eq=False)
@@ -268,6 +273,9 @@ class Furnisher:
             if (role == "on_wall" or clear_openings) and not self._clear_of_openings(w, s, shape, y):
                 continue
             p = self.try_add(shape, yaw, pos, role=role, support=-2 if role == "on_wall" else -1)
+            if p is not None and _closed_tall(shape) and _too_close(self, p):
+                self.remove_last()
+                continue
             if p is not None:
                 p.wall = k
                 return p
@@ -285,7 +293,7 @@ class Furnisher:
                 if p is None:
                     continue
                 p.wall = a.wall
-                if _covers_opening(self, p):
+                if _covers_opening(self, p) or _too_close(self, p):
                     self.remove_last()
                     continue
                 return p
@@ -881,6 +889,9 @@ def _tall_storage(F: Furnisher, rng, count: int, cats: list[str], camera_yaw: fl
         if p is not None and F.style.tall_first > 0 and _covers_opening(F, p):
             F.remove_last()  # no wardrobe in front of a window
             p = None
+        if p is not None and _too_close(F, p):
+            F.remove_last()
+            p = None
         if p is not None:
             tall.append(p)
 
@@ -888,6 +899,15 @@ def _tall_storage(F: Furnisher, rng, count: int, cats: list[str], camera_yaw: fl
 def _closed_tall(shape: ObjectShape) -> bool:
     """Tall closed storage: a cabinet or refrigerator taller than 1.5 m."""
     return shape.category in ("cabinet", "refrigerator") and shape.size[1] > 1.5
+
+
+def _too_close(F: Furnisher, p: Placed) -> bool:
+    """Whether a piece's footprint comes nearer the camera than ``style.tall_min_dist``."""
+    if F.style.tall_min_dist <= 0 or F.camera_xz is None:
+        return False
+    c = np.asarray(F.camera_xz, float)
+    lo, hi = p.lo[[0, 2]], p.hi[[0, 2]]
+    return float(np.hypot(*np.maximum(np.maximum(lo - c, c - hi), 0.0))) < F.style.tall_min_dist
 
 
 def _covers_opening(F: Furnisher, p: Placed) -> bool:

@@ -657,6 +657,28 @@ def test_v6_tall_storage_first_clear_of_windows():
     assert n_tall >= 8, n_tall
 
 
+def test_v6_tall_storage_keeps_its_distance_from_the_camera():
+    """``tall_min_dist``: no tall closed piece's footprint comes nearer the camera (without it, some do)."""
+    from scenelib.synth.placement import Furnisher, FurnishStyle, _tall_storage
+    from scenelib.synth.room import make_room
+
+    def nearest(style, seed):
+        rng = np.random.default_rng(seed)
+        room = make_room(rng, shape="rectangle", size=(4.5, 5.0), height=2.6, windows=0, doors=0, shelves=0,
+                         soffit_prob=0.0)
+        w = next(w for w in room.walls if w.normal[1] < -0.9)
+        cam = np.array([0.5 * (w.p0[0] + w.p1[0]), float(w.p0[1]) - 1.6])
+        F = Furnisher(room, rng, camera_xz=cam, style=style)
+        _tall_storage(F, rng, 4, ["wardrobe", "cabinet", "refrigerator"], camera_yaw=0.0)
+        return [float(np.hypot(*np.maximum(np.maximum(p.lo[[0, 2]] - cam, cam - p.hi[[0, 2]]), 0.0)))
+                for p in F.objects]
+
+    free = [d for seed in range(6) for d in nearest(FurnishStyle(tall=2.0, tall_first=1.0), seed)]
+    kept = [d for seed in range(6) for d in nearest(FurnishStyle(tall=2.0, tall_first=1.0, tall_min_dist=1.5), seed)]
+    assert min(free) < 1.5, free
+    assert kept and min(kept) >= 1.5, kept
+
+
 def test_remove_last_frees_the_space_again():
     from scenelib.synth.placement import Furnisher
     from scenelib.synth.room import make_room
