@@ -77,6 +77,18 @@ class FurnishStyle:
         corners and in runs: their front is all the camera sees of them
     exact_supports : float, if > 0 a thing put on a turned support must lie within the support's
         own rectangle, not only within its world-axis bounding box (synthrooms/5)
+    near_max : float, metres, the farthest a piece close in front of the camera stands (its
+        centre, less a third of its diagonal; the nearest is 0.3 m)
+    tall_first : float, if > 0 the tall closed storage is placed before the scene type's own
+        furniture (which then fills the walls around it; in bathrooms after the fittings),
+        clear of the windows (synthrooms/6)
+    front_gap : float, metres, the largest gap between a piece put in front of wall furniture and
+        that furniture (the smallest is 0)
+    fitted : float, probability that a tall closed cabinet placed with ``tall_first`` reaches up
+        to the ceiling (fitted wardrobes and kitchen units)
+    tall_min_dist : float, metres, the least floor-plan distance between the camera and the
+        footprint of a piece of tall closed storage (0: no limit): a photographer steps back
+        from a wardrobe rather than fill the view with its doors (synthrooms/6)
     """
 
     big_clearance: float = 1.0
@@ -87,11 +99,17 @@ class FurnishStyle:
     big: float = 0.0
     tall: float = 0.0
     exact_supports: float = 0.0
+    near_max: float = 1.6
+    tall_first: float = 0.0
+    front_gap: float = 0.5
+    fitted: float = 0.0
+    tall_min_dist: float = 0.0
 
     @classmethod
     def from_preset(cls, preset: dict) -> "FurnishStyle":
         return cls(**{k: float(preset[k]) for k in ("big_clearance", "front", "cover", "under", "near", "big",
-                                                    "tall", "exact_supports") if k in preset})
+                                                    "tall", "exact_supports", "near_max", "tall_first", "front_gap", "fitted", "tall_min_dist")
+                     if k in preset})
 
 
 @dataclass(eq=False)
@@ -203,6 +221,11 @@ class Furnisher:
         self._all = np.concatenate([self._all, boxes])
         return p
 
+    def remove_last(self) -> None:
+        """Take the object added last out of the room again."""
+        p = self.objects.pop()
+        self._all = self._all[: len(self._all) - len(p.boxes)]
+
     def _pick_visible(self, pts: np.ndarray) -> np.ndarray:
         """Order candidate points: visible ones first with probability ``focus``."""
         order = self.rng.permutation(len(pts))
@@ -213,10 +236,15 @@ class Furnisher:
     # -- strategies -------------------------------------------------------------------
     def against_wall(self, shape: ObjectShape, *, walls: list[int] | None = None, gap=(0.0, 0.04),
                      tries: int = 60, role: str = "wall", y: float = 0.0,
-                     s_range: tuple[float, float] | None = None, corner: float = 0.3) -> Placed | None:
+                     s_range: tuple[float, float] | None = None, corner: float = 0.3,
+                     clear_openings: bool = False) -> Placed | None:
         """Back of the object against a wall, front facing into the room (snug into a corner
-        with probability ``corner``)."""
+        with probability ``corner``; clear of the wall's windows and doors if ``clear_openings``)."""
         room = self.room
+        if self.style.tall_first > 0 and role == "wall" and walls is None and s_range is None and _closed_tall(shape):
+            p = self._join_run(shape)
+            if p is not None:
+                return p
         ks = list(range(len(room.walls))) if walls is None else list(walls)
         lengths = np.array([room.walls[k].length for k in ks])
         ks = [k for k, L in zip(ks, lengths) if L > shape.size[0] + 0.05]
@@ -242,11 +270,32 @@ class Furnisher:
             w = room.walls[k]
             yaw = np.arctan2(w.normal[0], w.normal[1])
             pos = w.point(s, y, off)
-            if role == "on_wall" and not self._clear_of_openings(w, s, shape, y):
+            if (role == "on_wall" or clear_openings) and not self._clear_of_openings(w, s, shape, y):
                 continue
             p = self.try_add(shape, yaw, pos, role=role, support=-2 if role == "on_wall" else -1)
+            if p is not None and _closed_tall(shape) and _too_close(self, p):
+                self.remove_last()
+                continue
             if p is not None:
                 p.wall = k
+                return p
+        return None
+
+    def _join_run(self, shape: ObjectShape) -> Placed | None:
+        """Beside a tall closed piece already at a wall (synthrooms/6): runs of wardrobes and
+        kitchen units show their fronts only, their sides touch the next piece."""
+        runs = [p for p in self.objects if p.role == "wall" and p.wall >= 0 and _closed_tall(p.shape)
+                and abs(p.shape.size[2] - shape.size[2]) < 0.06]
+        for i in self.rng.permutation(len(runs))[:4]:
+            a = runs[int(i)]
+            for side in self.rng.permutation(["left", "right"]):
+                p = self.beside(shape, a, str(side), gap=(0.0, 0.02))
+                if p is None:
+                    continue
+                p.wall = a.wall
+                if _covers_opening(self, p) or _too_close(self, p):
+                    self.remove_last()
+                    continue
                 return p
         return None
 
@@ -780,12 +829,13 @@ _TALL = {  # tall closed storage: a piece seen from the front only hides its who
 }
 
 
-def _tall_shape(cat: str, rng) -> ObjectShape:
+def _tall_shape(cat: str, rng, depth: float | None = None, height: float | None = None) -> ObjectShape:
     if cat == "refrigerator":
         return build_object("refrigerator", rng)
-    shape = build_object("cabinet", rng, tall=True)
+    kw = {k: v for k, v in (("depth", depth), ("height", height)) if v is not None}
+    shape = build_object("cabinet", rng, tall=True, **kw)
     if cat == "cabinet" and shape.size[0] > 1.1:  # a storage cabinet, not a wardrobe: narrower
-        shape = build_object("cabinet", rng, tall=True)
+        shape = build_object("cabinet", rng, tall=True, **kw)
     return shape
 
 
@@ -801,26 +851,75 @@ def _tall_storage(F: Furnisher, rng, count: int, cats: list[str], camera_yaw: fl
     h = np.array([np.sin(camera_yaw), np.cos(camera_yaw)])
     facing = [k for k, w in enumerate(F.room.walls) if w.normal @ h < -np.cos(np.radians(60.0))]
     tall = [p for p in F.objects if p.role == "wall" and p.shape.size[1] > 1.5]
+    clear = F.style.tall_first > 0
     for _ in range(count):
-        shape = _tall_shape(str(rng.choice(cats)), rng)
-        half = shape.size[0] / 2
         p = None
-        if tall and rng.random() < 0.7:  # a run: beside a tall piece already there
-            a = tall[int(rng.integers(len(tall)))]
-            p = F.beside(shape, a, str(rng.choice(["left", "right"])), gap=(0.0, 0.02))
+        if clear:  # synthrooms/6: a piece joining a run is as deep as its neighbour, on either side;
+            # most are fitted up to the ceiling (no hidden strip of free space above them)
+            cat = str(rng.choice(cats))
+            fit = F.room.height - float(rng.uniform(0.005, 0.02)) if rng.random() < F.style.fitted else None
+            if tall and rng.random() < 0.7:
+                a = tall[int(rng.integers(len(tall)))]
+                shape = _tall_shape(cat, rng, depth=float(a.shape.size[2]) - 0.03, height=fit)
+                for side in rng.permutation(["left", "right"]):
+                    p = F.beside(shape, a, str(side), gap=(0.0, 0.01))
+                    if p is not None:
+                        p.wall = a.wall
+                        break
+            else:
+                shape = _tall_shape(cat, rng, height=fit)
+        else:
+            shape = _tall_shape(str(rng.choice(cats)), rng)
+            if tall and rng.random() < 0.7:  # a run: beside a tall piece already there
+                a = tall[int(rng.integers(len(tall)))]
+                p = F.beside(shape, a, str(rng.choice(["left", "right"])), gap=(0.0, 0.02))
+        half = shape.size[0] / 2
         for k in rng.permutation(facing) if p is None and F.camera_xz is not None else []:
             # across from the camera: the camera stands between the piece's side planes
             w = F.room.walls[int(k)]
             sc = float((F.camera_xz - w.p0) @ w.direction)
             lo, hi = max(half + 0.01, sc - 0.35 * shape.size[0]), min(w.length - half - 0.01, sc + 0.35 * shape.size[0])
             if lo <= hi:
-                p = F.against_wall(shape, walls=[int(k)], gap=(0.0, 0.02), tries=12, s_range=(lo, hi))
+                p = F.against_wall(shape, walls=[int(k)], gap=(0.0, 0.02), tries=12, s_range=(lo, hi),
+                                   clear_openings=clear)
             if p is not None:
                 break
         if p is None and facing:
-            p = F.against_wall(shape, walls=facing, gap=(0.0, 0.02), tries=40, corner=0.6)
+            p = F.against_wall(shape, walls=facing, gap=(0.0, 0.02), tries=40, corner=0.6, clear_openings=clear)
+        if p is not None and F.style.tall_first > 0 and _covers_opening(F, p):
+            F.remove_last()  # no wardrobe in front of a window
+            p = None
+        if p is not None and _too_close(F, p):
+            F.remove_last()
+            p = None
         if p is not None:
             tall.append(p)
+
+
+def _closed_tall(shape: ObjectShape) -> bool:
+    """Tall closed storage: a cabinet or refrigerator taller than 1.5 m."""
+    return shape.category in ("cabinet", "refrigerator") and shape.size[1] > 1.5
+
+
+def _too_close(F: Furnisher, p: Placed) -> bool:
+    """Whether a piece's footprint comes nearer the camera than ``style.tall_min_dist``."""
+    if F.style.tall_min_dist <= 0 or F.camera_xz is None:
+        return False
+    c = np.asarray(F.camera_xz, float)
+    lo, hi = p.lo[[0, 2]], p.hi[[0, 2]]
+    return float(np.hypot(*np.maximum(np.maximum(lo - c, c - hi), 0.0))) < F.style.tall_min_dist
+
+
+def _covers_opening(F: Furnisher, p: Placed) -> bool:
+    """Whether a piece standing at a wall hides one of the wall's openings (its footprint
+    within 0.3 m of the wall and overlapping the opening along it)."""
+    for w in F.room.walls:
+        for o in w.openings:
+            a, b = w.point(o.s0, o.y0, -0.01), w.point(o.s1, o.y1, 0.3)
+            lo, hi = np.minimum(a, b), np.maximum(a, b)
+            if np.all(p.hi > lo + _TOL) and np.all(p.lo < hi - _TOL):
+                return True
+    return False
 
 
 _SOFT_MIX = ["pillow", "clothes", "clothes", "bag", "books", "pillow"]  # on beds and sofas
@@ -853,7 +952,7 @@ def _in_front(F: Furnisher, rng, count: int, cats: list[str]) -> None:
             # facing() keeps half the width free; this piece keeps the anchor's orientation, so its
             # back (and the corners a turn swings out) must clear the anchor's front
             turn = np.hypot(*shape.size[[0, 2]]) / 2 * np.sin(jit) if jit > 0.2 else 0.02
-            dist = float(rng.uniform(0.0, 0.5)) + max(0.0, -shape.lo[2] - shape.size[0] / 2) + turn
+            dist = float(rng.uniform(0.0, F.style.front_gap)) + max(0.0, -shape.lo[2] - shape.size[0] / 2) + turn
             p = F.facing(shape, a, distance=dist, side="front", face_anchor=False, lateral=lat, yaw_jitter=jit)
             if p is not None:
                 if cat == "box" and rng.random() < 0.5:  # boxes are stacked
@@ -901,15 +1000,19 @@ def furnish(room: Room, scene_type: str, rng: np.random.Generator, *, clutter: f
     rng = np.random.default_rng(rng)
     F = Furnisher(room, rng, visible=visible, focus=focus, obstacles=obstacles,
                   floor_sampler=floor_sampler, camera_xz=camera_xz, style=style)
+    # a bathroom's fittings (bathtub, toilet, sink) need its walls first
+    first = style.tall_first > 0 and scene_type != "bathroom"
+    if first and style.tall > 0 and camera_yaw is not None:
+        _tall_storage(F, rng, _n(rng, style.tall, clutter), _TALL[scene_type], camera_yaw)
     _RECIPES[scene_type](F, rng, clutter)
     _window_dressing(F, rng, 0.8)
-    if style.tall > 0 and camera_yaw is not None:
+    if not first and style.tall > 0 and camera_yaw is not None:
         _tall_storage(F, rng, _n(rng, style.tall, clutter), _TALL[scene_type], camera_yaw)
     if style.near > 0 and camera_yaw is not None:
         for _ in range(_n(rng, style.near, clutter)):
             cat = str(rng.choice(_NEAR[scene_type]))
             shape = build_object(cat, rng, coffee=bool(rng.random() < 0.4)) if cat == "table" else build_object(cat, rng)
-            p = F.near_camera(shape, camera_yaw)
+            p = F.near_camera(shape, camera_yaw, distance=(0.3, style.near_max))
             if p is not None and cat in ("table", "desk") and rng.random() < 0.7:
                 _chair_at(F, rng, build_object("chair", rng), p, distance=float(rng.uniform(0.0, 0.2)),
                           side=str(rng.choice(["front", "back", "left", "right"])), yaw_jitter=0.3)
