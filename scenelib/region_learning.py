@@ -39,7 +39,8 @@ from .preprocess import (MISSING, PAIR_FEATURE_NAMES, Preprocessed, _boundary_pi
 from .scene import Frame
 
 __all__ = ["RegionSegConfig", "RegionGraph", "MergeModel", "MergeTrainConfig", "MERGE_FEATURE_NAMES",
-           "region_graph", "pair_labels", "train_merge_model", "candidate_best_iou"]
+           "region_graph", "pair_labels", "train_merge_model", "candidate_best_iou", "SP_GEOMETRY_NAMES",
+           "superpixel_geometry"]
 
 #: Pair features of the merge model: pre-processing's pair features on the fine
 #: superpixels, then the fine-specific ones.
@@ -48,6 +49,42 @@ MERGE_FEATURE_NAMES = PAIR_FEATURE_NAMES + (
     "pobj_min", "pobj_max", "pobj_absdiff", "class_agreement",
     "normal_angle_px", "ddepth_rel_max", "height_min", "height_max",
 )
+
+
+#: Columns of :attr:`RegionGraph.sp_geometry`.
+SP_GEOMETRY_NAMES = ("depth", "metric_area", "x", "y", "z", "valid_frac")
+
+
+def superpixel_geometry(sp: np.ndarray, depth: np.ndarray, points_room: np.ndarray, valid: np.ndarray,
+                        pixel_area: float) -> np.ndarray:
+    """Per-superpixel geometry (columns :data:`SP_GEOMETRY_NAMES`).
+
+    Parameters
+    ----------
+    sp : (h, w) int superpixel labels 0..S-1; depth : (h, w) metres (0 missing);
+    points_room : (h, w, 3) room-frame points; valid : (h, w) bool;
+    pixel_area : float, ``1 / (fx * fy)`` of the labels' grid (a pixel at depth ``z`` covers
+        ``z² · pixel_area`` m² facing the camera)
+
+    Returns
+    -------
+    (S, 6) float64: mean depth, metric area (m²), mean room x / y / z of the valid points (NaN
+    without any), fraction of valid pixels
+    """
+    L = np.asarray(sp).ravel()
+    S = int(L.max()) + 1 if L.size else 0
+    v = np.asarray(valid, bool).ravel()
+    d = np.where(v, np.asarray(depth, np.float64).ravel(), 0.0)
+    P = np.asarray(points_room, np.float64).reshape(-1, 3)
+    cnt = np.bincount(L, minlength=S).astype(np.float64)
+    nv = np.bincount(L, weights=v.astype(np.float64), minlength=S)
+    cols = [np.bincount(L, weights=d, minlength=S), np.bincount(L, weights=d * d * float(pixel_area), minlength=S)]
+    cols += [np.bincount(L, weights=np.where(v, P[:, k], 0.0), minlength=S) for k in range(3)]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = [c / nv for c in (cols[0], cols[2], cols[3], cols[4])]
+    # the metric area of the missing-depth pixels: at the superpixel's mean depth
+    area = np.where(nv > 0, cols[1] * cnt / np.maximum(nv, 1), np.nan)
+    return np.column_stack([mean[0], area, mean[1], mean[2], mean[3], nv / np.maximum(cnt, 1)])
 
 
 @dataclass(frozen=True)
@@ -91,6 +128,10 @@ class RegionGraph:
     floor_y : float, floor height in the room frame (NaN if unseen)
     full_shape : (H, W)
     sp_height : (S,) float64, mean height of each superpixel above the floor (NaN: unknown)
+    sp_geometry : (S, 6) float64, per superpixel (columns :data:`SP_GEOMETRY_NAMES`): mean
+        depth (m), metric area (m², each pixel's footprint at its depth facing the camera)
+        and the room-frame x / y / z of its valid points' mean; NaN where no point is valid
+        (None on graphs built without it)
     """
 
     superpixels: np.ndarray
@@ -105,6 +146,7 @@ class RegionGraph:
     floor_y: float
     full_shape: tuple
     sp_height: np.ndarray = None
+    sp_geometry: np.ndarray = None
 
     @property
     def n_superpixels(self) -> int:
@@ -250,9 +292,12 @@ def region_graph(frame: Frame, pre: Preprocessed, cfg: RegionSegConfig = RegionS
                                  ang_px, rel_max, h_min, h_max])
         extra = np.where(np.isfinite(extra), extra, MISSING)
         feats = np.concatenate([base, extra], axis=1)
+    geom = superpixel_geometry(sp, depth, pts, valid, 1.0 / (cam.fx * cam.fy))
+    if np.isfinite(pre.floor_y):
+        geom[:, 3] -= pre.floor_y
     return RegionGraph(superpixels=sp, scale=s, pairs=pairs, features=feats, boundary_len=blen,
                        objectness=np.clip(pobj, 0, 1), points_room=pts, normals_room=nrm, valid=valid,
-                       floor_y=float(pre.floor_y), full_shape=(H, W), sp_height=hgt)
+                       floor_y=float(pre.floor_y), full_shape=(H, W), sp_height=hgt, sp_geometry=geom)
 
 
 def _instances_at(instances: np.ndarray, shape: tuple, scale: int) -> np.ndarray:
@@ -369,6 +414,9 @@ class MergeModel:
             raise ValueError("this merge model has no trained ranking")
         if len(X) == 0:
             return np.empty(0)
+        names = list(getattr(self.ranker, "feature_names", None) or CANDIDATE_FEATURE_NAMES)
+        if names != list(CANDIDATE_FEATURE_NAMES):   # a ranking trained on an earlier subset of the features
+            X = X[:, [CANDIDATE_FEATURE_NAMES.index(n) for n in names]]
         p = self.forest_proba(self.ranker, X)
         return p[:, 1] + 2.0 * p[:, 2]
 
@@ -412,9 +460,10 @@ class MergeModel:
         if attrs.get("ranker") is not None:
             ranker = TreeEnsemble.from_store({k[5:]: v for k, v in arrays.items() if k.startswith("rank_")},
                                              attrs["ranker"])
-            if list(ranker.feature_names) != list(CANDIDATE_FEATURE_NAMES):
-                raise ValueError("region ranking was trained on other candidate features: retrain it with "
-                                 "`scene3d train`")
+            unknown = sorted(set(ranker.feature_names) - set(CANDIDATE_FEATURE_NAMES))
+            if unknown:
+                raise ValueError(f"region ranking was trained on candidate features this code does not compute "
+                                 f"({', '.join(unknown)}): retrain it with `scene3d train`")
         return cls(forest, ranker, seg, dict(attrs.get("report") or {}))
 
 

@@ -309,7 +309,11 @@ CANDIDATE_FEATURE_NAMES = (
     "mean_obj", "min_obj", "outer_merge_mean", "outer_leak_frac", "inner_merge_mean", "inner_merge_min",
     "log_area", "log_superpixels", "perimeter_ratio", "bbox_fill", "border_frac", "aspect",
     "source_prim", "source_component", "source_3d", "outer_jump_frac", "height_min", "height_max",
+    "log_metric_area", "depth_mean", "extent_horizontal", "extent_vertical", "outer_front_frac",
+    "outer_behind_frac", "outer_merge_max", "outer_layout_frac", "log_count",
 )
+#: relative depth difference of two adjacent superpixels' means from which one is in front
+FRONT_REL = 0.03
 #: candidate sources (column order of the ``source_*`` features)
 SOURCES = ("prim", "component", "3d")
 
@@ -328,7 +332,8 @@ def _sp_geometry(sp: np.ndarray, S: int):
 
 def candidate_features(cands: np.ndarray, source: np.ndarray, sp: np.ndarray, e: np.ndarray, w: np.ndarray,
                        blen: np.ndarray, obj: np.ndarray, sz: np.ndarray, edge_jump: np.ndarray | None = None,
-                       sp_height: np.ndarray | None = None) -> np.ndarray:
+                       sp_height: np.ndarray | None = None, sp_geometry: np.ndarray | None = None,
+                       counts: np.ndarray | None = None) -> np.ndarray:
     """Features of candidate regions, columns :data:`CANDIDATE_FEATURE_NAMES`.
 
     Parameters
@@ -338,10 +343,24 @@ def candidate_features(cands: np.ndarray, source: np.ndarray, sp: np.ndarray, e:
     blen : (E,) shared boundary lengths; obj : (S,) objectness; sz : (S,) pixels
     edge_jump : (E,) optional fraction of each pair's boundary with a depth jump
     sp_height : (S,) optional height above the floor (m, NaN unknown)
+    sp_geometry : (S, 6) optional, :attr:`scenelib.region_learning.RegionGraph.sp_geometry`
+        (mean depth, metric area, room x / y / z, valid fraction)
+    counts : (K,) optional, how many times each candidate was generated
 
     Returns
     -------
     (K, F) float64 (``scenelib.preprocess.MISSING`` where undefined)
+
+    Notes
+    -----
+    Besides the region's objectness, boundary (merge probabilities across it and inside,
+    depth jumps) and image shape, the metric ones: its area in m² (``log_metric_area``),
+    mean depth, the horizontal and vertical extent of its superpixels' mean room-frame
+    positions, the share of its outer boundary where it lies in front of the neighbour
+    (mean depths differing by more than :data:`FRONT_REL`, relative) or behind it, and
+    where the neighbour is layout (``P_object`` < 0.5); the strongest merge probability
+    across the boundary; and ``log(1 + count)``, since regions that many randomized
+    growths reach are stable.
     """
     from .preprocess import MISSING
 
@@ -386,10 +405,58 @@ def candidate_features(cands: np.ndarray, source: np.ndarray, sp: np.ndarray, e:
     src = np.zeros((K, len(SOURCES)))
     src[np.arange(K), np.asarray(source, np.int64)] = 1.0
     total = float(szf.sum()) or 1.0
+    geo = _metric_features(cands, cf, e, w, blen, lw, obj, szf, sp_geometry)
+    cnt = np.ones(K) if counts is None else np.asarray(counts, np.float64).reshape(-1)
     F = np.column_stack([mean_obj, min_obj, ow, leak, iw, iwmin, np.log(np.maximum(area, 1) / total),
                          np.log(cands.sum(axis=1).clip(1)), perim / np.sqrt(np.maximum(area, 1)), bfill,
-                         bord / np.maximum(perim, 1e-12), np.log(bh / bw), src, ojump, hmin, hmax])
+                         bord / np.maximum(perim, 1e-12), np.log(bh / bw), src, ojump, hmin, hmax, geo,
+                         np.log1p(cnt)])
     return np.where(np.isfinite(F), F, MISSING)
+
+
+def _metric_features(cands, cf, e, w, blen, lw, obj, szf, geom) -> np.ndarray:
+    """(K, 8) metric-area / depth / extent / boundary-order features of :func:`candidate_features`."""
+    K, S = cands.shape
+    out = np.full((K, 8), np.nan)
+    if len(e):
+        ia, ib = cands[:, e[:, 0]], cands[:, e[:, 1]]
+        a_in, b_in = (ia & ~ib).astype(np.float32), (ib & ~ia).astype(np.float32)
+        oa, ob = obj[e[:, 0]], obj[e[:, 1]]
+        out[:, 6] = np.where(ia ^ ib, w[None, :], 0.0).max(axis=1)
+        lay = (a_in @ (blen * (ob < 0.5)).astype(np.float32) + b_in @ (blen * (oa < 0.5)).astype(np.float32))
+        out[:, 7] = np.where(lw > 0, lay / np.maximum(lw, 1e-12), 0.0)
+    if geom is None:
+        return out
+    g = np.asarray(geom, np.float64)
+    if g.shape != (S, 6):
+        raise ValueError(f"sp_geometry must be (S, 6) = ({S}, 6), got {g.shape}")
+    ok = np.isfinite(g[:, 1]) & np.isfinite(g[:, 0])
+    marea = np.where(ok, g[:, 1], 0.0)
+    A = cf @ np.stack([marea, marea * np.where(ok, g[:, 0], 0.0)], 1).astype(np.float32)
+    A = A.astype(np.float64)
+    out[:, 0] = np.where(A[:, 0] > 0, np.log(np.maximum(A[:, 0], 1e-12)), np.nan)
+    out[:, 1] = np.where(A[:, 0] > 0, A[:, 1] / np.maximum(A[:, 0], 1e-12), np.nan)
+    big = 1e9
+    okp = np.isfinite(g[:, 2:5]).all(axis=1)
+    m = cands & okp[None, :]
+    ext = []
+    for k in (2, 3, 4):
+        hi = np.where(m, g[None, :, k], -big).max(axis=1)
+        lo = np.where(m, g[None, :, k], big).min(axis=1)
+        ext.append(np.where(m.any(axis=1), hi - lo, np.nan))
+    out[:, 2] = np.hypot(ext[0], ext[2])
+    out[:, 3] = ext[1]
+    if len(e):
+        da, db = g[e[:, 0], 0], g[e[:, 1], 0]
+        with np.errstate(invalid="ignore"):
+            rel = (db - da) / np.maximum(np.fmin(da, db), 1e-3)
+        a_front = (blen * (rel > FRONT_REL)).astype(np.float32)     # a nearer than b
+        b_front = (blen * (rel < -FRONT_REL)).astype(np.float32)
+        front = a_in @ a_front + b_in @ b_front
+        behind = a_in @ b_front + b_in @ a_front
+        out[:, 4] = np.where(lw > 0, front / np.maximum(lw, 1e-12), 0.0)
+        out[:, 5] = np.where(lw > 0, behind / np.maximum(lw, 1e-12), 0.0)
+    return out
 
 
 def heuristic_score(features: np.ndarray) -> np.ndarray:
@@ -402,7 +469,8 @@ def heuristic_score(features: np.ndarray) -> np.ndarray:
 def candidate_pool(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.ndarray,
                    objectness: np.ndarray, sizes: np.ndarray, cfg: "RegionConfig" = None, rng=None, *,
                    boundary_len: np.ndarray | None = None, extra: np.ndarray | None = None,
-                   edge_jump: np.ndarray | None = None, sp_height: np.ndarray | None = None):
+                   edge_jump: np.ndarray | None = None, sp_height: np.ndarray | None = None,
+                   sp_geometry: np.ndarray | None = None):
     """All candidate regions of one image before ranking (see :func:`propose_regions`).
 
     Returns
@@ -451,10 +519,13 @@ def candidate_pool(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.nd
     cands, seeds, source = cands[ok], seeds[ok], source[ok]
     if len(cands) == 0:
         return none
-    _, first = np.unique(np.packbits(cands, axis=1), axis=0, return_index=True)  # identical: keep the first
-    first = np.sort(first)
+    # identical candidates: keep the first, count them all
+    _, first, inv = np.unique(np.packbits(cands, axis=1), axis=0, return_index=True, return_inverse=True)
+    count = np.bincount(inv.reshape(-1))
+    order = np.argsort(first)
+    first, count = first[order], count[order]
     cands, seeds, source = cands[first], seeds[first], source[first]
-    feats = candidate_features(cands, source, sp, e, w, blen, obj, sz, jump, sp_height)
+    feats = candidate_features(cands, source, sp, e, w, blen, obj, sz, jump, sp_height, sp_geometry, count)
     return cands, seeds, feats
 
 
@@ -486,7 +557,8 @@ def propose_regions(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.n
                     objectness: np.ndarray, sizes: np.ndarray, cfg: RegionConfig = RegionConfig(),
                     rng=None, *, boundary_len: np.ndarray | None = None,
                     extra: np.ndarray | None = None, edge_jump: np.ndarray | None = None,
-                    sp_height: np.ndarray | None = None, ranker=None) -> RegionProposals:
+                    sp_height: np.ndarray | None = None, sp_geometry: np.ndarray | None = None,
+                    ranker=None) -> RegionProposals:
     """Object region proposals by randomized Prim's on a superpixel graph, ranked.
 
     Parameters
@@ -503,7 +575,8 @@ def propose_regions(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.n
         boundary term of the score; 1 per edge without it)
     extra : (K, S) bool, optional, further candidate regions (e.g. 3D proposals) ranked
         together with the graph's
-    edge_jump, sp_height : optional features of the ranking (:func:`candidate_features`)
+    edge_jump, sp_height, sp_geometry : optional inputs of the ranking's features
+        (:func:`candidate_features`)
     ranker : callable (K, F) candidate features -> (K,) scores, optional (the learned
         ranking, :meth:`scenelib.region_learning.MergeModel.rank`); without it
         :func:`heuristic_score`
@@ -538,7 +611,7 @@ def propose_regions(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.n
     sp = np.asarray(superpixels)
     cands, seeds, feats = candidate_pool(superpixels, edges, merge_prob, objectness, sizes, cfg, rng,
                                          boundary_len=boundary_len, extra=extra, edge_jump=edge_jump,
-                                         sp_height=sp_height)
+                                         sp_height=sp_height, sp_geometry=sp_geometry)
     if len(cands) == 0:
         return RegionProposals(sp, np.zeros((0, len(np.asarray(objectness).reshape(-1))), bool),
                                np.empty(0, np.int64), np.empty(0))
@@ -660,7 +733,8 @@ def _graph_inputs(graph, merge_prob, cfg: RegionConfig):
     extra = components_3d(graph, graph.objectness, cfg) if cfg.proposals_3d else None
     return (sp_full, np.asarray(graph.pairs, np.int64).reshape(-1, 2),
             np.clip(np.asarray(merge_prob, np.float64), 0, 1), graph.objectness, sizes), \
-        dict(boundary_len=graph.boundary_len, extra=extra, edge_jump=jump, sp_height=graph.sp_height)
+        dict(boundary_len=graph.boundary_len, extra=extra, edge_jump=jump, sp_height=graph.sp_height,
+             sp_geometry=getattr(graph, "sp_geometry", None))
 
 
 def object_candidate_pool(graph, merge_prob: np.ndarray, cfg: RegionConfig = RegionConfig(), rng=None):
