@@ -13,7 +13,10 @@ merge order is randomised, for diversity. The candidates are completed by the
 connected components of the graph cut at several merge thresholds and by 3D
 proposals (connected components of the non-layout points in the room frame at
 several distance thresholds, split at support heights); all are ranked by one
-score, near-duplicates are suppressed and the best 100 are kept.
+learned score, and 100 are chosen greedily, each step taking the best score
+discounted by the overlap with the regions already chosen (near-duplicates are
+never chosen), so that the 100 cover many objects rather than many variants of
+the most object-like ones.
 
 In "annotated" mode the ground-truth instance masks are the regions
 (:func:`annotated_regions`).
@@ -45,6 +48,10 @@ class RegionConfig:
     dup_iou : float
         A region whose pixel IoU with a better-ranked one exceeds this is a
         near-duplicate and is dropped.
+    diversity : float
+        Exponent of the soft suppression of the selection (:func:`select_regions`):
+        a candidate's score is scaled by ``(1 − IoU_max)^diversity`` against the
+        regions already kept (0: plain score order).
     size_range : (float, float)
         Target region size, as a fraction of the image's pixels, sampled
         log-uniformly per Prim's proposal (the "size constraint").
@@ -85,7 +92,8 @@ class RegionConfig:
 
     num_proposals: int = 100
     min_seed_objectness: float = 0.2
-    dup_iou: float = 0.7
+    dup_iou: float = 0.8
+    diversity: float = 1.0
     size_range: tuple[float, float] = (0.0003, 0.35)
     threshold_range: tuple[float, float] = (0.3, 0.95)
     cost_noise: float = 0.15
@@ -95,11 +103,11 @@ class RegionConfig:
     min_pixels: int = 20
     max_fraction: float = 0.6
     proposals_3d: bool = True
-    object_threshold: float = 0.5
+    object_threshold: float = 0.3
     voxel_sizes: tuple[float, ...] = (0.03, 0.06, 0.12)
-    support_min_pixels: int = 150
+    support_min_pixels: int = 60
     support_margin: float = 0.02
-    max_supports: int = 4
+    max_supports: int = 8
 
 
 @dataclass
@@ -529,28 +537,77 @@ def candidate_pool(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.nd
     return cands, seeds, feats
 
 
-def select_regions(cands: np.ndarray, score: np.ndarray, sizes: np.ndarray, num: int, dup_iou: float) -> np.ndarray:
-    """Indices of the best ``num`` candidates by ``score``, greedily skipping any whose pixel IoU
-    with a kept one exceeds ``dup_iou`` (near-duplicates), best first."""
-    order = np.argsort(-np.asarray(score, np.float64), kind="stable")
+def select_regions(cands: np.ndarray, score: np.ndarray, sizes: np.ndarray, num: int, dup_iou: float,
+                   diversity: float = 0.0, *, return_scores: bool = False):
+    """Greedy choice of ``num`` candidates, best first.
+
+    Parameters
+    ----------
+    cands : (K, S) bool superpixel sets; score : (K,) ranking score (≥ 0 when ``diversity`` > 0);
+    sizes : (S,) pixels per superpixel; num : int, candidates to keep
+    dup_iou : float, a candidate whose pixel IoU with a kept one exceeds this is never kept
+        (near-duplicate)
+    diversity : float ≥ 0, with 0 candidates are taken in score order; otherwise each step
+        takes the candidate of largest ``score × (1 − IoU_max)^diversity``, ``IoU_max`` its
+        largest pixel IoU with the ones kept so far, so that a region overlapping a kept one
+        waits behind one that covers something new (a soft non-maximum suppression)
+
+    return_scores : bool, also return each chosen candidate's score as discounted when it was
+        chosen (non-increasing along the list)
+
+    Returns
+    -------
+    (≤ num,) int64 indices into ``cands``, in the order chosen (and with ``return_scores``
+    their (≤ num,) float64 discounted scores)
+    """
+    score = np.asarray(score, np.float64).reshape(-1)
+    cands = np.asarray(cands, bool)
+    if len(score) != len(cands):
+        raise ValueError(f"score must be ({len(cands)},), got {score.shape}")
+    if diversity < 0 or not np.isfinite(diversity):
+        raise ValueError(f"diversity must be a finite number >= 0, got {diversity}")
+    num = max(int(num), 0)
     szf = np.asarray(sizes, np.float64)
-    kept: list[int] = []
-    kept_w = np.zeros((max(int(num), 0), cands.shape[1]))   # kept regions, pixel-weighted
-    kept_area = np.zeros(max(int(num), 0))
-    for k in order:
-        if len(kept) >= num:
-            break
+    if diversity == 0:
+        order = np.argsort(-score, kind="stable")
+        kept: list[int] = []
+        kept_w = np.zeros((num, cands.shape[1]))   # kept regions, pixel-weighted
+        kept_area = np.zeros(num)
+        for k in order:
+            if len(kept) >= num:
+                break
+            m = cands[k]
+            area = float(szf[m].sum())
+            if kept:
+                n = len(kept)
+                inter = kept_w[:n, m].sum(axis=1)
+                if (inter / np.maximum(kept_area[:n] + area - inter, 1e-12)).max() > dup_iou:
+                    continue
+            kept_w[len(kept)] = np.where(m, szf, 0.0)
+            kept_area[len(kept)] = area
+            kept.append(int(k))
+        idx = np.asarray(kept, np.int64)
+        return (idx, score[idx]) if return_scores else idx
+    if len(score) and score.min() < 0:
+        raise ValueError("select_regions with diversity > 0 needs scores >= 0")
+    W = np.where(cands, szf[None, :], 0.0)
+    area = W.sum(axis=1)
+    iou_max = np.zeros(len(score))
+    open_ = np.ones(len(score), bool)
+    kept, kept_eff = [], []
+    while len(kept) < num and open_.any():
+        eff = np.where(open_, score * (1.0 - iou_max) ** diversity, -1.0)
+        k = int(np.argmax(eff))
+        kept.append(k)
+        kept_eff.append(float(eff[k]))
+        open_[k] = False
         m = cands[k]
-        area = float(szf[m].sum())
-        if kept:
-            n = len(kept)
-            inter = kept_w[:n, m].sum(axis=1)
-            if (inter / np.maximum(kept_area[:n] + area - inter, 1e-12)).max() > dup_iou:
-                continue
-        kept_w[len(kept)] = np.where(m, szf, 0.0)
-        kept_area[len(kept)] = area
-        kept.append(int(k))
-    return np.asarray(kept, np.int64)
+        inter = W[:, m].sum(axis=1)
+        iou = inter / np.maximum(area + area[k] - inter, 1e-12)
+        iou_max = np.maximum(iou_max, iou)
+        open_ &= iou_max <= dup_iou
+    idx = np.asarray(kept, np.int64)
+    return (idx, np.asarray(kept_eff, np.float64)) if return_scores else idx
 
 
 def propose_regions(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.ndarray,
@@ -584,7 +641,8 @@ def propose_regions(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.n
     Returns
     -------
     RegionProposals
-        Up to ``cfg.num_proposals`` regions, best first, with their scores. Empty
+        Up to ``cfg.num_proposals`` regions, best first, with their scores as
+        discounted when chosen (non-increasing). Empty
         (0 regions) when no superpixel reaches ``cfg.min_seed_objectness``.
 
     Notes
@@ -600,8 +658,9 @@ def propose_regions(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.n
     ``component_thresholds``. (3) ``extra``. Score: ``ranker`` of the candidates'
     features, or the heuristic (mean objectness × (1 − mean merge probability
     across the outer boundary)). Regions smaller than ``min_pixels``, larger than ``max_fraction`` of the image
-    or of mean objectness below ``min_seed_objectness`` are dropped; then, best
-    first, those of pixel IoU above ``dup_iou`` with a kept one.
+    or of mean objectness below ``min_seed_objectness`` are dropped; the rest are
+    chosen by :func:`select_regions` (score discounted by ``(1 − IoU_max)^diversity``
+    against the chosen ones; none of pixel IoU above ``dup_iou`` with a chosen one).
 
     References
     ----------
@@ -616,8 +675,9 @@ def propose_regions(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.n
         return RegionProposals(sp, np.zeros((0, len(np.asarray(objectness).reshape(-1))), bool),
                                np.empty(0, np.int64), np.empty(0))
     score = heuristic_score(feats) if ranker is None else np.asarray(ranker(feats), np.float64)
-    keep = select_regions(cands, score, np.asarray(sizes), cfg.num_proposals, cfg.dup_iou)
-    return RegionProposals(sp, cands[keep], seeds[keep], score[keep])
+    keep, chosen = select_regions(cands, np.maximum(score, 0.0), np.asarray(sizes), cfg.num_proposals,
+                                  cfg.dup_iou, cfg.diversity, return_scores=True)
+    return RegionProposals(sp, cands[keep], seeds[keep], chosen)
 
 
 def _support_heights(h: np.ndarray, up: np.ndarray, min_pixels: int, bin_size: float = 0.02) -> np.ndarray:
