@@ -1,7 +1,7 @@
 """Recall of the GT objects by the region proposals, and seconds per image (one core).
 
     python benchmarks/bench_proposals.py --workspace WS [--model-id M] [--images 26]
-        [--proposals 200] [--png DIR] [--split test]
+        [--proposals 200] [--png DIR] [--split test] [--set FIELD=VALUE ...]
 
 Runs pre-processing and the regions stage (no fitting) on the first N images of
 the split of a workspace holding SynthRooms (``scene3d synth``) and trained models
@@ -11,7 +11,9 @@ recall-vs-number curve (the first 10 / 25 / 50 / 100 / 200 ranked proposals), an
 the median seconds per image of each stage. Threads are pinned to one before numpy
 loads. Writes ``timing`` rows (and the recall figures as ``proposals`` rows) into
 the workspace's metrics. ``--png DIR`` saves an overlay per image: the GT objects
-and, for each, its best proposal's outline.
+and, for each, its best proposal's outline. ``--set`` overrides fields of
+:class:`scenelib.regions.RegionConfig` (e.g. ``--set diversity=0``, the plain score
+order; ``--set dup_iou=0.7``).
 """
 
 from __future__ import annotations
@@ -71,6 +73,7 @@ def main() -> None:
     ap.add_argument("--png", default=None, help="folder for overlay PNGs")
     ap.add_argument("--png-count", type=int, default=4)
     ap.add_argument("--no-write", action="store_true", help="do not write metric rows")
+    ap.add_argument("--set", action="append", help="RegionConfig FIELD=VALUE")
     args = ap.parse_args()
 
     from storage import Workspace
@@ -95,7 +98,16 @@ def main() -> None:
             merge_model = MergeModel.from_store(*ws.load_model(mid, MergeModel.PART))
     except ImportError:
         pass
-    cfg = RegionsStageConfig(num_proposals=args.proposals)
+    from scenelib.config import parse_field_text
+
+    over = {}
+    for it in args.set or []:
+        k, _, v = it.partition("=")
+        try:
+            over[k] = parse_field_text(RegionsStageConfig, k, v, where=f"--set {k}")
+        except ValueError as e:
+            raise SystemExit(str(e)) from None
+    cfg = RegionsStageConfig(**{"num_proposals": args.proposals, **over})
     curve = tuple(n for n in CURVE_COUNTS if n <= args.proposals)
     if args.png:
         Path(args.png).mkdir(parents=True, exist_ok=True)
@@ -126,7 +138,8 @@ def main() -> None:
               f"({c_reg[-1]:.2f} s CPU), "
               f"recall50 so far {totals['recall_iou50'].value:.3f}", flush=True)
     print(f"machine: {machine()}; {len(t_pre)} {args.dataset}/{args.split} images, one thread, "
-          f"{args.proposals} proposals ({'learned merge model' if merge_model is not None else 'no merge model'})")
+          f"{args.proposals} proposals ({'learned merge model' if merge_model is not None else 'no merge model'})"
+          + (f"; overrides {over}" if over else ""))
     for tag, name in (("", "all objects"), ("_ge05pct", "objects >= 0.5 % of the image"),
                       ("_ge1pct", "objects >= 1 % of the image")):
         r5, r7, mb = (totals[f"{m}{tag}"] for m in ("recall_iou50", "recall_iou70", "mean_best_iou"))
