@@ -82,7 +82,7 @@ def superpixel_geometry(sp: np.ndarray, depth: np.ndarray, points_room: np.ndarr
     cols += [np.bincount(L, weights=np.where(v, P[:, k], 0.0), minlength=S) for k in range(3)]
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = [c / nv for c in (cols[0], cols[2], cols[3], cols[4])]
-    # the metric area of the missing-depth pixels: at the superpixel's mean depth
+    # pixels without a valid point count with the mean footprint of the valid ones
     area = np.where(nv > 0, cols[1] * cnt / np.maximum(nv, 1), np.nan)
     return np.column_stack([mean[0], area, mean[1], mean[2], mean[3], nv / np.maximum(cnt, 1)])
 
@@ -129,9 +129,10 @@ class RegionGraph:
     full_shape : (H, W)
     sp_height : (S,) float64, mean height of each superpixel above the floor (NaN: unknown)
     sp_geometry : (S, 6) float64, per superpixel (columns :data:`SP_GEOMETRY_NAMES`): mean
-        depth (m), metric area (m², each pixel's footprint at its depth facing the camera)
-        and the room-frame x / y / z of its valid points' mean; NaN where no point is valid
-        (None on graphs built without it)
+        depth (m), metric area (m², each pixel's footprint at its depth facing the camera),
+        the room-frame x / y / z of its valid points' mean (y as height above the floor
+        when the floor is known) and the fraction of valid pixels; NaN where no point is
+        valid (None on graphs built without it)
     """
 
     superpixels: np.ndarray

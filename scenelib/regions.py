@@ -590,8 +590,8 @@ def select_regions(cands: np.ndarray, score: np.ndarray, sizes: np.ndarray, num:
         return (idx, score[idx]) if return_scores else idx
     if len(score) and score.min() < 0:
         raise ValueError("select_regions with diversity > 0 needs scores >= 0")
-    W = np.where(cands, szf[None, :], 0.0)
-    area = W.sum(axis=1)
+    W = cands * szf.astype(np.float32)[None, :]     # pixel-weighted membership (exact integers)
+    area = W.sum(axis=1, dtype=np.float64)
     iou_max = np.zeros(len(score))
     open_ = np.ones(len(score), bool)
     kept, kept_eff = [], []
@@ -602,7 +602,7 @@ def select_regions(cands: np.ndarray, score: np.ndarray, sizes: np.ndarray, num:
         kept_eff.append(float(eff[k]))
         open_[k] = False
         m = cands[k]
-        inter = W[:, m].sum(axis=1)
+        inter = W[:, m].sum(axis=1, dtype=np.float64)
         iou = inter / np.maximum(area + area[k] - inter, 1e-12)
         iou_max = np.maximum(iou_max, iou)
         open_ &= iou_max <= dup_iou
