@@ -326,6 +326,25 @@ FRONT_REL = 0.03
 SOURCES = ("prim", "component", "3d")
 
 
+class _Rows:
+    """The True entries of a (K, N) bool matrix, row by row, for per-row reductions."""
+
+    def __init__(self, mask: np.ndarray):
+        self.K = mask.shape[0]
+        rows, self.cols = np.nonzero(mask)
+        self.starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]]) if len(rows) else np.empty(0, np.int64)
+        self.rows = rows[self.starts]
+
+    def reduce(self, values: np.ndarray, ufunc, empty: float) -> np.ndarray:
+        """``ufunc.reduce`` of ``values[j]`` over each row's True columns j (``empty`` for a row
+        without any); ``values`` (N,) or (N, C)."""
+        v = np.asarray(values, np.float64)[self.cols]
+        out = np.full((self.K,) + v.shape[1:], empty, np.float64)
+        if len(self.starts):
+            out[self.rows] = ufunc.reduceat(v, self.starts, axis=0)
+        return out
+
+
 def _sp_geometry(sp: np.ndarray, S: int):
     """Per-superpixel bounding box (row/col min, max) and image-border pixel count."""
     from scipy import ndimage
@@ -377,43 +396,42 @@ def candidate_features(cands: np.ndarray, source: np.ndarray, sp: np.ndarray, e:
     szf = sz.astype(np.float64)
     area = (cf @ np.stack([szf, obj * szf], 1).astype(np.float32)).astype(np.float64)
     area, mean_obj = area[:, 0], area[:, 1] / np.maximum(area[:, 0], 1e-12)
-    min_obj = np.where(cands, obj[None, :], 2.0).min(axis=1)
+    members = _Rows(cands)
+    min_obj = members.reduce(obj, np.minimum, 2.0)
+    ia = ib = outer = None
     if len(e):
         ia, ib = cands[:, e[:, 0]], cands[:, e[:, 1]]
         inner = ia & ib
+        outer = ia ^ ib
         jump = np.zeros(len(e)) if edge_jump is None else np.clip(np.asarray(edge_jump, np.float64), 0, 1)
-        o = ((ia ^ ib).astype(np.float32)
+        o = (outer.astype(np.float32)
              @ np.stack([blen, blen * w, blen * (w > 0.5), blen * jump], 1).astype(np.float32)).astype(np.float64)
         lw = o[:, 0]
         ow, leak, ojump = (np.where(lw > 0, o[:, k] / np.maximum(lw, 1e-12), 0.0) for k in (1, 2, 3))
         i_ = (inner.astype(np.float32) @ np.stack([np.ones(len(e)), w], 1).astype(np.float32)).astype(np.float64)
         iw = np.where(i_[:, 0] > 0, i_[:, 1] / np.maximum(i_[:, 0], 1), 1.0)
-        iwmin = np.where(inner, w[None, :], 1.0).min(axis=1)
+        iwmin = _Rows(inner).reduce(w, np.minimum, 1.0)
     else:
         lw = ow = leak = ojump = np.zeros(K)
         iw = iwmin = np.ones(K)
     box, border = _sp_geometry(np.asarray(sp), S)
     big = 1e9
-    r0 = np.where(cands, box[None, :, 0], big).min(axis=1)
-    r1 = np.where(cands, box[None, :, 1], -big).max(axis=1)
-    c0 = np.where(cands, box[None, :, 2], big).min(axis=1)
-    c1 = np.where(cands, box[None, :, 3], -big).max(axis=1)
+    r0, c0 = members.reduce(box[:, [0, 2]], np.minimum, big).T
+    r1, c1 = members.reduce(box[:, [1, 3]], np.maximum, -big).T
     bh, bw = np.maximum(r1 - r0, 1), np.maximum(c1 - c0, 1)
     bfill = area / (bh * bw)
     bord = (cf @ border.astype(np.float32)).astype(np.float64)
     perim = lw + bord
     if sp_height is not None:
         hs = np.asarray(sp_height, np.float64)
-        hmin = np.where(cands & np.isfinite(hs)[None, :], hs[None, :], big).min(axis=1)
-        hmax = np.where(cands & np.isfinite(hs)[None, :], hs[None, :], -big).max(axis=1)
-        hmin[hmin == big] = np.nan
-        hmax[hmax == -big] = np.nan
+        hmin = members.reduce(hs, np.fmin, np.nan)      # fmin / fmax skip unknown heights
+        hmax = members.reduce(hs, np.fmax, np.nan)
     else:
         hmin = hmax = np.full(K, np.nan)
     src = np.zeros((K, len(SOURCES)))
     src[np.arange(K), np.asarray(source, np.int64)] = 1.0
     total = float(szf.sum()) or 1.0
-    geo = _metric_features(cands, cf, e, w, blen, lw, obj, szf, sp_geometry)
+    geo = _metric_features(cands, cf, e, w, blen, lw, obj, ia, ib, outer, members, sp_geometry)
     cnt = np.ones(K) if counts is None else np.asarray(counts, np.float64).reshape(-1)
     F = np.column_stack([mean_obj, min_obj, ow, leak, iw, iwmin, np.log(np.maximum(area, 1) / total),
                          np.log(cands.sum(axis=1).clip(1)), perim / np.sqrt(np.maximum(area, 1)), bfill,
@@ -422,15 +440,15 @@ def candidate_features(cands: np.ndarray, source: np.ndarray, sp: np.ndarray, e:
     return np.where(np.isfinite(F), F, MISSING)
 
 
-def _metric_features(cands, cf, e, w, blen, lw, obj, szf, geom) -> np.ndarray:
-    """(K, 8) metric-area / depth / extent / boundary-order features of :func:`candidate_features`."""
+def _metric_features(cands, cf, e, w, blen, lw, obj, ia, ib, outer, members, geom) -> np.ndarray:
+    """(K, 8) metric-area / depth / extent / boundary-order features of :func:`candidate_features`
+    (``ia``, ``ib``: (K, E) membership of each edge's ends; ``outer = ia ^ ib``)."""
     K, S = cands.shape
     out = np.full((K, 8), np.nan)
     if len(e):
-        ia, ib = cands[:, e[:, 0]], cands[:, e[:, 1]]
-        a_in, b_in = (ia & ~ib).astype(np.float32), (ib & ~ia).astype(np.float32)
+        a_in, b_in = (ia & outer).astype(np.float32), (ib & outer).astype(np.float32)
         oa, ob = obj[e[:, 0]], obj[e[:, 1]]
-        out[:, 6] = np.where(ia ^ ib, w[None, :], 0.0).max(axis=1)
+        out[:, 6] = _Rows(outer).reduce(w, np.maximum, 0.0)
         lay = (a_in @ (blen * (ob < 0.5)).astype(np.float32) + b_in @ (blen * (oa < 0.5)).astype(np.float32))
         out[:, 7] = np.where(lw > 0, lay / np.maximum(lw, 1e-12), 0.0)
     if geom is None:
@@ -444,14 +462,8 @@ def _metric_features(cands, cf, e, w, blen, lw, obj, szf, geom) -> np.ndarray:
     A = A.astype(np.float64)
     out[:, 0] = np.where(A[:, 0] > 0, np.log(np.maximum(A[:, 0], 1e-12)), np.nan)
     out[:, 1] = np.where(A[:, 0] > 0, A[:, 1] / np.maximum(A[:, 0], 1e-12), np.nan)
-    big = 1e9
-    okp = np.isfinite(g[:, 2:5]).all(axis=1)
-    m = cands & okp[None, :]
-    ext = []
-    for k in (2, 3, 4):
-        hi = np.where(m, g[None, :, k], -big).max(axis=1)
-        lo = np.where(m, g[None, :, k], big).min(axis=1)
-        ext.append(np.where(m.any(axis=1), hi - lo, np.nan))
+    pos = np.where(np.isfinite(g[:, 2:5]).all(axis=1)[:, None], g[:, 2:5], np.nan)
+    ext = list((members.reduce(pos, np.fmax, np.nan) - members.reduce(pos, np.fmin, np.nan)).T)
     out[:, 2] = np.hypot(ext[0], ext[2])
     out[:, 3] = ext[1]
     if len(e):
@@ -528,7 +540,9 @@ def candidate_pool(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.nd
     if len(cands) == 0:
         return none
     # identical candidates: keep the first, count them all
-    _, first, inv = np.unique(np.packbits(cands, axis=1), axis=0, return_index=True, return_inverse=True)
+    packed = np.ascontiguousarray(np.packbits(cands, axis=1))
+    rows = packed.view(np.dtype((np.void, packed.shape[1]))).reshape(-1)   # one byte string per candidate
+    _, first, inv = np.unique(rows, return_index=True, return_inverse=True)
     count = np.bincount(inv.reshape(-1))
     order = np.argsort(first)
     first, count = first[order], count[order]
