@@ -13,7 +13,10 @@ merge order is randomised, for diversity. The candidates are completed by the
 connected components of the graph cut at several merge thresholds and by 3D
 proposals (connected components of the non-layout points in the room frame at
 several distance thresholds, split at support heights); all are ranked by one
-score, near-duplicates are suppressed and the best 100 are kept.
+learned score, and 100 are chosen greedily, each step taking the best score
+discounted by the overlap with the regions already chosen (near-duplicates are
+never chosen), so that the 100 cover many objects rather than many variants of
+the most object-like ones.
 
 In "annotated" mode the ground-truth instance masks are the regions
 (:func:`annotated_regions`).
@@ -45,6 +48,10 @@ class RegionConfig:
     dup_iou : float
         A region whose pixel IoU with a better-ranked one exceeds this is a
         near-duplicate and is dropped.
+    diversity : float
+        Exponent of the soft suppression of the selection (:func:`select_regions`):
+        a candidate's score is scaled by ``(1 − IoU_max)^diversity`` against the
+        regions already kept (0: plain score order).
     size_range : (float, float)
         Target region size, as a fraction of the image's pixels, sampled
         log-uniformly per Prim's proposal (the "size constraint").
@@ -85,7 +92,8 @@ class RegionConfig:
 
     num_proposals: int = 100
     min_seed_objectness: float = 0.2
-    dup_iou: float = 0.7
+    dup_iou: float = 0.8
+    diversity: float = 1.0
     size_range: tuple[float, float] = (0.0003, 0.35)
     threshold_range: tuple[float, float] = (0.3, 0.95)
     cost_noise: float = 0.15
@@ -95,11 +103,11 @@ class RegionConfig:
     min_pixels: int = 20
     max_fraction: float = 0.6
     proposals_3d: bool = True
-    object_threshold: float = 0.5
+    object_threshold: float = 0.3
     voxel_sizes: tuple[float, ...] = (0.03, 0.06, 0.12)
-    support_min_pixels: int = 150
+    support_min_pixels: int = 60
     support_margin: float = 0.02
-    max_supports: int = 4
+    max_supports: int = 8
 
 
 @dataclass
@@ -309,9 +317,32 @@ CANDIDATE_FEATURE_NAMES = (
     "mean_obj", "min_obj", "outer_merge_mean", "outer_leak_frac", "inner_merge_mean", "inner_merge_min",
     "log_area", "log_superpixels", "perimeter_ratio", "bbox_fill", "border_frac", "aspect",
     "source_prim", "source_component", "source_3d", "outer_jump_frac", "height_min", "height_max",
+    "log_metric_area", "depth_mean", "extent_horizontal", "extent_vertical", "outer_front_frac",
+    "outer_behind_frac", "outer_merge_max", "outer_layout_frac", "log_count",
 )
+#: relative depth difference of two adjacent superpixels' means from which one is in front
+FRONT_REL = 0.03
 #: candidate sources (column order of the ``source_*`` features)
 SOURCES = ("prim", "component", "3d")
+
+
+class _Rows:
+    """The True entries of a (K, N) bool matrix, row by row, for per-row reductions."""
+
+    def __init__(self, mask: np.ndarray):
+        self.K = mask.shape[0]
+        rows, self.cols = np.nonzero(mask)
+        self.starts = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]]) if len(rows) else np.empty(0, np.int64)
+        self.rows = rows[self.starts]
+
+    def reduce(self, values: np.ndarray, ufunc, empty: float) -> np.ndarray:
+        """``ufunc.reduce`` of ``values[j]`` over each row's True columns j (``empty`` for a row
+        without any); ``values`` (N,) or (N, C)."""
+        v = np.asarray(values, np.float64)[self.cols]
+        out = np.full((self.K,) + v.shape[1:], empty, np.float64)
+        if len(self.starts):
+            out[self.rows] = ufunc.reduceat(v, self.starts, axis=0)
+        return out
 
 
 def _sp_geometry(sp: np.ndarray, S: int):
@@ -328,7 +359,8 @@ def _sp_geometry(sp: np.ndarray, S: int):
 
 def candidate_features(cands: np.ndarray, source: np.ndarray, sp: np.ndarray, e: np.ndarray, w: np.ndarray,
                        blen: np.ndarray, obj: np.ndarray, sz: np.ndarray, edge_jump: np.ndarray | None = None,
-                       sp_height: np.ndarray | None = None) -> np.ndarray:
+                       sp_height: np.ndarray | None = None, sp_geometry: np.ndarray | None = None,
+                       counts: np.ndarray | None = None) -> np.ndarray:
     """Features of candidate regions, columns :data:`CANDIDATE_FEATURE_NAMES`.
 
     Parameters
@@ -338,10 +370,24 @@ def candidate_features(cands: np.ndarray, source: np.ndarray, sp: np.ndarray, e:
     blen : (E,) shared boundary lengths; obj : (S,) objectness; sz : (S,) pixels
     edge_jump : (E,) optional fraction of each pair's boundary with a depth jump
     sp_height : (S,) optional height above the floor (m, NaN unknown)
+    sp_geometry : (S, 6) optional, :attr:`scenelib.region_learning.RegionGraph.sp_geometry`
+        (mean depth, metric area, room x / y / z, valid fraction)
+    counts : (K,) optional, how many times each candidate was generated
 
     Returns
     -------
     (K, F) float64 (``scenelib.preprocess.MISSING`` where undefined)
+
+    Notes
+    -----
+    Besides the region's objectness, boundary (merge probabilities across it and inside,
+    depth jumps) and image shape, the metric ones: its area in m² (``log_metric_area``),
+    mean depth, the horizontal and vertical extent of its superpixels' mean room-frame
+    positions, the share of its outer boundary where it lies in front of the neighbour
+    (mean depths differing by more than :data:`FRONT_REL`, relative) or behind it, and
+    where the neighbour is layout (``P_object`` < 0.5); the strongest merge probability
+    across the boundary; and ``log(1 + count)``, since regions that many randomized
+    growths reach are stable.
     """
     from .preprocess import MISSING
 
@@ -350,46 +396,87 @@ def candidate_features(cands: np.ndarray, source: np.ndarray, sp: np.ndarray, e:
     szf = sz.astype(np.float64)
     area = (cf @ np.stack([szf, obj * szf], 1).astype(np.float32)).astype(np.float64)
     area, mean_obj = area[:, 0], area[:, 1] / np.maximum(area[:, 0], 1e-12)
-    min_obj = np.where(cands, obj[None, :], 2.0).min(axis=1)
+    members = _Rows(cands)
+    min_obj = members.reduce(obj, np.minimum, 2.0)
+    ia = ib = outer = None
     if len(e):
         ia, ib = cands[:, e[:, 0]], cands[:, e[:, 1]]
         inner = ia & ib
+        outer = ia ^ ib
         jump = np.zeros(len(e)) if edge_jump is None else np.clip(np.asarray(edge_jump, np.float64), 0, 1)
-        o = ((ia ^ ib).astype(np.float32)
+        o = (outer.astype(np.float32)
              @ np.stack([blen, blen * w, blen * (w > 0.5), blen * jump], 1).astype(np.float32)).astype(np.float64)
         lw = o[:, 0]
         ow, leak, ojump = (np.where(lw > 0, o[:, k] / np.maximum(lw, 1e-12), 0.0) for k in (1, 2, 3))
         i_ = (inner.astype(np.float32) @ np.stack([np.ones(len(e)), w], 1).astype(np.float32)).astype(np.float64)
         iw = np.where(i_[:, 0] > 0, i_[:, 1] / np.maximum(i_[:, 0], 1), 1.0)
-        iwmin = np.where(inner, w[None, :], 1.0).min(axis=1)
+        iwmin = _Rows(inner).reduce(w, np.minimum, 1.0)
     else:
         lw = ow = leak = ojump = np.zeros(K)
         iw = iwmin = np.ones(K)
     box, border = _sp_geometry(np.asarray(sp), S)
     big = 1e9
-    r0 = np.where(cands, box[None, :, 0], big).min(axis=1)
-    r1 = np.where(cands, box[None, :, 1], -big).max(axis=1)
-    c0 = np.where(cands, box[None, :, 2], big).min(axis=1)
-    c1 = np.where(cands, box[None, :, 3], -big).max(axis=1)
+    r0, c0 = members.reduce(box[:, [0, 2]], np.minimum, big).T
+    r1, c1 = members.reduce(box[:, [1, 3]], np.maximum, -big).T
     bh, bw = np.maximum(r1 - r0, 1), np.maximum(c1 - c0, 1)
     bfill = area / (bh * bw)
     bord = (cf @ border.astype(np.float32)).astype(np.float64)
     perim = lw + bord
     if sp_height is not None:
         hs = np.asarray(sp_height, np.float64)
-        hmin = np.where(cands & np.isfinite(hs)[None, :], hs[None, :], big).min(axis=1)
-        hmax = np.where(cands & np.isfinite(hs)[None, :], hs[None, :], -big).max(axis=1)
-        hmin[hmin == big] = np.nan
-        hmax[hmax == -big] = np.nan
+        hmin = members.reduce(hs, np.fmin, np.nan)      # fmin / fmax skip unknown heights
+        hmax = members.reduce(hs, np.fmax, np.nan)
     else:
         hmin = hmax = np.full(K, np.nan)
     src = np.zeros((K, len(SOURCES)))
     src[np.arange(K), np.asarray(source, np.int64)] = 1.0
     total = float(szf.sum()) or 1.0
+    geo = _metric_features(cands, cf, e, w, blen, lw, obj, ia, ib, outer, members, sp_geometry)
+    cnt = np.ones(K) if counts is None else np.asarray(counts, np.float64).reshape(-1)
     F = np.column_stack([mean_obj, min_obj, ow, leak, iw, iwmin, np.log(np.maximum(area, 1) / total),
                          np.log(cands.sum(axis=1).clip(1)), perim / np.sqrt(np.maximum(area, 1)), bfill,
-                         bord / np.maximum(perim, 1e-12), np.log(bh / bw), src, ojump, hmin, hmax])
+                         bord / np.maximum(perim, 1e-12), np.log(bh / bw), src, ojump, hmin, hmax, geo,
+                         np.log1p(cnt)])
     return np.where(np.isfinite(F), F, MISSING)
+
+
+def _metric_features(cands, cf, e, w, blen, lw, obj, ia, ib, outer, members, geom) -> np.ndarray:
+    """(K, 8) metric-area / depth / extent / boundary-order features of :func:`candidate_features`
+    (``ia``, ``ib``: (K, E) membership of each edge's ends; ``outer = ia ^ ib``)."""
+    K, S = cands.shape
+    out = np.full((K, 8), np.nan)
+    if len(e):
+        a_in, b_in = (ia & outer).astype(np.float32), (ib & outer).astype(np.float32)
+        oa, ob = obj[e[:, 0]], obj[e[:, 1]]
+        out[:, 6] = _Rows(outer).reduce(w, np.maximum, 0.0)
+        lay = (a_in @ (blen * (ob < 0.5)).astype(np.float32) + b_in @ (blen * (oa < 0.5)).astype(np.float32))
+        out[:, 7] = np.where(lw > 0, lay / np.maximum(lw, 1e-12), 0.0)
+    if geom is None:
+        return out
+    g = np.asarray(geom, np.float64)
+    if g.shape != (S, 6):
+        raise ValueError(f"sp_geometry must be (S, 6) = ({S}, 6), got {g.shape}")
+    ok = np.isfinite(g[:, 1]) & np.isfinite(g[:, 0])
+    marea = np.where(ok, g[:, 1], 0.0)
+    A = cf @ np.stack([marea, marea * np.where(ok, g[:, 0], 0.0)], 1).astype(np.float32)
+    A = A.astype(np.float64)
+    out[:, 0] = np.where(A[:, 0] > 0, np.log(np.maximum(A[:, 0], 1e-12)), np.nan)
+    out[:, 1] = np.where(A[:, 0] > 0, A[:, 1] / np.maximum(A[:, 0], 1e-12), np.nan)
+    pos = np.where(np.isfinite(g[:, 2:5]).all(axis=1)[:, None], g[:, 2:5], np.nan)
+    ext = list((members.reduce(pos, np.fmax, np.nan) - members.reduce(pos, np.fmin, np.nan)).T)
+    out[:, 2] = np.hypot(ext[0], ext[2])
+    out[:, 3] = ext[1]
+    if len(e):
+        da, db = g[e[:, 0], 0], g[e[:, 1], 0]
+        with np.errstate(invalid="ignore"):
+            rel = (db - da) / np.maximum(np.fmin(da, db), 1e-3)
+        a_front = (blen * (rel > FRONT_REL)).astype(np.float32)     # a nearer than b
+        b_front = (blen * (rel < -FRONT_REL)).astype(np.float32)
+        front = a_in @ a_front + b_in @ b_front
+        behind = a_in @ b_front + b_in @ a_front
+        out[:, 4] = np.where(lw > 0, front / np.maximum(lw, 1e-12), 0.0)
+        out[:, 5] = np.where(lw > 0, behind / np.maximum(lw, 1e-12), 0.0)
+    return out
 
 
 def heuristic_score(features: np.ndarray) -> np.ndarray:
@@ -402,7 +489,8 @@ def heuristic_score(features: np.ndarray) -> np.ndarray:
 def candidate_pool(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.ndarray,
                    objectness: np.ndarray, sizes: np.ndarray, cfg: "RegionConfig" = None, rng=None, *,
                    boundary_len: np.ndarray | None = None, extra: np.ndarray | None = None,
-                   edge_jump: np.ndarray | None = None, sp_height: np.ndarray | None = None):
+                   edge_jump: np.ndarray | None = None, sp_height: np.ndarray | None = None,
+                   sp_geometry: np.ndarray | None = None):
     """All candidate regions of one image before ranking (see :func:`propose_regions`).
 
     Returns
@@ -451,42 +539,97 @@ def candidate_pool(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.nd
     cands, seeds, source = cands[ok], seeds[ok], source[ok]
     if len(cands) == 0:
         return none
-    _, first = np.unique(np.packbits(cands, axis=1), axis=0, return_index=True)  # identical: keep the first
-    first = np.sort(first)
+    # identical candidates: keep the first, count them all
+    packed = np.ascontiguousarray(np.packbits(cands, axis=1))
+    rows = packed.view(np.dtype((np.void, packed.shape[1]))).reshape(-1)   # one byte string per candidate
+    _, first, inv = np.unique(rows, return_index=True, return_inverse=True)
+    count = np.bincount(inv.reshape(-1))
+    order = np.argsort(first)
+    first, count = first[order], count[order]
     cands, seeds, source = cands[first], seeds[first], source[first]
-    feats = candidate_features(cands, source, sp, e, w, blen, obj, sz, jump, sp_height)
+    feats = candidate_features(cands, source, sp, e, w, blen, obj, sz, jump, sp_height, sp_geometry, count)
     return cands, seeds, feats
 
 
-def select_regions(cands: np.ndarray, score: np.ndarray, sizes: np.ndarray, num: int, dup_iou: float) -> np.ndarray:
-    """Indices of the best ``num`` candidates by ``score``, greedily skipping any whose pixel IoU
-    with a kept one exceeds ``dup_iou`` (near-duplicates), best first."""
-    order = np.argsort(-np.asarray(score, np.float64), kind="stable")
+def select_regions(cands: np.ndarray, score: np.ndarray, sizes: np.ndarray, num: int, dup_iou: float,
+                   diversity: float = 0.0, *, return_scores: bool = False):
+    """Greedy choice of ``num`` candidates, best first.
+
+    Parameters
+    ----------
+    cands : (K, S) bool superpixel sets; score : (K,) ranking score (≥ 0 when ``diversity`` > 0);
+    sizes : (S,) pixels per superpixel; num : int, candidates to keep
+    dup_iou : float, a candidate whose pixel IoU with a kept one exceeds this is never kept
+        (near-duplicate)
+    diversity : float ≥ 0, with 0 candidates are taken in score order; otherwise each step
+        takes the candidate of largest ``score × (1 − IoU_max)^diversity``, ``IoU_max`` its
+        largest pixel IoU with the ones kept so far, so that a region overlapping a kept one
+        waits behind one that covers something new (a soft non-maximum suppression)
+
+    return_scores : bool, also return each chosen candidate's score as discounted when it was
+        chosen (non-increasing along the list)
+
+    Returns
+    -------
+    (≤ num,) int64 indices into ``cands``, in the order chosen (and with ``return_scores``
+    their (≤ num,) float64 discounted scores)
+    """
+    score = np.asarray(score, np.float64).reshape(-1)
+    cands = np.asarray(cands, bool)
+    if len(score) != len(cands):
+        raise ValueError(f"score must be ({len(cands)},), got {score.shape}")
+    if diversity < 0 or not np.isfinite(diversity):
+        raise ValueError(f"diversity must be a finite number >= 0, got {diversity}")
+    num = max(int(num), 0)
     szf = np.asarray(sizes, np.float64)
-    kept: list[int] = []
-    kept_w = np.zeros((max(int(num), 0), cands.shape[1]))   # kept regions, pixel-weighted
-    kept_area = np.zeros(max(int(num), 0))
-    for k in order:
-        if len(kept) >= num:
-            break
+    if diversity == 0:
+        order = np.argsort(-score, kind="stable")
+        kept: list[int] = []
+        kept_w = np.zeros((num, cands.shape[1]))   # kept regions, pixel-weighted
+        kept_area = np.zeros(num)
+        for k in order:
+            if len(kept) >= num:
+                break
+            m = cands[k]
+            area = float(szf[m].sum())
+            if kept:
+                n = len(kept)
+                inter = kept_w[:n, m].sum(axis=1)
+                if (inter / np.maximum(kept_area[:n] + area - inter, 1e-12)).max() > dup_iou:
+                    continue
+            kept_w[len(kept)] = np.where(m, szf, 0.0)
+            kept_area[len(kept)] = area
+            kept.append(int(k))
+        idx = np.asarray(kept, np.int64)
+        return (idx, score[idx]) if return_scores else idx
+    if len(score) and score.min() < 0:
+        raise ValueError("select_regions with diversity > 0 needs scores >= 0")
+    W = cands * szf.astype(np.float32)[None, :]     # pixel-weighted membership (exact integers)
+    area = W.sum(axis=1, dtype=np.float64)
+    iou_max = np.zeros(len(score))
+    open_ = np.ones(len(score), bool)
+    kept, kept_eff = [], []
+    while len(kept) < num and open_.any():
+        eff = np.where(open_, score * (1.0 - iou_max) ** diversity, -1.0)
+        k = int(np.argmax(eff))
+        kept.append(k)
+        kept_eff.append(float(eff[k]))
+        open_[k] = False
         m = cands[k]
-        area = float(szf[m].sum())
-        if kept:
-            n = len(kept)
-            inter = kept_w[:n, m].sum(axis=1)
-            if (inter / np.maximum(kept_area[:n] + area - inter, 1e-12)).max() > dup_iou:
-                continue
-        kept_w[len(kept)] = np.where(m, szf, 0.0)
-        kept_area[len(kept)] = area
-        kept.append(int(k))
-    return np.asarray(kept, np.int64)
+        inter = W[:, m].sum(axis=1, dtype=np.float64)
+        iou = inter / np.maximum(area + area[k] - inter, 1e-12)
+        iou_max = np.maximum(iou_max, iou)
+        open_ &= iou_max <= dup_iou
+    idx = np.asarray(kept, np.int64)
+    return (idx, np.asarray(kept_eff, np.float64)) if return_scores else idx
 
 
 def propose_regions(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.ndarray,
                     objectness: np.ndarray, sizes: np.ndarray, cfg: RegionConfig = RegionConfig(),
                     rng=None, *, boundary_len: np.ndarray | None = None,
                     extra: np.ndarray | None = None, edge_jump: np.ndarray | None = None,
-                    sp_height: np.ndarray | None = None, ranker=None) -> RegionProposals:
+                    sp_height: np.ndarray | None = None, sp_geometry: np.ndarray | None = None,
+                    ranker=None) -> RegionProposals:
     """Object region proposals by randomized Prim's on a superpixel graph, ranked.
 
     Parameters
@@ -503,7 +646,8 @@ def propose_regions(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.n
         boundary term of the score; 1 per edge without it)
     extra : (K, S) bool, optional, further candidate regions (e.g. 3D proposals) ranked
         together with the graph's
-    edge_jump, sp_height : optional features of the ranking (:func:`candidate_features`)
+    edge_jump, sp_height, sp_geometry : optional inputs of the ranking's features
+        (:func:`candidate_features`)
     ranker : callable (K, F) candidate features -> (K,) scores, optional (the learned
         ranking, :meth:`scenelib.region_learning.MergeModel.rank`); without it
         :func:`heuristic_score`
@@ -511,7 +655,8 @@ def propose_regions(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.n
     Returns
     -------
     RegionProposals
-        Up to ``cfg.num_proposals`` regions, best first, with their scores. Empty
+        Up to ``cfg.num_proposals`` regions, best first, with their scores as
+        discounted when chosen (non-increasing). Empty
         (0 regions) when no superpixel reaches ``cfg.min_seed_objectness``.
 
     Notes
@@ -527,8 +672,9 @@ def propose_regions(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.n
     ``component_thresholds``. (3) ``extra``. Score: ``ranker`` of the candidates'
     features, or the heuristic (mean objectness × (1 − mean merge probability
     across the outer boundary)). Regions smaller than ``min_pixels``, larger than ``max_fraction`` of the image
-    or of mean objectness below ``min_seed_objectness`` are dropped; then, best
-    first, those of pixel IoU above ``dup_iou`` with a kept one.
+    or of mean objectness below ``min_seed_objectness`` are dropped; the rest are
+    chosen by :func:`select_regions` (score discounted by ``(1 − IoU_max)^diversity``
+    against the chosen ones; none of pixel IoU above ``dup_iou`` with a chosen one).
 
     References
     ----------
@@ -538,13 +684,14 @@ def propose_regions(superpixels: np.ndarray, edges: np.ndarray, merge_prob: np.n
     sp = np.asarray(superpixels)
     cands, seeds, feats = candidate_pool(superpixels, edges, merge_prob, objectness, sizes, cfg, rng,
                                          boundary_len=boundary_len, extra=extra, edge_jump=edge_jump,
-                                         sp_height=sp_height)
+                                         sp_height=sp_height, sp_geometry=sp_geometry)
     if len(cands) == 0:
         return RegionProposals(sp, np.zeros((0, len(np.asarray(objectness).reshape(-1))), bool),
                                np.empty(0, np.int64), np.empty(0))
     score = heuristic_score(feats) if ranker is None else np.asarray(ranker(feats), np.float64)
-    keep = select_regions(cands, score, np.asarray(sizes), cfg.num_proposals, cfg.dup_iou)
-    return RegionProposals(sp, cands[keep], seeds[keep], score[keep])
+    keep, chosen = select_regions(cands, np.maximum(score, 0.0), np.asarray(sizes), cfg.num_proposals,
+                                  cfg.dup_iou, cfg.diversity, return_scores=True)
+    return RegionProposals(sp, cands[keep], seeds[keep], chosen)
 
 
 def _support_heights(h: np.ndarray, up: np.ndarray, min_pixels: int, bin_size: float = 0.02) -> np.ndarray:
@@ -660,7 +807,8 @@ def _graph_inputs(graph, merge_prob, cfg: RegionConfig):
     extra = components_3d(graph, graph.objectness, cfg) if cfg.proposals_3d else None
     return (sp_full, np.asarray(graph.pairs, np.int64).reshape(-1, 2),
             np.clip(np.asarray(merge_prob, np.float64), 0, 1), graph.objectness, sizes), \
-        dict(boundary_len=graph.boundary_len, extra=extra, edge_jump=jump, sp_height=graph.sp_height)
+        dict(boundary_len=graph.boundary_len, extra=extra, edge_jump=jump, sp_height=graph.sp_height,
+             sp_geometry=getattr(graph, "sp_geometry", None))
 
 
 def object_candidate_pool(graph, merge_prob: np.ndarray, cfg: RegionConfig = RegionConfig(), rng=None):
