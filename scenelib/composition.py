@@ -93,6 +93,24 @@ class CompositionConfig:
         counts this much while unselected layout proposals are added back
         greedily (see ``_close_room``); 1 = the per-pixel scale of the four
         terms, 0 = off.
+    see_through : float
+        With automatic proposals, an object candidate whose surface lies in front of
+        the observed depth (rendered depth × ``see_through_ratio`` < observed) on more
+        than this fraction of its rendered pixels with depth is never selected: the
+        sensor saw through it. The selection cost's depth term is symmetric and
+        saturates at a factor of 2, so a wrong P_object (e.g. a real carpet unlike
+        SynthRooms' floors) can pay for a box over open floor. ≥ 1 = off.
+    see_through_ratio : float
+        How far in front of the observation (as a depth ratio) a pixel of a candidate
+        counts as seen through.
+    min_rise : float, metres
+        With automatic proposals and a floor height given to :func:`compose`, an object
+        candidate whose top rises less than this above the floor, or that has more than
+        ``max_below_floor`` of its height under the floor, is never selected: it lies
+        in the floor (e.g. a box fitted to points of the floor, its top on them), and
+        confinement would lift it into the open room, in front of what the sensor saw
+        there. Negative = off.
+    max_below_floor : float, share of a candidate's height (see ``min_rise``).
     """
 
     work_width: int = 160
@@ -105,8 +123,16 @@ class CompositionConfig:
     term_weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
     confine: bool = True
     snap_walls: float = 0.25
+    see_through: float = 0.5
+    see_through_ratio: float = 1.15
+    min_rise: float = 0.05
+    max_below_floor: float = 0.5
 
     def __post_init__(self) -> None:
+        if not (0.0 < float(self.see_through)) or not np.isfinite(self.see_through):
+            raise ValueError(f"see_through must be a fraction > 0 (≥ 1 = off), got {self.see_through!r}")
+        if not (float(self.see_through_ratio) >= 1.0) or not np.isfinite(self.see_through_ratio):
+            raise ValueError(f"see_through_ratio must be a depth ratio ≥ 1, got {self.see_through_ratio!r}")
         w = tuple(float(x) for x in self.term_weights)
         if len(w) != 4 or not all(np.isfinite(w)) or min(w) < 0:
             raise ValueError(f"term_weights must be 4 non-negative numbers (depth, object, region, overlap3d), "
@@ -167,6 +193,8 @@ class _Model:
     pdt: np.ndarray | None = None
     pot: np.ndarray | None = None
     rpix: np.ndarray | None = None              # flat image indices of its region's pixels
+    see_through: float = 0.0                    # share of its rendered pixels in front of the observation
+    buried: bool = False                        # its top is (about) at or under the floor
 
     @property
     def box(self):
@@ -272,6 +300,11 @@ def prepare_candidates(depth: np.ndarray, camera: Camera, p_object: np.ndarray,
             rr, cc = np.nonzero(m.key > 0)
             m.pix = (rr + m.win[0]) * W + cc + m.win[2]
             m.pkey, m.pdt, m.pot = m.key[rr, cc], m.dt[rr, cc], m.ot[rr, cc]
+            if m.kind == 1:
+                obs = _crop(d, m.win)[rr, cc]
+                seen = obs > 0
+                if seen.any():
+                    m.see_through = float(np.mean(m.front[rr, cc][seen] * cfg.see_through_ratio < obs[seen]))
         if m.rwin is not None:
             rr, cc = np.nonzero(m.region)
             m.rpix = (rr + m.rwin[0]) * W + cc + m.rwin[2]
@@ -514,16 +547,15 @@ def _render_overlap(a: _Model, b: _Model) -> float:
 
 
 def _search_auto(st: _State, cfg: CompositionConfig) -> _State:
-    n = len(st.prep.models)
     unweighted = np.asarray(cfg.term_weights, np.float64)
     w1 = unweighted * np.array([cfg.depth_weight_init, 1.0, 1.0, 1.0])
-    everything = np.ones(n, bool)
-    second: set = set()
-    st = _greedy(st, w1, everything, remove=False, second=second)                 # phase 1
-    st = _greedy(st, unweighted, everything, remove=True, second=second)          # phase 2
     models = st.prep.models
+    allowed = np.array([m.kind == 0 or (m.see_through <= cfg.see_through and not m.buried) for m in models], bool)
+    second: set = set()
+    st = _greedy(st, w1, allowed, remove=False, second=second)                    # phase 1
+    st = _greedy(st, unweighted, allowed, remove=True, second=second)             # phase 2
     sel_regions = {models[i].region_id for i in np.flatnonzero(st.sel) if models[i].kind == 1}
-    subset = [i for i, m in enumerate(models) if not st.sel[i] and
+    subset = [i for i, m in enumerate(models) if not st.sel[i] and allowed[i] and
               (m.kind == 0 or m.region_id in sel_regions or i in second)]
     for c in subset:                                                               # phase 3
         if st.sel[c] or models[c].win is None:
@@ -534,7 +566,7 @@ def _search_auto(st: _State, cfg: CompositionConfig) -> _State:
             if j != c and models[j].kind == models[c].kind and models[j].win is not None \
                     and _render_overlap(models[c], models[j]) >= cfg.phase3_overlap:
                 trial.toggle(j)
-        trial = _greedy(trial, unweighted, everything, remove=True)
+        trial = _greedy(trial, unweighted, allowed, remove=True)
         if trial.cost(unweighted) < st.cost(unweighted) - cfg.tol:
             st = trial
     return st
@@ -674,7 +706,8 @@ class Composition:
 
 def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Sequence[LayoutSurface],
             candidates: Sequence[tuple[SceneObject, np.ndarray]], cfg: CompositionConfig = CompositionConfig(),
-            *, room_from_camera: np.ndarray | None = None, mode: str = "auto") -> Composition:
+            *, room_from_camera: np.ndarray | None = None, mode: str = "auto",
+            floor_y: float | None = None) -> Composition:
     """Select layout surfaces and object models minimising the selection cost.
 
     Parameters
@@ -689,6 +722,9 @@ def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Se
     room_from_camera : (3, 3), optional, stored in the returned scene
     mode : {"auto", "annotated"}; "annotated" selects exactly one object per
         ``source_region``
+    floor_y : float, optional, the floor's height in the room frame (camera at 0,
+        y up; with ``room_from_camera``): candidates whose top rises less than
+        ``cfg.min_rise`` above it are not selected (auto mode). NaN / None: unknown.
 
     Returns
     -------
@@ -739,6 +775,13 @@ def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Se
         if m.shape != depth.shape:
             raise ValueError(f"candidate {i}: region mask must be {depth.shape}, got {m.shape}")
     prep = prepare_candidates(depth, camera, P, layouts, objects, masks, cfg)
+    if floor_y is not None and np.isfinite(floor_y) and room_from_camera is not None and cfg.min_rise >= 0:
+        up = np.asarray(room_from_camera, np.float64)[1]
+        for m in prep.models:
+            if m.kind == 1:
+                y = objects[m.index].camera_vertices() @ up
+                lo, hi = float(y.min()), float(y.max())
+                m.buried = hi < floor_y + cfg.min_rise or floor_y - lo > cfg.max_below_floor * max(hi - lo, 1e-9)
     st = _State(prep, cfg)
     st = _search_annotated(st, cfg) if mode == "annotated" else _search_auto(st, cfg)
     if cfg.closure_weight > 0:

@@ -211,7 +211,7 @@ def composition_stage(frame: Frame, pre: Preprocessed, layouts, regions: RegionP
     depth = np.where(np.isfinite(frame.depth), frame.depth, 0).astype(np.float32)
     p_obj = np.clip(np.nan_to_num(pre.p_object(full=True).astype(np.float64), nan=0.0), 0, 1)
     return compose(depth, frame.camera, p_obj, list(layouts), cands, cfg, room_from_camera=pre.R_room,
-                   mode="annotated" if regions.mode == "annotated" else "auto")
+                   mode="annotated" if regions.mode == "annotated" else "auto", floor_y=pre.floor_y)
 
 
 # --------------------------------------------------------------------------- retrieval evaluation

@@ -200,3 +200,57 @@ def test_term_weights_validated():
         CompositionConfig(term_weights=(1.0, 1.0, 1.0))
     with pytest.raises(ValueError, match="term_weights"):
         CompositionConfig(term_weights=(1.0, -1.0, 1.0, 1.0))
+
+
+def test_object_the_sensor_sees_through_is_never_selected():
+    """A chair where the sensor saw the empty room behind it (P_object wrongly high there) is
+    selected by the symmetric, saturating depth term alone, not with the see-through rule."""
+    scene, r, _, _ = planted_scene()
+    empty = render(SceneModel(CAM, scene.room_from_camera, scene.layouts, []))
+    chair = scene.objects[0]
+    mask = r.instance == chair.id
+    P = np.where(mask, 0.95, 0.05)
+    cands = [(SceneObject(chair.vertices, chair.faces, chair.object_to_camera, "chair", exemplar="lib/chair",
+                          source_region=0), mask)]
+    off = compose(empty.depth, CAM, P, scene.layouts, cands, CompositionConfig(work_width=80, see_through=1.0))
+    assert list(off.selected_objects) == [0]
+    on = compose(empty.depth, CAM, P, scene.layouts, cands, CompositionConfig(work_width=80))
+    assert len(on.selected_objects) == 0 and sorted(on.selected_layouts) == [0, 1]
+    # where the chair is observed, the rule keeps it
+    seen = compose(r.depth, CAM, P, scene.layouts, cands, CompositionConfig(work_width=80))
+    assert list(seen.selected_objects) == [0]
+    with pytest.raises(ValueError, match="see_through"):
+        CompositionConfig(see_through=0.0)
+    with pytest.raises(ValueError, match="see_through_ratio"):
+        CompositionConfig(see_through_ratio=0.9)
+
+
+def test_object_buried_in_the_floor_is_never_selected():
+    """A slab fitted to floor points (its top on the floor, the rest under it) explains the
+    floor's depth and a wrongly high P_object; confinement would lift it into the room."""
+    import trimesh
+
+    R = room_from_camera()
+    slab = trimesh.creation.box([1.2, 0.3, 1.0])
+    floor_y = -1.3
+    T = pose_to_camera(R, 1.0, 0.0, np.array([0.0, floor_y - 0.15 + 0.004, -2.6]))   # top 4 mm above the floor
+    obj = SceneObject(np.asarray(slab.vertices), np.asarray(slab.faces), T, "box", exemplar="lib/box", source_region=0)
+    empty = render(SceneModel(CAM, R, layouts(R, floor_y), []))
+    mask = render(SceneModel(CAM, R, [], [SceneObject(obj.vertices, obj.faces, T, "box", id=0)])).depth > 0
+    assert mask.sum() > 100
+    P = np.where(mask, 0.95, 0.05)
+    args = (empty.depth, CAM, P, layouts(R, floor_y), [(obj, mask)])
+    off = compose(*args, CompositionConfig(work_width=80, min_rise=-1.0), room_from_camera=R, floor_y=floor_y)
+    assert list(off.selected_objects) == [0]
+    on = compose(*args, CompositionConfig(work_width=80), room_from_camera=R, floor_y=floor_y)
+    assert len(on.selected_objects) == 0
+    unknown = compose(*args, CompositionConfig(work_width=80), room_from_camera=R, floor_y=float("nan"))
+    assert list(unknown.selected_objects) == [0]
+    # 0.1 m above the floor, 0.2 m under it: still buried; 0.2 m above, 0.1 m under: kept
+    for rise, want in ((0.1, []), (0.2, [0])):
+        T2 = pose_to_camera(R, 1.0, 0.0, np.array([0.0, floor_y - 0.15 + rise, -2.6]))
+        o2 = SceneObject(obj.vertices, obj.faces, T2, "box", exemplar="lib/box", source_region=0)
+        seen = render(SceneModel(CAM, R, layouts(R, floor_y), [SceneObject(obj.vertices, obj.faces, T2, "box", id=0)]))
+        got = compose(seen.depth, CAM, P, layouts(R, floor_y), [(o2, mask)], CompositionConfig(work_width=80),
+                      room_from_camera=R, floor_y=floor_y)
+        assert list(got.selected_objects) == want, rise
