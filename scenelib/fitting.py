@@ -32,6 +32,8 @@ squared distances.
 
 from __future__ import annotations
 
+import time
+from collections import Counter
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Sequence
@@ -47,6 +49,15 @@ __all__ = ["FitConfig", "FitCandidate", "FitResults", "ObjectCaster", "fitting_c
            "fit_models", "icp_stride", "rotation_y", "pose_to_camera", "subsample", "subsample_camera"]
 
 _MISS = np.uint32(0xFFFFFFFF)
+
+#: Rays cast by :class:`ObjectCaster` in this process, by purpose ("screening", "icp", "cost",
+#: "other"); read and reset by benchmarks (``RAY_COUNTS.clear()``).
+RAY_COUNTS: Counter = Counter()
+#: Process CPU seconds spent in Open3D's ``cast_rays`` by :class:`ObjectCaster`, by purpose.
+RAY_CPU: Counter = Counter()
+#: Poses the staged FittingCost (:func:`_model_costs_culled`) completed ("completed") and dropped
+#: after k quarters of their window ("dropped_k"), by purpose, e.g. ``POSE_COUNTS["cost", "dropped_1"]``.
+POSE_COUNTS: Counter = Counter()
 
 
 @dataclass(frozen=True)
@@ -216,6 +227,7 @@ class ObjectCaster:
         self.faces = np.asarray(faces, np.int64).reshape(-1, 3)
         self._scene = raycasting_scene()
         self.empty = len(self.faces) == 0
+        self._extreme = _extreme_points(self.vertices)
         if not self.empty:
             self._scene.add_triangles(o3d.core.Tensor(self.vertices.astype(np.float32)),
                                       o3d.core.Tensor(self.faces.astype(np.uint32)))
@@ -237,7 +249,8 @@ class ObjectCaster:
         if len(self.vertices) == 0:
             return [None] * n
         P = np.asarray(poses, np.float64).reshape(n, 4, 4)
-        p = np.matmul(self.vertices[None], P[:, :3, :3].transpose(0, 2, 1)) + P[:, None, :3, 3]   # (n, V, 3)
+        # the bounds of a projection (and the sign of z) are attained at extreme points of the mesh
+        p = np.matmul(self._extreme[None], P[:, :3, :3].transpose(0, 2, 1)) + P[:, None, :3, 3]   # (n, V, 3)
         z = p[..., 2]
         behind = z <= 1e-3
         zz = np.where(np.abs(z) < 1e-12, 1e-12, z)
@@ -292,6 +305,7 @@ class ObjectCaster:
         else:
             o_obj = np.broadcast_to(-(Ainv @ t), d.shape)
             rays = np.concatenate([o_obj, d_obj], 1)
+        RAY_COUNTS["other"] += len(rays)
         ans = self._scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)), nthreads=native_threads())
         th = ans["t_hit"].numpy().reshape(h, w)
         hit = np.isfinite(th) & (ans["geometry_ids"].numpy().reshape(h, w) != _MISS)
@@ -329,7 +343,8 @@ class ObjectCaster:
 
     def cast_flat(self, poses: Sequence[np.ndarray], camera: Camera,
                   windows: Sequence[tuple[int, int, int, int]], rays: np.ndarray | None = None,
-                  sub: Sequence[tuple[int, int, int, int] | None] | None = None) -> np.ndarray:
+                  sub: Sequence[tuple[int, int, int, int] | None] | None = None, *,
+                  tag: str = "other") -> np.ndarray:
         """:meth:`cast_many`'s depth maps, raveled and concatenated: one (Σ h_i·w_i,) float32 array.
 
         Parameters
@@ -346,9 +361,8 @@ class ObjectCaster:
             returned maps are those of the sub-windows. Each ray is the one
             :meth:`cast_many` would cast for that pixel of the full window,
             so the depths equal the corresponding crop of its maps.
+        tag : str, the purpose :data:`RAY_COUNTS` counts these rays under
         """
-        import open3d as o3d
-
         cw = list(windows) if sub is None else list(sub)
         sizes = [0 if w is None else (int(w[1]) - int(w[0])) * (int(w[3]) - int(w[2])) for w in cw]
         total = int(sum(sizes))
@@ -384,10 +398,94 @@ class ObjectCaster:
                 blk.reshape(s1 - s0, s3 - s2, 6)[..., 3:] = \
                     dirs.reshape(h, w, 3)[s0 - win[0]:s1 - win[0], s2 - win[2]:s3 - win[2]]
             start += n
+        return self._cast_rays(ray, tag)
+
+    def _cast_rays(self, ray: np.ndarray, tag: str) -> np.ndarray:
+        """Front z-depth (0 on a miss) of (n, 6) float32 object-frame rays, one Open3D call."""
+        import open3d as o3d
+
+        RAY_COUNTS[tag] += len(ray)
+        c0 = time.process_time()
         ans = self._scene.cast_rays(o3d.core.Tensor.from_numpy(ray), nthreads=native_threads())
+        RAY_CPU[tag] += time.process_time() - c0
         th = ans["t_hit"].numpy()
         hit = np.isfinite(th) & (ans["geometry_ids"].numpy() != _MISS)
         return np.where(hit, th, np.float32(0)).astype(np.float32, copy=False)
+
+    def cast_lattices(self, poses: Sequence[np.ndarray], camera: Camera, lattices: np.ndarray, *,
+                      tag: str = "other") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Front depth of the mesh under several poses on regular pixel lattices, in ONE ray-casting call.
+
+        Parameters
+        ----------
+        poses : sequence of K (4, 4) object_to_camera
+        camera : Camera
+        lattices : (K, 5) int, per pose ``(r0, n_rows, c0, n_cols, step)``: the
+            pixels ``(r0 + step·i, c0 + step·j)``, i < n_rows, j < n_cols, row-major
+
+        Returns
+        -------
+        depth : (Σ n_rows·n_cols,) float32 z-depth, 0 on a miss
+        rows, cols : the same length, int, each ray's pixel
+        pose : the same length, int, each ray's pose (index into ``poses``)
+
+        Each ray is the one :meth:`cast_flat` (without ``rays``) casts for that
+        pixel under that pose: its object-frame direction is built in float64
+        as x_c · A⁻¹e₀ + y_r · A⁻¹e₁ + A⁻¹e₂, then rounded to float32, so a
+        pixel's depth does not depend on which other pixels are cast with it.
+        """
+        L = np.asarray(lattices, np.int64).reshape(-1, 5)
+        K = len(L)
+        nr, nc = L[:, 1], L[:, 3]
+        n = nr * nc
+        total = int(n.sum())
+        pose = np.repeat(np.arange(K), n)
+        if total == 0:
+            e = np.zeros(0, np.int64)
+            return np.zeros(0, np.float32), e, e, pose
+        j = np.arange(total) - np.repeat(np.cumsum(n) - n, n)      # index within its lattice
+        w = np.repeat(nc, n)
+        i_r, i_c = j // w, j % w
+        step = np.repeat(L[:, 4], n)
+        rows = np.repeat(L[:, 0], n) + step * i_r
+        cols = np.repeat(L[:, 2], n) + step * i_c
+        if self.empty:
+            return np.zeros(total, np.float32), rows, cols, pose
+        P = np.asarray(poses, np.float64).reshape(-1, 4, 4)
+        Ainv = np.linalg.inv(P[:, :3, :3])
+        ray = np.empty((total, 6), np.float32)
+        ray[:, :3] = np.repeat(np.array([-(Ainv[k] @ P[k, :3, 3]) for k in range(K)]), n, axis=0)
+        # per lattice row y·A⁻¹e₁ and per lattice column x·A⁻¹e₀ + A⁻¹e₂ (float64), summed per ray
+        kr, kc = np.repeat(np.arange(K), nr), np.repeat(np.arange(K), nc)
+        ry = np.arange(len(kr)) - np.repeat(np.cumsum(nr) - nr, nr)
+        cx_ = np.arange(len(kc)) - np.repeat(np.cumsum(nc) - nc, nc)
+        y = ((L[kr, 0] + L[kr, 4] * ry).astype(np.float64) - camera.cy) / camera.fy
+        x = ((L[kc, 2] + L[kc, 4] * cx_).astype(np.float64) - camera.cx) / camera.fx
+        row = y[:, None] * Ainv[kr, :, 1]
+        col = x[:, None] * Ainv[kc, :, 0] + Ainv[kc, :, 2]
+        off_r = np.repeat(np.cumsum(nr) - nr, n)
+        off_c = np.repeat(np.cumsum(nc) - nc, n)
+        np.add(row[off_r + i_r], col[off_c + i_c], out=ray[:, 3:], casting="same_kind")
+        return self._cast_rays(ray, tag), rows, cols, pose
+
+
+def _extreme_points(vertices: np.ndarray) -> np.ndarray:
+    """The vertices of the convex hull of ``vertices`` (all of them when it is flat or tiny).
+
+    Every affine image of the mesh has its extreme z, and (in front of the
+    camera) its extreme projected u and v, at these points: a perspective
+    projection is linear-fractional, so its extrema over a convex set lie at
+    the set's vertices.
+    """
+    v = np.asarray(vertices, np.float64).reshape(-1, 3)
+    if len(v) <= 8:
+        return v
+    try:
+        from scipy.spatial import ConvexHull
+
+        return v[np.sort(ConvexHull(v).vertices)]
+    except Exception:        # coplanar / degenerate: qhull has no 3-D hull
+        return v
 
 
 def icp_stride(n_pixels: int, max_points: int, oversample: float = 4.0) -> int:
@@ -712,7 +810,7 @@ def _cost(caster, pose, rd: _RegionData, cfg) -> tuple[float, np.ndarray, tuple]
     return _cost_of(d, win, rd, cfg), d, win
 
 
-def _model_costs(caster, poses, rd: _RegionData, cfg) -> list[float]:
+def _model_costs(caster, poses, rd: _RegionData, cfg, *, tag: str = "cost") -> list[float]:
     """FittingCost of each pose, as :func:`_cost` (the same value), casting only the model's window.
 
     A ray outside the window of the model's projection
@@ -726,7 +824,7 @@ def _model_costs(caster, poses, rd: _RegionData, cfg) -> list[float]:
     flat = None
     if cast:
         flat = caster.cast_flat([p for p, _ in cast], rd.cam, [_union(rd.bbox, w) for _, w in cast], None,
-                                sub=[w for _, w in cast])
+                                sub=[w for _, w in cast], tag=tag)
     out, start = [], 0
     for w in wins:
         t1 = t3 = 0.0
@@ -736,17 +834,135 @@ def _model_costs(caster, poses, rd: _RegionData, cfg) -> list[float]:
             n = (r1 - r0) * (c1 - c0)
             d = flat[start:start + n].reshape(r1 - r0, c1 - c0)
             start += n
-            s = d > 0
-            I = rd.depth[r0:r1, c0:c1][s]
-            r = rd.mask[r0:r1, c0:c1][s]
-            diff = I - d[s].astype(np.float64)
-            obs = I > 0
-            t1 = float(np.abs(diff)[r & obs].sum())
-            t3 = float(np.maximum(diff, 0)[~r & obs].sum())
-            n_rs = int(np.count_nonzero(r))
-        t2 = float(cfg.c_missing * (rd.n_mask - n_rs))
-        out.append((t1 + t2 + t3) * rd.unit)
+            out.append(_window_cost(d, w, rd, cfg))
+        else:
+            out.append(_window_cost(None, None, rd, cfg))
     return out
+
+
+def _window_cost(d: np.ndarray | None, w, rd: _RegionData, cfg) -> float:
+    """FittingCost (work_stride-grid units) of a model depth map ``d`` cast in its projection window ``w``.
+
+    The terms are summed over the rendered pixels in row-major order (as
+    :func:`fitting_cost` over a larger window); region pixels outside ``w``
+    (all of them for ``d`` None: the model is out of view) cost ``c_missing``.
+    """
+    t1 = t3 = 0.0
+    n_rs = 0
+    if d is not None:
+        r0, r1, c0, c1 = w
+        s = d > 0
+        I = rd.depth[r0:r1, c0:c1][s]
+        r = rd.mask[r0:r1, c0:c1][s]
+        diff = I - d[s].astype(np.float64)
+        obs = I > 0
+        t1 = float(np.abs(diff)[r & obs].sum())
+        t3 = float(np.maximum(diff, 0)[~r & obs].sum())
+        n_rs = int(np.count_nonzero(r))
+    t2 = float(cfg.c_missing * (rd.n_mask - n_rs))
+    return (t1 + t2 + t3) * rd.unit
+
+
+#: Pixel lattices of the staged cost (:func:`_model_costs_culled`): offsets (row, column) on a
+#: 2 × 2 grid; the first quarter gives every pose a lower bound, each further quarter a tighter one
+_PHASES = ((0, 0), (1, 1), (0, 1), (1, 0))
+
+
+def _model_costs_culled(caster, poses, rd: _RegionData, cfg, bound: float = float("inf"), *,
+                        tag: str = "cost") -> list[float]:
+    """:func:`_model_costs` of the poses that can still be the best; ``inf`` for the others.
+
+    A pose's FittingCost is a sum of non-negative per-pixel terms, so the terms
+    of any subset of its window's pixels, plus ``c_missing`` for each region
+    pixel outside the window, bound it from below. The windows are cast in
+    four interleaved quarters (every second row and column, :data:`_PHASES`):
+    all poses' first quarter in one call; then, repeatedly, the pose with the
+    least estimated cost is completed, every pose whose bound exceeds the least
+    completed cost (or ``bound``) by more than a relative 1e-9 is dropped, and
+    the survivors' next quarter is cast in one call. A completed pose's cost is
+    computed from its full window exactly as :func:`_model_costs` computes it
+    (the same float); a dropped pose costs more than a completed one (or than
+    ``bound``). So when the least cost is at most ``bound``, it and the pose
+    that attains it (ties included: equal costs are never dropped) are those
+    of the exhaustive evaluation; finite entries are exact costs.
+    """
+    H = len(poses)
+    wins = caster.windows_of(poses, rd.cam)
+    c = float(cfg.c_missing)
+    out = [float("inf")] * H
+    best = float(bound)
+    maps, part, const, done, n_done = {}, {}, {}, {}, {}
+    for h, w in enumerate(wins):
+        if w is None:
+            out[h] = _window_cost(None, None, rd, cfg)
+            best = min(best, out[h])
+            continue
+        r0, r1, c0, c1 = w
+        maps[h] = np.zeros((r1 - r0, c1 - c0), np.float32)
+        part[h], done[h], n_done[h] = 0.0, 0, 0
+        const[h] = c * (rd.n_mask - int(np.count_nonzero(rd.mask[r0:r1, c0:c1])))
+
+    def cast(items):
+        """Cast (pose, phase) pairs in one call; add each phase's terms to its pose's partial sum."""
+        L = np.empty((len(items), 5), np.int64)
+        for q, (h, k) in enumerate(items):
+            r0, r1, c0, c1 = wins[h]
+            pr, pc = _PHASES[k]
+            L[q] = (r0 + pr, max(0, (r1 - r0 - pr + 1) // 2), c0 + pc, max(0, (c1 - c0 - pc + 1) // 2), 2)
+        d, rows, cols, q_of = caster.cast_lattices([poses[h] for h, _ in items], rd.cam, L, tag=tag)
+        I = rd.depth[rows, cols]
+        m = rd.mask[rows, cols]
+        s = d > 0
+        diff = I - d.astype(np.float64)
+        ok = s & (I > 0)
+        term = np.where(m, np.where(ok, np.abs(diff), np.where(s, 0.0, c)), np.where(ok, np.maximum(diff, 0), 0.0))
+        sums = np.bincount(q_of, weights=term, minlength=len(items))
+        start = 0
+        for q, (h, k) in enumerate(items):
+            nq = int(L[q, 1] * L[q, 3])
+            pr, pc = _PHASES[k]
+            maps[h][pr::2, pc::2] = d[start:start + nq].reshape(L[q, 1], L[q, 3])
+            start += nq
+            part[h] += float(sums[q])
+            n_done[h] += nq
+            done[h] = k + 1
+
+    def finish(h):
+        POSE_COUNTS[tag, "completed"] += 1
+        out[h] = _window_cost(maps[h], wins[h], rd, cfg)
+        return out[h]
+
+    def cull(live):
+        tol = 1e-9 * max(1.0, abs(best))
+        keep = [g for g in live if (part[g] + const[g]) * rd.unit <= best + tol]
+        for g in set(live) - set(keep):
+            POSE_COUNTS[tag, f"dropped_{done[g]}"] += 1
+        return keep
+
+    live = list(maps)
+    if live:
+        cast([(h, 0) for h in live])
+    while live:
+        live = cull(live)
+        if not live:
+            break
+        # complete the most promising pose: its cost is the bound the others must beat
+        h = min(((part[g] * maps[g].size / max(n_done[g], 1)) + const[g], g) for g in live)[1]
+        rest = [(h, k) for k in range(done[h], len(_PHASES))]
+        if rest:
+            cast(rest)
+        best = min(best, finish(h))
+        live.remove(h)
+        live = cull(live)
+        nxt = [(g, done[g]) for g in live if done[g] < len(_PHASES)]
+        if nxt:
+            cast(nxt)
+        for g in [g for g in live if done[g] == len(_PHASES)]:
+            best = min(best, finish(g))
+            live.remove(g)
+    return out
+
+
 
 
 def _model_points(d: np.ndarray, win, cam, max_points: int, observed: np.ndarray | None = None,
@@ -1027,7 +1243,10 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
             s0 = _base_scale(ex.extents, rd, cfg, fl)
             s, c = _initial_pose(ex.extents, rd, 1.0, 0.0, cfg, s0, fl)
             poses.append(pose_to_camera(R, s, 0.0, c))
-        costs = _model_costs(cs, poses, rd, cfg)
+        # an exemplar that costs more than the keep-th best of those before it is not kept
+        # (the sort below is by (cost, k)): its poses are dropped as soon as their bound says so
+        bound = sorted(x[0] for x in init)[cfg.keep - 1] if len(init) >= cfg.keep else float("inf")
+        costs = _model_costs_culled(cs, poses, rd, cfg, bound, tag="screening")
         j = int(np.argmin(costs))
         # support_both=False: the screening also chooses the support, only the better one is aligned
         init.append((costs[j], k, sup if cfg.support_both else (sup[j],)))
@@ -1047,7 +1266,7 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         # the model points ICP needs (≤ max_points) are rendered on the region's ICP grid (icp_stride)
         wins = cs.windows_of(poses, rd.icp_cam)
         flat = cs.cast_flat([p for p, w in zip(poses, wins) if w is not None], rd.icp_cam,
-                            [w for w in wins if w is not None])
+                            [w for w in wins if w is not None], tag="icp")
         pts, start = [], 0
         for w in wins:
             if w is None:
@@ -1065,13 +1284,14 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
             p[:3, 3] += t
             aligned.append(p)
         best = None
-        for h, cost in enumerate(_model_costs(cs, aligned, rd, cfg)):
+        # poses whose cost cannot be the least are dropped part-way (the least and its pose are exact)
+        for h, cost in enumerate(_model_costs_culled(cs, aligned, rd, cfg)):
             if best is None or cost < best[0] - 1e-12:
                 best = (cost, aligned[h], scales[h], hyps[h][1])
         if cfg.stretch != "off":
             st = _stretched_pose(best[1], ex.vertices, best[2], best[3], rd, cfg)
             if st is not None:
-                c2 = _model_costs(cs, [st], rd, cfg)[0]
+                c2 = _model_costs_culled(cs, [st], rd, cfg, best[0] if cfg.stretch == "cost" else float("inf"))[0]
                 if cfg.stretch == "always" or c2 <= best[0]:
                     best = (c2, st, best[2], best[3])
         out.append(FitCandidate(str(ex.id), best[1], float(best[0]), float(best[2]), float(best[3]),

@@ -61,10 +61,10 @@ def test_rays_per_pose_on_the_icp_grid_are_bounded_and_the_fit_is_kept(monkeypat
     per_pose = []
     orig = ObjectCaster.cast_flat
 
-    def spy(self, poses, camera, windows, rays=None, sub=None):
+    def spy(self, poses, camera, windows, rays=None, sub=None, **kw):
         if camera == rd.icp_cam and sub is None:
             per_pose.extend((w[1] - w[0]) * (w[3] - w[2]) for w in windows)
-        return orig(self, poses, camera, windows, rays, sub)
+        return orig(self, poses, camera, windows, rays, sub, **kw)
 
     monkeypatch.setattr(ObjectCaster, "cast_flat", spy)
     ex = Exemplar("lib/0", "box", v, f, np.array([1.6, 1.2, 0.6]), np.zeros(1))
