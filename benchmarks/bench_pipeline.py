@@ -18,10 +18,10 @@ Figures, per image and as median / max over the images:
 - ``stage_<name>_cpu_s`` (process CPU seconds) and ``stage_<name>_s`` (wall);
   ``pipeline_cpu_s`` / ``pipeline_s``, their sums;
 - ``fitting_rays`` (rays cast by fitting, also by purpose: ``fitting_rays_screening``,
-  ``_icp``, ``_cost``; ``composition_rays`` those of composition's renders), ``fitting_cast_cpu_s`` (CPU seconds inside Open3D's
-  ``cast_rays``) and ``rays_per_s`` (their ratio: the ray rate here);
-  ``fitting_cast_share`` = cast CPU / fitting CPU — how close fitting is to the
-  floor of casting its rays;
+  ``_icp``, ``_cost``; ``composition_rays`` those of composition's renders), ``fitting_cast_s``
+  (seconds inside Open3D's ``cast_rays``, one thread) and ``rays_per_s`` (their ratio: the ray
+  rate here); ``fitting_cast_share`` = cast seconds / fitting CPU seconds — how close
+  fitting is to the floor of casting its rays;
 - ``rss_mb`` after each image and ``peak_rss_mb`` (``getrusage`` maximum
   resident set size of the process).
 
@@ -89,7 +89,7 @@ def bench_pipeline(workspace: str, dataset: str = "synthrooms", images: int = 20
         frame = ds.read_frame(image_id)
         out, t = {}, {}
         fitting.RAY_COUNTS.clear()
-        fitting.RAY_CPU.clear()
+        fitting.RAY_SECONDS.clear()
         for st in stages:
             w0, c0 = time.perf_counter(), time.process_time()
             out[st.name] = compute_stage(st, frame, {k: out[k] for k in st.inputs}, models[st.name],
@@ -99,10 +99,10 @@ def bench_pipeline(workspace: str, dataset: str = "synthrooms", images: int = 20
         r += [("pipeline_cpu_s", sum(c for _, c in t.values())), ("pipeline_s", sum(w for w, _ in t.values()))]
         tags = ("screening", "icp", "cost")      # fitting's casts ("other": composition's renders)
         rays = int(sum(fitting.RAY_COUNTS[k] for k in tags))
-        cast_cpu = float(sum(fitting.RAY_CPU[k] for k in tags))
+        cast_cpu = float(sum(fitting.RAY_SECONDS[k] for k in tags))
         r += [("fitting_rays", rays)] + [(f"fitting_rays_{k}", fitting.RAY_COUNTS[k]) for k in tags]
         r += [("composition_rays", fitting.RAY_COUNTS["other"])]
-        r += [("fitting_cast_cpu_s", cast_cpu), ("rays_per_s", rays / cast_cpu if cast_cpu > 0 else float("nan")),
+        r += [("fitting_cast_s", cast_cpu), ("rays_per_s", rays / cast_cpu if cast_cpu > 0 else float("nan")),
               ("fitting_cast_share", cast_cpu / max(t["fitting"][1], 1e-9)), ("rss_mb", _rss_mb()),
               ("regions", len(out["regions"])), ("fits", len(out["fitting"]))]
         rows += [(image_id, m, float(v)) for m, v in r]

@@ -53,8 +53,9 @@ _MISS = np.uint32(0xFFFFFFFF)
 #: Rays cast by :class:`ObjectCaster` in this process, by purpose ("screening", "icp", "cost",
 #: "other"); read and reset by benchmarks (``RAY_COUNTS.clear()``).
 RAY_COUNTS: Counter = Counter()
-#: Process CPU seconds spent in Open3D's ``cast_rays`` by :class:`ObjectCaster`, by purpose.
-RAY_CPU: Counter = Counter()
+#: Seconds (``time.perf_counter``: wall, one thread) spent in Open3D's ``cast_rays`` by
+#: :class:`ObjectCaster`, by purpose (``time.process_time`` costs ~0.5 ms a call here).
+RAY_SECONDS: Counter = Counter()
 #: Poses the staged FittingCost (:func:`_model_costs_culled`) completed ("completed") and dropped
 #: after k quarters of their window ("dropped_k"), by purpose, e.g. ``POSE_COUNTS["cost", "dropped_1"]``.
 POSE_COUNTS: Counter = Counter()
@@ -405,15 +406,15 @@ class ObjectCaster:
         import open3d as o3d
 
         RAY_COUNTS[tag] += len(ray)
-        c0 = time.process_time()
+        c0 = time.perf_counter()
         ans = self._scene.cast_rays(o3d.core.Tensor.from_numpy(ray), nthreads=native_threads())
-        RAY_CPU[tag] += time.process_time() - c0
+        RAY_SECONDS[tag] += time.perf_counter() - c0
         th = ans["t_hit"].numpy()
         hit = np.isfinite(th) & (ans["geometry_ids"].numpy() != _MISS)
         return np.where(hit, th, np.float32(0)).astype(np.float32, copy=False)
 
     def cast_lattices(self, poses: Sequence[np.ndarray], camera: Camera, lattices: np.ndarray, *,
-                      tag: str = "other") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                      tag: str = "other") -> np.ndarray:
         """Front depth of the mesh under several poses on regular pixel lattices, in ONE ray-casting call.
 
         Parameters
@@ -421,17 +422,16 @@ class ObjectCaster:
         poses : sequence of K (4, 4) object_to_camera
         camera : Camera
         lattices : (K, 5) int, per pose ``(r0, n_rows, c0, n_cols, step)``: the
-            pixels ``(r0 + step·i, c0 + step·j)``, i < n_rows, j < n_cols, row-major
+            pixels ``(r0 + step·i, c0 + step·j)``, i < n_rows, j < n_cols
 
         Returns
         -------
-        depth : (Σ n_rows·n_cols,) float32 z-depth, 0 on a miss
-        rows, cols : the same length, int, each ray's pixel
-        pose : the same length, int, each ray's pose (index into ``poses``)
+        depth : (Σ n_rows·n_cols,) float32 z-depth (0 on a miss), lattice after
+            lattice, each row-major
 
         Each ray is the one :meth:`cast_flat` (without ``rays``) casts for that
         pixel under that pose: its object-frame direction is built in float64
-        as x_c · A⁻¹e₀ + y_r · A⁻¹e₁ + A⁻¹e₂, then rounded to float32, so a
+        as y_r · A⁻¹e₁ + (x_c · A⁻¹e₀ + A⁻¹e₂), then rounded to float32, so a
         pixel's depth does not depend on which other pixels are cast with it.
         """
         L = np.asarray(lattices, np.int64).reshape(-1, 5)
@@ -439,34 +439,29 @@ class ObjectCaster:
         nr, nc = L[:, 1], L[:, 3]
         n = nr * nc
         total = int(n.sum())
-        pose = np.repeat(np.arange(K), n)
-        if total == 0:
-            e = np.zeros(0, np.int64)
-            return np.zeros(0, np.float32), e, e, pose
-        j = np.arange(total) - np.repeat(np.cumsum(n) - n, n)      # index within its lattice
-        w = np.repeat(nc, n)
-        i_r, i_c = j // w, j % w
-        step = np.repeat(L[:, 4], n)
-        rows = np.repeat(L[:, 0], n) + step * i_r
-        cols = np.repeat(L[:, 2], n) + step * i_c
-        if self.empty:
-            return np.zeros(total, np.float32), rows, cols, pose
+        if self.empty or total == 0:
+            return np.zeros(total, np.float32)
         P = np.asarray(poses, np.float64).reshape(-1, 4, 4)
         Ainv = np.linalg.inv(P[:, :3, :3])
-        ray = np.empty((total, 6), np.float32)
-        ray[:, :3] = np.repeat(np.array([-(Ainv[k] @ P[k, :3, 3]) for k in range(K)]), n, axis=0)
-        # per lattice row y·A⁻¹e₁ and per lattice column x·A⁻¹e₀ + A⁻¹e₂ (float64), summed per ray
+        # every lattice's row terms y·A⁻¹e₁ and column terms x·A⁻¹e₀ + A⁻¹e₂ at once (float64)
         kr, kc = np.repeat(np.arange(K), nr), np.repeat(np.arange(K), nc)
-        ry = np.arange(len(kr)) - np.repeat(np.cumsum(nr) - nr, nr)
-        cx_ = np.arange(len(kc)) - np.repeat(np.cumsum(nc) - nc, nc)
-        y = ((L[kr, 0] + L[kr, 4] * ry).astype(np.float64) - camera.cy) / camera.fy
-        x = ((L[kc, 2] + L[kc, 4] * cx_).astype(np.float64) - camera.cx) / camera.fx
+        sr, sc = np.cumsum(nr) - nr, np.cumsum(nc) - nc
+        y = ((L[kr, 0] + L[kr, 4] * (np.arange(len(kr)) - sr[kr])).astype(np.float64) - camera.cy) / camera.fy
+        x = ((L[kc, 2] + L[kc, 4] * (np.arange(len(kc)) - sc[kc])).astype(np.float64) - camera.cx) / camera.fx
         row = y[:, None] * Ainv[kr, :, 1]
         col = x[:, None] * Ainv[kc, :, 0] + Ainv[kc, :, 2]
-        off_r = np.repeat(np.cumsum(nr) - nr, n)
-        off_c = np.repeat(np.cumsum(nc) - nc, n)
-        np.add(row[off_r + i_r], col[off_c + i_c], out=ray[:, 3:], casting="same_kind")
-        return self._cast_rays(ray, tag), rows, cols, pose
+        ray = np.empty((total, 6), np.float32)
+        start = 0
+        for k in range(K):
+            m = int(n[k])
+            if m == 0:
+                continue
+            blk = ray[start:start + m]
+            blk[:, :3] = -(Ainv[k] @ P[k, :3, 3])
+            np.add(row[sr[k]:sr[k] + nr[k], None, :], col[None, sc[k]:sc[k] + nc[k], :],
+                   out=blk.reshape(int(nr[k]), int(nc[k]), 6)[..., 3:], casting="same_kind")
+            start += m
+        return self._cast_rays(ray, tag)
 
 
 def _extreme_points(vertices: np.ndarray) -> np.ndarray:
@@ -909,22 +904,29 @@ def _model_costs_culled(caster, poses, rd: _RegionData, cfg, bound: float = floa
             r0, r1, c0, c1 = wins[h]
             pr, pc = _PHASES[k]
             L[q] = (r0 + pr, max(0, (r1 - r0 - pr + 1) // 2), c0 + pc, max(0, (c1 - c0 - pc + 1) // 2), 2)
-        d, rows, cols, q_of = caster.cast_lattices([poses[h] for h, _ in items], rd.cam, L, tag=tag)
-        I = rd.depth[rows, cols]
-        m = rd.mask[rows, cols]
-        s = d > 0
-        diff = I - d.astype(np.float64)
-        ok = s & (I > 0)
-        term = np.where(m, np.where(ok, np.abs(diff), np.where(s, 0.0, c)), np.where(ok, np.maximum(diff, 0), 0.0))
-        sums = np.bincount(q_of, weights=term, minlength=len(items))
+        d = caster.cast_lattices([poses[h] for h, _ in items], rd.cam, L, tag=tag)
+        n = L[:, 1] * L[:, 3]
+        I = np.empty(len(d))
+        m = np.empty(len(d), bool)
         start = 0
         for q, (h, k) in enumerate(items):
-            nq = int(L[q, 1] * L[q, 3])
-            pr, pc = _PHASES[k]
-            maps[h][pr::2, pc::2] = d[start:start + nq].reshape(L[q, 1], L[q, 3])
+            nq = int(n[q])
+            if nq:
+                r0, r1, c0, c1 = wins[h]
+                pr, pc = _PHASES[k]
+                sl = (slice(r0 + pr, r1, 2), slice(c0 + pc, c1, 2))
+                I[start:start + nq] = rd.depth[sl].ravel()
+                m[start:start + nq] = rd.mask[sl].ravel()
+                maps[h][pr::2, pc::2] = d[start:start + nq].reshape(int(L[q, 1]), int(L[q, 3]))
             start += nq
+        s = d > 0
+        diff = I - d
+        ok = s & (I > 0)
+        term = np.where(m, np.where(ok, np.abs(diff), np.where(s, 0.0, c)), np.where(ok, np.maximum(diff, 0), 0.0))
+        sums = np.bincount(np.repeat(np.arange(len(items)), n), weights=term, minlength=len(items))
+        for q, (h, k) in enumerate(items):
             part[h] += float(sums[q])
-            n_done[h] += nq
+            n_done[h] += int(n[q])
             done[h] = k + 1
 
     def finish(h):

@@ -40,14 +40,9 @@ def test_cast_lattices_equal_per_pose_full_window_casts():
             want.append(sub.ravel())
         lat.append((k, (w[0], w[1] - w[0], w[2], w[3] - w[2], 1)))
         want.append(full[k].ravel())
-    d, rows, cols, q = oc.cast_lattices([poses[k] for k, _ in lat], CAM, np.array([l for _, l in lat]))
+    d = oc.cast_lattices([poses[k] for k, _ in lat], CAM, np.array([l for _, l in lat]))
     np.testing.assert_array_equal(d, np.concatenate(want))          # the same floats, ray by ray
     assert (d > 0).sum() > 1000
-    # each ray's pixel and pose are reported
-    k0 = lat[1][1]
-    sel = q == 1
-    assert rows[sel].min() == k0[0] and cols[sel].min() == k0[2]
-    assert np.all((rows[sel] - k0[0]) % 2 == 0) and np.all((cols[sel] - k0[2]) % 2 == 0)
     # and the plain one-pose cast (float32 camera rays, transformed in float64) to float32 rounding
     for k, p in enumerate(poses):
         np.testing.assert_allclose(full[k], oc.cast(p, CAM, wins[k]), rtol=1e-6, atol=0)
