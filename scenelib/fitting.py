@@ -33,7 +33,7 @@ squared distances.
 from __future__ import annotations
 
 import time
-from collections import Counter
+from collections import Counter, OrderedDict
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Sequence
@@ -85,9 +85,12 @@ class FitConfig:
         nearest subsampling, 2 → 320×240 for NYU); 1 = full resolution.
     work_pixels : int
         Regions with more than this many pixels on the ``work_stride`` grid
-        are evaluated on a coarser grid (stride up to 2·``work_stride``) that
-        keeps about this many; costs are rescaled to ``work_stride``-grid
+        are evaluated on a coarser grid (stride up to ``max_work_stride``)
+        that keeps about this many; costs are rescaled to ``work_stride``-grid
         pixel units, so they stay comparable between regions.
+    max_work_stride : int
+        The coarsest cost grid (full-resolution pixels per step): a region
+        of 640×480 pixels keeps 1200 grid pixels at 8.
     icp_oversample : float
         The model points ICP uses (at most ``max_points``) are picked from
         renders on a grid whose stride adapts to the region (see
@@ -150,9 +153,10 @@ class FitConfig:
     icp_iterations: int = 10
     icp_max_dist: float = 0.3
     icp_tol: float = 1e-3
-    max_points: int = 100
+    max_points: int = 50
     work_stride: int = 2
-    work_pixels: int = 2500
+    work_pixels: int = 1250
+    max_work_stride: int = 8
     icp_oversample: float = 4.0
     init_scale_range: tuple[float, float] = (0.6, 1.6)
     min_points: int = 10
@@ -701,7 +705,7 @@ def _prepare_region(depth, camera, region_mask, R, cfg, floor_y=float("nan")) ->
     vxz = vxz / np.linalg.norm(vxz) if np.linalg.norm(vxz) > 1e-6 else np.array([0.0, 1.0])
     k0 = int(cfg.work_stride)
     n_full = int(region_mask.sum())
-    k = int(np.clip(np.floor(np.sqrt(n_full / max(cfg.work_pixels, 1))), k0, 2 * k0))
+    k = int(np.clip(np.floor(np.sqrt(n_full / max(cfg.work_pixels, 1))), k0, max(k0, int(cfg.max_work_stride))))
     cam = subsample_camera(camera, k)
     d_w = subsample(depth, k).astype(np.float64)
     m_w = subsample(region_mask, k).astype(bool)
@@ -1172,6 +1176,26 @@ def _masked_median(d: np.ndarray, ok: np.ndarray) -> np.ndarray:
     return np.where(n > 0, (lo + hi) / 2, np.inf)
 
 
+#: Ray-casting scenes of the exemplars fitted in this process, kept across images (the
+#: exemplars are small: a library of 836 has 61 k triangles in all); least recently used dropped
+_SHARED_CASTERS: "OrderedDict[tuple, ObjectCaster]" = OrderedDict()
+_SHARED_MAX = 4096
+
+
+def _shared_caster(exemplar) -> ObjectCaster:
+    """The process-wide :class:`ObjectCaster` of an exemplar (keyed by id, sizes and a checksum of its mesh)."""
+    v, f = np.asarray(exemplar.vertices), np.asarray(exemplar.faces)
+    key = (str(exemplar.id), v.shape, f.shape, float(np.asarray(v, np.float64).sum()), int(np.asarray(f).sum()))
+    cs = _SHARED_CASTERS.get(key)
+    if cs is None:
+        cs = _SHARED_CASTERS[key] = ObjectCaster(v, f)
+        while len(_SHARED_CASTERS) > _SHARED_MAX:
+            _SHARED_CASTERS.popitem(last=False)
+    else:
+        _SHARED_CASTERS.move_to_end(key)
+    return cs
+
+
 def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
                candidates: Sequence, cfg: FitConfig = FitConfig(), *,
                room_from_camera: np.ndarray, region: int = -1,
@@ -1193,6 +1217,8 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         Cache ``exemplar id -> ObjectCaster`` shared across calls (the regions
         of one image retrieve the same exemplars again and again; building a
         ray-casting scene per call is the larger cost for small regions).
+        Its entries come from a process-wide cache (:func:`_shared_caster`), so
+        later images reuse the scenes too.
     floor_y : float, optional
         Room-frame height of the floor (``Preprocessed.floor_y``; NaN =
         unknown): enables the floor-supported hypotheses of ``cfg.support``.
@@ -1235,7 +1261,7 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
     for c in candidates:
         key = (str(c.id), len(c.vertices), len(c.faces))
         if key not in cache:
-            cache[key] = ObjectCaster(c.vertices, c.faces)
+            cache[key] = _shared_caster(c)
         casters.append(cache[key])
     floor_ok = np.isfinite(rd.floor)
     init = []

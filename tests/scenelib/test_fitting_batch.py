@@ -46,7 +46,7 @@ def test_batched_icp_equals_reference_icp():
     # model points: the region's own points shifted by known offsets, subsampled, plus one degenerate set
     base = rd.pts_cam
     offsets = [np.array([0.05, 0.0, -0.04]), np.array([-0.1, 0.02, 0.08]), np.zeros(3), np.array([0.2, 0, 0])]
-    sets = [base[rng.choice(len(base), 60, replace=False)] + o for o in offsets] + [base[:2]]
+    sets = [base[rng.choice(len(base), 4 * len(base) // 5, replace=False)] + o for o in offsets] + [base[:2]]
     batch = _icp_translation_batch(sets, rd, cfg)
     for s, t in zip(sets, batch):
         np.testing.assert_allclose(t, _icp_translation(s, rd, cfg), atol=1e-5)
