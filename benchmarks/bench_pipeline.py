@@ -41,6 +41,7 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+from collections import Counter  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -88,8 +89,10 @@ def bench_pipeline(workspace: str, dataset: str = "synthrooms", images: int = 20
     for image_id in ids:
         frame = ds.read_frame(image_id)
         out, t = {}, {}
-        fitting.RAY_COUNTS.clear()
-        fitting.RAY_SECONDS.clear()
+        counts = getattr(fitting, "RAY_COUNTS", Counter())     # (older code without the counters: zeros)
+        secs = getattr(fitting, "RAY_SECONDS", Counter())
+        counts.clear()
+        secs.clear()
         for st in stages:
             w0, c0 = time.perf_counter(), time.process_time()
             out[st.name] = compute_stage(st, frame, {k: out[k] for k in st.inputs}, models[st.name],
@@ -98,10 +101,10 @@ def bench_pipeline(workspace: str, dataset: str = "synthrooms", images: int = 20
         r = [(f"stage_{n}_cpu_s", c) for n, (_, c) in t.items()] + [(f"stage_{n}_s", w) for n, (w, _) in t.items()]
         r += [("pipeline_cpu_s", sum(c for _, c in t.values())), ("pipeline_s", sum(w for w, _ in t.values()))]
         tags = ("screening", "icp", "cost")      # fitting's casts ("other": composition's renders)
-        rays = int(sum(fitting.RAY_COUNTS[k] for k in tags))
-        cast_cpu = float(sum(fitting.RAY_SECONDS[k] for k in tags))
-        r += [("fitting_rays", rays)] + [(f"fitting_rays_{k}", fitting.RAY_COUNTS[k]) for k in tags]
-        r += [("composition_rays", fitting.RAY_COUNTS["other"])]
+        rays = int(sum(counts[k] for k in tags))
+        cast_cpu = float(sum(secs[k] for k in tags))
+        r += [("fitting_rays", rays)] + [(f"fitting_rays_{k}", counts[k]) for k in tags]
+        r += [("composition_rays", counts["other"])]
         r += [("fitting_cast_s", cast_cpu), ("rays_per_s", rays / cast_cpu if cast_cpu > 0 else float("nan")),
               ("fitting_cast_share", cast_cpu / max(t["fitting"][1], 1e-9)), ("rss_mb", _rss_mb()),
               ("regions", len(out["regions"])), ("fits", len(out["fitting"]))]

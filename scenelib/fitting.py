@@ -91,6 +91,12 @@ class FitConfig:
     max_work_stride : int
         The coarsest cost grid (full-resolution pixels per step): a region
         of 640×480 pixels keeps 1200 grid pixels at 8.
+    cull : bool
+        Evaluate FittingCost in stages and drop poses whose lower bound
+        already exceeds the best cost (:func:`_model_costs_culled`): the same
+        chosen poses and costs, 17-40 % fewer cost rays; off by default, as
+        with the small library meshes here (median 60 triangles) a ray costs
+        less than the extra bookkeeping (equal or higher CPU time measured).
     icp_oversample : float
         The model points ICP uses (at most ``max_points``) are picked from
         renders on a grid whose stride adapts to the region (see
@@ -157,6 +163,7 @@ class FitConfig:
     work_stride: int = 2
     work_pixels: int = 1250
     max_work_stride: int = 8
+    cull: bool = False
     icp_oversample: float = 4.0
     init_scale_range: tuple[float, float] = (0.6, 1.6)
     min_points: int = 10
@@ -867,6 +874,19 @@ def _window_cost(d: np.ndarray | None, w, rd: _RegionData, cfg) -> float:
 _PHASES = ((0, 0), (1, 1), (0, 1), (1, 0))
 
 
+#: After the first quarter, the quarters a surviving pose has after each round (one cast call per
+#: round): one more quarter a round drops most poses (cost rays −40 % against −17 % for (1, 4))
+_ROUNDS = (1, 2, 3, 4)
+
+
+def _next_stop(done: int) -> int:
+    """Quarters a pose with ``done`` quarters has after the next round."""
+    for r in _ROUNDS:
+        if r > done:
+            return r
+    return len(_PHASES)
+
+
 def _model_costs_culled(caster, poses, rd: _RegionData, cfg, bound: float = float("inf"), *,
                         tag: str = "cost") -> list[float]:
     """:func:`_model_costs` of the poses that can still be the best; ``inf`` for the others.
@@ -960,7 +980,7 @@ def _model_costs_culled(caster, poses, rd: _RegionData, cfg, bound: float = floa
         best = min(best, finish(h))
         live.remove(h)
         live = cull(live)
-        nxt = [(g, done[g]) for g in live if done[g] < len(_PHASES)]
+        nxt = [(g, k) for g in live for k in range(done[g], min(len(_PHASES), _next_stop(done[g])))]
         if nxt:
             cast(nxt)
         for g in [g for g in live if done[g] == len(_PHASES)]:
@@ -1272,9 +1292,10 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
             s, c = _initial_pose(ex.extents, rd, 1.0, 0.0, cfg, s0, fl)
             poses.append(pose_to_camera(R, s, 0.0, c))
         # an exemplar that costs more than the keep-th best of those before it is not kept
-        # (the sort below is by (cost, k)): its poses are dropped as soon as their bound says so
+        # (the sort below is by (cost, k)): with cfg.cull its poses are dropped once their bound says so
         bound = sorted(x[0] for x in init)[cfg.keep - 1] if len(init) >= cfg.keep else float("inf")
-        costs = _model_costs_culled(cs, poses, rd, cfg, bound, tag="screening")
+        costs = (_model_costs_culled(cs, poses, rd, cfg, bound, tag="screening") if cfg.cull
+                 else _model_costs(cs, poses, rd, cfg, tag="screening"))
         j = int(np.argmin(costs))
         # support_both=False: the screening also chooses the support, only the better one is aligned
         init.append((costs[j], k, sup if cfg.support_both else (sup[j],)))
@@ -1312,14 +1333,16 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
             p[:3, 3] += t
             aligned.append(p)
         best = None
-        # poses whose cost cannot be the least are dropped part-way (the least and its pose are exact)
-        for h, cost in enumerate(_model_costs_culled(cs, aligned, rd, cfg)):
+        # cfg.cull: poses whose cost cannot be the least are dropped part-way (the least and its pose are exact)
+        costs = _model_costs_culled(cs, aligned, rd, cfg) if cfg.cull else _model_costs(cs, aligned, rd, cfg)
+        for h, cost in enumerate(costs):
             if best is None or cost < best[0] - 1e-12:
                 best = (cost, aligned[h], scales[h], hyps[h][1])
         if cfg.stretch != "off":
             st = _stretched_pose(best[1], ex.vertices, best[2], best[3], rd, cfg)
             if st is not None:
-                c2 = _model_costs_culled(cs, [st], rd, cfg, best[0] if cfg.stretch == "cost" else float("inf"))[0]
+                c2 = (_model_costs_culled(cs, [st], rd, cfg, best[0] if cfg.stretch == "cost" else float("inf"))
+                      if cfg.cull else _model_costs(cs, [st], rd, cfg))[0]
                 if cfg.stretch == "always" or c2 <= best[0]:
                     best = (c2, st, best[2], best[3])
         out.append(FitCandidate(str(ex.id), best[1], float(best[0]), float(best[2]), float(best[3]),

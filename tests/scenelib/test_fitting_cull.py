@@ -100,7 +100,7 @@ def test_fit_models_equals_exhaustive_cost_evaluation(monkeypatch):
             self.id, self.vertices, self.faces, self.extents = f"e{i}", v * s, f, ext * s
 
     cands = [Ex(i, s) for i, s in enumerate((1.0, 0.8, 1.3, 0.6, 1.6))]
-    args = (r.depth.astype(np.float32), CAM, mask, cands, FitConfig(keep=2))
+    args = (r.depth.astype(np.float32), CAM, mask, cands, FitConfig(keep=2, cull=True))
     kw = dict(room_from_camera=scene.room_from_camera, floor_y=-1.3)
     got = fit_models(*args, **kw)
 
