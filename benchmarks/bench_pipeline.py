@@ -1,7 +1,8 @@
 """The whole per-image pipeline, stage by stage, in one process on one thread.
 
     python benchmarks/bench_pipeline.py -w WS [--dataset synthrooms] [--images 20] [--skip 0]
-        [--proposals auto] [--model-id default] [--out-workspace OUT] [--no-write] [--json OUT]
+        [--proposals auto] [--model-id default] [--fit FIELD=VALUE ...] [--out-workspace OUT]
+        [--no-write] [--json OUT]
 
 Runs the stages of ``scene3d parse`` — pre-processing, layout, regions,
 retrieval, fitting, composition — through the task registry (the stage
@@ -60,7 +61,7 @@ def _rss_mb() -> float:
 
 
 def bench_pipeline(workspace: str, dataset: str = "synthrooms", images: int = 20, skip: int = 0,
-                   proposals: str = "auto", model_id: str = "default", seed: int = 0):
+                   proposals: str = "auto", model_id: str = "default", seed: int = 0, fit: dict | None = None):
     """Per-image stage timings of the whole pipeline.
 
     Returns
@@ -82,6 +83,7 @@ def bench_pipeline(workspace: str, dataset: str = "synthrooms", images: int = 20
     models = {st.name: stage_models(st, ws, model_id) for st in stages}
     cfgs = {st.name: st.config_cls() for st in stages}
     cfgs["regions"] = cfgs["regions"].__class__(proposals=proposals)
+    cfgs["fitting"] = cfgs["fitting"].__class__(**(fit or {}))
     ids = ds.image_ids(split="test")[skip:skip + images]
     if not ids:
         raise SystemExit(f"no test images in dataset {dataset!r} of {workspace} (skip {skip})")
@@ -133,11 +135,24 @@ def main() -> None:
     ap.add_argument("--model-id", default="default")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out-workspace", default=None, help="where the timing rows go (default: --workspace)")
+    ap.add_argument("--fit", action="append", help="fitting config override FIELD=VALUE (repeatable)")
     ap.add_argument("--no-write", action="store_true")
     ap.add_argument("--json", default=None, help="also write every row here")
     args = ap.parse_args()
+    from scenelib.config import parse_field_text
+    from scenelib.fitting import FitConfig
+
+    fit = {}
+    for item in args.fit or []:
+        k, _, v = item.partition("=")
+        try:
+            fit[k] = parse_field_text(FitConfig, k, v, where=f"--fit {k}")
+        except ValueError as e:
+            raise SystemExit(str(e)) from None
     rows, info = bench_pipeline(args.workspace, args.dataset, args.images, args.skip, args.proposals,
-                                args.model_id, args.seed)
+                                args.model_id, args.seed, fit)
+    if fit:
+        info += f"; fitting overrides {fit}"
     print(f"machine: {machine()}\n{info}")
     print(f"  {'metric':28s} {'median':>12s} {'max':>12s}")
     med = {m: v for i, m, v in rows if i == "median"}

@@ -253,7 +253,8 @@ class ObjectCaster:
 
         The window holds every pixel whose ray can hit the posed mesh: pixels
         outside it are at least one pixel away from the projection of every
-        vertex (the whole image when the mesh straddles the camera plane).
+        vertex. A mesh that straddles the camera plane (some vertex at
+        z ≤ 1 mm) is clipped there first (:func:`_clipped_window`).
         """
         n = len(poses)
         if n == 0:
@@ -276,8 +277,8 @@ class ObjectCaster:
         for k in range(n):
             if behind[k].all():
                 out.append(None)
-            elif behind[k].any():  # straddles the camera plane: whole image
-                out.append((0, camera.height, 0, camera.width))
+            elif behind[k].any():  # straddles the camera plane: the part in front of it
+                out.append(_clipped_window(p[k], behind[k], camera))
             elif r0[k] >= r1[k] or c0[k] >= c1[k]:
                 out.append(None)
             else:
@@ -473,6 +474,34 @@ class ObjectCaster:
                    out=blk.reshape(int(nr[k]), int(nc[k]), 6)[..., 3:], casting="same_kind")
             start += m
         return self._cast_rays(ray, tag)
+
+
+def _clipped_window(p: np.ndarray, behind: np.ndarray, camera: Camera, near: float = 1e-3):
+    """Window of the projection of the convex hull of points ``p`` (V, 3) cut at the plane z = ``near``.
+
+    The cut hull's vertices are among the points in front (``~behind``) and
+    the crossings of the plane by segments from a point in front to one
+    behind (every such crossing lies in the cut hull, and each crossing edge
+    of the hull is such a segment), so their projections bound it. A crossing
+    projects far outside the image (its z is ``near``), which stretches the
+    window to the image border on its side. Only hits within ``near`` of the
+    camera plane (within ~1 mm of the camera centre, to be in view) can fall
+    outside.
+    """
+    a, b = p[~behind], p[behind]
+    if len(a) == 0:
+        return None
+    t = (near - a[:, None, 2]) / (b[None, :, 2] - a[:, None, 2])           # (F, B) in [0, 1)
+    q = a[:, None, :] + t[..., None] * (b[None, :, :] - a[:, None, :])
+    pts = np.concatenate([a, q.reshape(-1, 3)])
+    z = np.maximum(pts[:, 2], near)
+    u = camera.fx * pts[:, 0] / z + camera.cx
+    v = camera.fy * pts[:, 1] / z + camera.cy
+    c0, c1 = max(np.floor(u.min()), 0), min(np.ceil(u.max()) + 1, camera.width)
+    r0, r1 = max(np.floor(v.min()), 0), min(np.ceil(v.max()) + 1, camera.height)
+    if r0 >= r1 or c0 >= c1:
+        return None
+    return int(r0), int(r1), int(c0), int(c1)
 
 
 def _extreme_points(vertices: np.ndarray) -> np.ndarray:
