@@ -1225,10 +1225,12 @@ def _masked_median(d: np.ndarray, ok: np.ndarray) -> np.ndarray:
     return np.where(n > 0, (lo + hi) / 2, np.inf)
 
 
-#: Ray-casting scenes of the exemplars fitted in this process, kept across images (the
-#: exemplars are small: a library of 836 has 61 k triangles in all); least recently used dropped
+#: Ray-casting scenes of the exemplars fitted in this process, kept across images; the least
+#: recently used are dropped beyond ``_SHARED_MAX``. Open3D 0.20 crashes (segmentation fault in
+#: ``RaycastingScene``) once about 1000-1200 scenes are alive in a process, so the cache stays far
+#: below that (an image retrieves ~340 distinct exemplars; composition builds its own, ≤ 300)
 _SHARED_CASTERS: "OrderedDict[tuple, ObjectCaster]" = OrderedDict()
-_SHARED_MAX = 4096
+_SHARED_MAX = 256
 
 
 def _shared_caster(exemplar) -> ObjectCaster:
