@@ -107,6 +107,12 @@ class FitConfig:
         pose than one of about ``icp_oversample`` · ``max_points`` pixels
         (the window / region area ratio times that; the cost grid is not
         affected).
+    icp_max_window : float
+        A pose whose model window on the ICP grid holds more than this many
+        times ``max_points`` pixels is rendered for ICP on a coarser grid that
+        brings it to about that (:func:`_icp_model_points`): a model close to
+        the camera can otherwise cover most of the image at a small region's
+        full resolution (300 k rays for 50 points).
     init_scale_range : (float, float)
         Clip of the initial scale (region box / source box).
     min_points : int
@@ -165,6 +171,7 @@ class FitConfig:
     max_work_stride: int = 8
     cull: bool = False
     icp_oversample: float = 4.0
+    icp_max_window: float = 32.0
     init_scale_range: tuple[float, float] = (0.6, 1.6)
     min_points: int = 10
     support: bool = True
@@ -679,6 +686,7 @@ class _RegionData:
     icp_mask: np.ndarray | None = None   # (h', w') region on the ICP grid
     R: np.ndarray | None = None          # (3, 3) room_from_camera
     floor: float = float("nan")          # room-frame height the floor hypotheses rest on (NaN: none)
+    icp_stride: int = 1                  # stride of ``icp_cam`` (full-resolution pixels per step)
 
 
 def _union(a, b):
@@ -761,7 +769,7 @@ def _prepare_region(depth, camera, region_mask, R, cfg, floor_y=float("nan")) ->
     return _RegionData(cam, d_w, m_w, bbox, pts, cKDTree(pts), lo, hi, vxz, int(m_w.sum()), icp_cam,
                        (k / k0) ** 2, _grid_rays(cam), _grid_rays(icp_cam),
                        subsample(depth, s_icp).astype(np.float32), subsample(region_mask, s_icp).astype(bool),
-                       R, floor)
+                       R, floor, int(s_icp))
 
 
 def source_on_floor(exemplar, tol: float = 0.1) -> bool:
@@ -1041,6 +1049,45 @@ def _model_points(d: np.ndarray, win, cam, max_points: int, observed: np.ndarray
     rr, cc = np.divmod(idx, d.shape[1])
     rays = cam.rays(win) if isinstance(cam, Camera) else cam[r0:r1, c0:c1]
     return (rays[rr, cc] * d[rr, cc][:, None]).astype(np.float64)
+
+
+def _icp_model_points(cs: ObjectCaster, poses, rd: _RegionData, cfg, depth: np.ndarray, camera: Camera,
+                      mask: np.ndarray) -> list[np.ndarray]:
+    """The model points (≤ ``cfg.max_points`` each, camera frame) ICP aligns, one array per pose.
+
+    Each pose is rendered in its model's window on the region's ICP grid
+    (``rd.icp_cam``, stride s); a pose whose window there holds more than
+    ``cfg.icp_max_window`` · ``max_points`` pixels (a model far larger on
+    screen than the region, e.g. close to the camera) on the grid of stride
+    s · ⌈√(window / that)⌉ instead, so no pose casts much more than that
+    many rays. One cast per grid.
+    """
+    wins = cs.windows_of(poses, rd.icp_cam)
+    cap = max(float(cfg.icp_max_window) * cfg.max_points, 1.0)
+    groups: dict[int, list[int]] = {}
+    for h, w in enumerate(wins):
+        if w is not None:
+            area = (w[1] - w[0]) * (w[3] - w[2])
+            f = 1 if area <= cap else int(np.ceil(np.sqrt(area / cap)))
+            groups.setdefault(f, []).append(h)
+    pts = [np.zeros((0, 3)) for _ in poses]
+    for f, hs in sorted(groups.items()):
+        if f == 1:
+            cam, rays, obs, reg, ws = rd.icp_cam, rd.icp_rays, rd.icp_depth, rd.icp_mask, [wins[h] for h in hs]
+        else:
+            k = rd.icp_stride * f
+            cam = subsample_camera(camera, k)
+            rays, obs, reg = _grid_rays(cam), subsample(depth, k).astype(np.float32), subsample(mask, k).astype(bool)
+            ws = cs.windows_of([poses[h] for h in hs], cam)
+        keep = [(h, w) for h, w in zip(hs, ws) if w is not None]
+        flat = cs.cast_flat([poses[h] for h, _ in keep], cam, [w for _, w in keep], tag="icp")
+        start = 0
+        for h, w in keep:
+            n = (w[1] - w[0]) * (w[3] - w[2])
+            d = flat[start:start + n].reshape(w[1] - w[0], w[3] - w[2])
+            start += n
+            pts[h] = _model_points(d, w, rays, cfg.max_points, obs, reg, cfg.occlusion_tol)
+    return pts
 
 
 def _icp_translation(model_pts: np.ndarray, rd: _RegionData, cfg) -> np.ndarray:
@@ -1343,20 +1390,9 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
             s, c = _initial_pose(ex.extents, rd, rel, theta, cfg, s0[fl], fl)
             poses.append(pose_to_camera(R, s, theta, c))
             scales.append(s)
-        # the model points ICP needs (≤ max_points) are rendered on the region's ICP grid (icp_stride)
-        wins = cs.windows_of(poses, rd.icp_cam)
-        flat = cs.cast_flat([p for p, w in zip(poses, wins) if w is not None], rd.icp_cam,
-                            [w for w in wins if w is not None], tag="icp")
-        pts, start = [], 0
-        for w in wins:
-            if w is None:
-                pts.append(np.zeros((0, 3)))
-                continue
-            n = (w[1] - w[0]) * (w[3] - w[2])
-            d = flat[start:start + n].reshape(w[1] - w[0], w[3] - w[2])
-            start += n
-            pts.append(_model_points(d, w, rd.icp_rays, cfg.max_points, rd.icp_depth, rd.icp_mask,
-                                     cfg.occlusion_tol))
+        # the model points ICP needs (≤ max_points) are rendered on the region's ICP grid (icp_stride),
+        # a pose whose window there is much larger than the region on a coarser one
+        pts = _icp_model_points(cs, poses, rd, cfg, depth, camera, mask)
         T = _icp_translation_batch(pts, rd, cfg, fixed)
         aligned = []
         for p, t in zip(poses, T):

@@ -99,3 +99,30 @@ def test_cast_flat_float64_row_column_directions_match_float32_rays_and_crop_exa
                                       f[s[0] - w[0]:s[1] - w[0], s[2] - w[2]:s[3] - w[2]])
         start += h * wd
     assert start == len(flat)
+
+
+def test_poses_with_huge_windows_are_rendered_for_icp_on_a_coarser_grid():
+    from scenelib import fitting
+    from scenelib.fitting import _icp_model_points, _model_points
+
+    cfg = FitConfig()
+    v, f, far = _box_scene((0.12, 0.12, 0.12), [0.0, 0.0, -5.0])
+    small = far > 0
+    rd = _prepare_region(far, CAM640, small, R_ROOM, cfg)
+    assert rd.icp_cam == CAM640 and rd.icp_stride == 1           # a small region: full resolution
+    big = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    oc = ObjectCaster(big.vertices, big.faces)
+    near = pose_to_camera(R_ROOM, 1.0, 20.0, [0.0, 0.0, -1.2])   # fills most of the image
+    at_region = pose_to_camera(R_ROOM, 0.12, 20.0, [0.0, 0.0, -5.0])
+    wins = oc.windows_of([near, at_region], CAM640)
+    area = [(w[1] - w[0]) * (w[3] - w[2]) for w in wins]
+    cap = cfg.icp_max_window * cfg.max_points
+    assert area[0] > 50 * cap and area[1] <= cap
+    fitting.RAY_COUNTS.clear()
+    pts = _icp_model_points(oc, [near, at_region], rd, cfg, far.astype(np.float32), CAM640, small)
+    assert fitting.RAY_COUNTS["icp"] <= 2 * cap + area[1]          # not the ~200 k rays of the full window
+    assert len(pts[0]) == cfg.max_points
+    # the small window is rendered as before, at the region's grid
+    d = oc.cast_flat([at_region], CAM640, [wins[1]]).reshape(wins[1][1] - wins[1][0], wins[1][3] - wins[1][2])
+    want = _model_points(d, wins[1], rd.icp_rays, cfg.max_points, rd.icp_depth, rd.icp_mask, cfg.occlusion_tol)
+    np.testing.assert_array_equal(pts[1], want)
