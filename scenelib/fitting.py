@@ -27,7 +27,8 @@ Each ray is transformed as part of the window covering the region and the
 model (so its float32 direction, hence every depth, cost and fitted pose, is
 the one a cast of that whole window gives). The translation ICP of all
 scale × rotation hypotheses of an exemplar runs batched on brute-force float32
-squared distances.
+squared distances. The exemplars' scenes are kept per process (:func:`_shared_caster`),
+and the rays cast are counted by purpose (:data:`RAY_COUNTS`).
 """
 
 from __future__ import annotations
@@ -53,8 +54,8 @@ _MISS = np.uint32(0xFFFFFFFF)
 #: Rays cast by :class:`ObjectCaster` in this process, by purpose ("screening", "icp", "cost",
 #: "other"); read and reset by benchmarks (``RAY_COUNTS.clear()``).
 RAY_COUNTS: Counter = Counter()
-#: Seconds (``time.perf_counter``: wall, one thread) spent in Open3D's ``cast_rays`` by
-#: :class:`ObjectCaster`, by purpose (``time.process_time`` costs ~0.5 ms a call here).
+#: Seconds (``time.perf_counter``, wall: the CPU time of a one-thread cast on an idle core) spent
+#: in Open3D's ``cast_rays`` by :class:`ObjectCaster`, by purpose.
 RAY_SECONDS: Counter = Counter()
 #: Poses the staged FittingCost (:func:`_model_costs_culled`) completed ("completed") and dropped
 #: after k quarters of their window ("dropped_k"), by purpose, e.g. ``POSE_COUNTS["cost", "dropped_1"]``.
