@@ -27,11 +27,14 @@ Each ray is transformed as part of the window covering the region and the
 model (so its float32 direction, hence every depth, cost and fitted pose, is
 the one a cast of that whole window gives). The translation ICP of all
 scale × rotation hypotheses of an exemplar runs batched on brute-force float32
-squared distances.
+squared distances. The exemplars' scenes are kept per process (:func:`_shared_caster`),
+and the rays cast are counted by purpose (:data:`RAY_COUNTS`).
 """
 
 from __future__ import annotations
 
+import time
+from collections import Counter, OrderedDict
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Sequence
@@ -47,6 +50,16 @@ __all__ = ["FitConfig", "FitCandidate", "FitResults", "ObjectCaster", "fitting_c
            "fit_models", "icp_stride", "rotation_y", "pose_to_camera", "subsample", "subsample_camera"]
 
 _MISS = np.uint32(0xFFFFFFFF)
+
+#: Rays cast by :class:`ObjectCaster` in this process, by purpose ("screening", "icp", "cost",
+#: "other"); read and reset by benchmarks (``RAY_COUNTS.clear()``).
+RAY_COUNTS: Counter = Counter()
+#: Seconds (``time.perf_counter``, wall: the CPU time of a one-thread cast on an idle core) spent
+#: in Open3D's ``cast_rays`` by :class:`ObjectCaster`, by purpose.
+RAY_SECONDS: Counter = Counter()
+#: Poses the staged FittingCost (:func:`_model_costs_culled`) completed ("completed") and dropped
+#: after k quarters of their window ("dropped_k"), by purpose, e.g. ``POSE_COUNTS["cost", "dropped_1"]``.
+POSE_COUNTS: Counter = Counter()
 
 
 @dataclass(frozen=True)
@@ -73,9 +86,18 @@ class FitConfig:
         nearest subsampling, 2 → 320×240 for NYU); 1 = full resolution.
     work_pixels : int
         Regions with more than this many pixels on the ``work_stride`` grid
-        are evaluated on a coarser grid (stride up to 2·``work_stride``) that
-        keeps about this many; costs are rescaled to ``work_stride``-grid
+        are evaluated on a coarser grid (stride up to ``max_work_stride``)
+        that keeps about this many; costs are rescaled to ``work_stride``-grid
         pixel units, so they stay comparable between regions.
+    max_work_stride : int
+        The coarsest cost grid (full-resolution pixels per step): a region
+        of 640×480 pixels keeps 1200 grid pixels at 8.
+    cull : bool
+        Evaluate FittingCost in stages and drop poses whose lower bound
+        already exceeds the best cost (:func:`_model_costs_culled`): the same
+        chosen poses and costs, 17-40 % fewer cost rays; off by default, as
+        with the small library meshes here (median 60 triangles) a ray costs
+        less than the extra bookkeeping (equal or higher CPU time measured).
     icp_oversample : float
         The model points ICP uses (at most ``max_points``) are picked from
         renders on a grid whose stride adapts to the region (see
@@ -86,6 +108,12 @@ class FitConfig:
         pose than one of about ``icp_oversample`` · ``max_points`` pixels
         (the window / region area ratio times that; the cost grid is not
         affected).
+    icp_max_window : float
+        A pose whose model window on the ICP grid holds more than this many
+        times ``max_points`` pixels is rendered for ICP on a coarser grid that
+        brings it to about that (:func:`_icp_model_points`): a model close to
+        the camera can otherwise cover most of the image at a small region's
+        full resolution (300 k rays for 50 points).
     init_scale_range : (float, float)
         Clip of the initial scale (region box / source box).
     min_points : int
@@ -138,10 +166,13 @@ class FitConfig:
     icp_iterations: int = 10
     icp_max_dist: float = 0.3
     icp_tol: float = 1e-3
-    max_points: int = 100
+    max_points: int = 50
     work_stride: int = 2
-    work_pixels: int = 2500
+    work_pixels: int = 1250
+    max_work_stride: int = 8
+    cull: bool = False
     icp_oversample: float = 4.0
+    icp_max_window: float = 32.0
     init_scale_range: tuple[float, float] = (0.6, 1.6)
     min_points: int = 10
     support: bool = True
@@ -216,6 +247,7 @@ class ObjectCaster:
         self.faces = np.asarray(faces, np.int64).reshape(-1, 3)
         self._scene = raycasting_scene()
         self.empty = len(self.faces) == 0
+        self._extreme = _extreme_points(self.vertices)
         if not self.empty:
             self._scene.add_triangles(o3d.core.Tensor(self.vertices.astype(np.float32)),
                                       o3d.core.Tensor(self.faces.astype(np.uint32)))
@@ -229,7 +261,8 @@ class ObjectCaster:
 
         The window holds every pixel whose ray can hit the posed mesh: pixels
         outside it are at least one pixel away from the projection of every
-        vertex (the whole image when the mesh straddles the camera plane).
+        vertex. A mesh that straddles the camera plane (some vertex at
+        z ≤ 1 mm) is clipped there first (:func:`_clipped_window`).
         """
         n = len(poses)
         if n == 0:
@@ -237,7 +270,8 @@ class ObjectCaster:
         if len(self.vertices) == 0:
             return [None] * n
         P = np.asarray(poses, np.float64).reshape(n, 4, 4)
-        p = np.matmul(self.vertices[None], P[:, :3, :3].transpose(0, 2, 1)) + P[:, None, :3, 3]   # (n, V, 3)
+        # the bounds of a projection (and the sign of z) are attained at extreme points of the mesh
+        p = np.matmul(self._extreme[None], P[:, :3, :3].transpose(0, 2, 1)) + P[:, None, :3, 3]   # (n, V, 3)
         z = p[..., 2]
         behind = z <= 1e-3
         zz = np.where(np.abs(z) < 1e-12, 1e-12, z)
@@ -251,8 +285,8 @@ class ObjectCaster:
         for k in range(n):
             if behind[k].all():
                 out.append(None)
-            elif behind[k].any():  # straddles the camera plane: whole image
-                out.append((0, camera.height, 0, camera.width))
+            elif behind[k].any():  # straddles the camera plane: the part in front of it
+                out.append(_clipped_window(p[k], behind[k], camera))
             elif r0[k] >= r1[k] or c0[k] >= c1[k]:
                 out.append(None)
             else:
@@ -292,6 +326,7 @@ class ObjectCaster:
         else:
             o_obj = np.broadcast_to(-(Ainv @ t), d.shape)
             rays = np.concatenate([o_obj, d_obj], 1)
+        RAY_COUNTS["other"] += len(rays)
         ans = self._scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)), nthreads=native_threads())
         th = ans["t_hit"].numpy().reshape(h, w)
         hit = np.isfinite(th) & (ans["geometry_ids"].numpy().reshape(h, w) != _MISS)
@@ -329,7 +364,8 @@ class ObjectCaster:
 
     def cast_flat(self, poses: Sequence[np.ndarray], camera: Camera,
                   windows: Sequence[tuple[int, int, int, int]], rays: np.ndarray | None = None,
-                  sub: Sequence[tuple[int, int, int, int] | None] | None = None) -> np.ndarray:
+                  sub: Sequence[tuple[int, int, int, int] | None] | None = None, *,
+                  tag: str = "other") -> np.ndarray:
         """:meth:`cast_many`'s depth maps, raveled and concatenated: one (Σ h_i·w_i,) float32 array.
 
         Parameters
@@ -346,9 +382,8 @@ class ObjectCaster:
             returned maps are those of the sub-windows. Each ray is the one
             :meth:`cast_many` would cast for that pixel of the full window,
             so the depths equal the corresponding crop of its maps.
+        tag : str, the purpose :data:`RAY_COUNTS` counts these rays under
         """
-        import open3d as o3d
-
         cw = list(windows) if sub is None else list(sub)
         sizes = [0 if w is None else (int(w[1]) - int(w[0])) * (int(w[3]) - int(w[2])) for w in cw]
         total = int(sum(sizes))
@@ -384,10 +419,116 @@ class ObjectCaster:
                 blk.reshape(s1 - s0, s3 - s2, 6)[..., 3:] = \
                     dirs.reshape(h, w, 3)[s0 - win[0]:s1 - win[0], s2 - win[2]:s3 - win[2]]
             start += n
+        return self._cast_rays(ray, tag)
+
+    def _cast_rays(self, ray: np.ndarray, tag: str) -> np.ndarray:
+        """Front z-depth (0 on a miss) of (n, 6) float32 object-frame rays, one Open3D call."""
+        import open3d as o3d
+
+        RAY_COUNTS[tag] += len(ray)
+        c0 = time.perf_counter()
         ans = self._scene.cast_rays(o3d.core.Tensor.from_numpy(ray), nthreads=native_threads())
+        RAY_SECONDS[tag] += time.perf_counter() - c0
         th = ans["t_hit"].numpy()
         hit = np.isfinite(th) & (ans["geometry_ids"].numpy() != _MISS)
         return np.where(hit, th, np.float32(0)).astype(np.float32, copy=False)
+
+    def cast_lattices(self, poses: Sequence[np.ndarray], camera: Camera, lattices: np.ndarray, *,
+                      tag: str = "other") -> np.ndarray:
+        """Front depth of the mesh under several poses on regular pixel lattices, in ONE ray-casting call.
+
+        Parameters
+        ----------
+        poses : sequence of K (4, 4) object_to_camera
+        camera : Camera
+        lattices : (K, 5) int, per pose ``(r0, n_rows, c0, n_cols, step)``: the
+            pixels ``(r0 + step·i, c0 + step·j)``, i < n_rows, j < n_cols
+
+        Returns
+        -------
+        depth : (Σ n_rows·n_cols,) float32 z-depth (0 on a miss), lattice after
+            lattice, each row-major
+
+        Each ray is the one :meth:`cast_flat` (without ``rays``) casts for that
+        pixel under that pose: its object-frame direction is built in float64
+        as y_r · A⁻¹e₁ + (x_c · A⁻¹e₀ + A⁻¹e₂), then rounded to float32, so a
+        pixel's depth does not depend on which other pixels are cast with it.
+        """
+        L = np.asarray(lattices, np.int64).reshape(-1, 5)
+        K = len(L)
+        nr, nc = L[:, 1], L[:, 3]
+        n = nr * nc
+        total = int(n.sum())
+        if self.empty or total == 0:
+            return np.zeros(total, np.float32)
+        P = np.asarray(poses, np.float64).reshape(-1, 4, 4)
+        Ainv = np.linalg.inv(P[:, :3, :3])
+        # every lattice's row terms y·A⁻¹e₁ and column terms x·A⁻¹e₀ + A⁻¹e₂ at once (float64)
+        kr, kc = np.repeat(np.arange(K), nr), np.repeat(np.arange(K), nc)
+        sr, sc = np.cumsum(nr) - nr, np.cumsum(nc) - nc
+        y = ((L[kr, 0] + L[kr, 4] * (np.arange(len(kr)) - sr[kr])).astype(np.float64) - camera.cy) / camera.fy
+        x = ((L[kc, 2] + L[kc, 4] * (np.arange(len(kc)) - sc[kc])).astype(np.float64) - camera.cx) / camera.fx
+        row = y[:, None] * Ainv[kr, :, 1]
+        col = x[:, None] * Ainv[kc, :, 0] + Ainv[kc, :, 2]
+        ray = np.empty((total, 6), np.float32)
+        start = 0
+        for k in range(K):
+            m = int(n[k])
+            if m == 0:
+                continue
+            blk = ray[start:start + m]
+            blk[:, :3] = -(Ainv[k] @ P[k, :3, 3])
+            np.add(row[sr[k]:sr[k] + nr[k], None, :], col[None, sc[k]:sc[k] + nc[k], :],
+                   out=blk.reshape(int(nr[k]), int(nc[k]), 6)[..., 3:], casting="same_kind")
+            start += m
+        return self._cast_rays(ray, tag)
+
+
+def _clipped_window(p: np.ndarray, behind: np.ndarray, camera: Camera, near: float = 1e-3):
+    """Window of the projection of the convex hull of points ``p`` (V, 3) cut at the plane z = ``near``.
+
+    The cut hull's vertices are among the points in front (``~behind``) and
+    the crossings of the plane by segments from a point in front to one
+    behind (every such crossing lies in the cut hull, and each crossing edge
+    of the hull is such a segment), so their projections bound it. A crossing
+    projects far outside the image (its z is ``near``), which stretches the
+    window to the image border on its side. Only hits within ``near`` of the
+    camera plane (within ~1 mm of the camera centre, to be in view) can fall
+    outside.
+    """
+    a, b = p[~behind], p[behind]
+    if len(a) == 0:
+        return None
+    t = (near - a[:, None, 2]) / (b[None, :, 2] - a[:, None, 2])           # (F, B) in [0, 1)
+    q = a[:, None, :] + t[..., None] * (b[None, :, :] - a[:, None, :])
+    pts = np.concatenate([a, q.reshape(-1, 3)])
+    z = np.maximum(pts[:, 2], near)
+    u = camera.fx * pts[:, 0] / z + camera.cx
+    v = camera.fy * pts[:, 1] / z + camera.cy
+    c0, c1 = max(np.floor(u.min()), 0), min(np.ceil(u.max()) + 1, camera.width)
+    r0, r1 = max(np.floor(v.min()), 0), min(np.ceil(v.max()) + 1, camera.height)
+    if r0 >= r1 or c0 >= c1:
+        return None
+    return int(r0), int(r1), int(c0), int(c1)
+
+
+def _extreme_points(vertices: np.ndarray) -> np.ndarray:
+    """The vertices of the convex hull of ``vertices`` (all of them when it is flat or tiny).
+
+    Every affine image of the mesh has its extreme z, and (in front of the
+    camera) its extreme projected u and v, at these points: a perspective
+    projection is linear-fractional, so its extrema over a convex set lie at
+    the set's vertices.
+    """
+    v = np.asarray(vertices, np.float64).reshape(-1, 3)
+    if len(v) <= 8:
+        return v
+    try:
+        from scipy.spatial import ConvexHull
+
+        return v[np.sort(ConvexHull(v).vertices)]
+    except Exception:        # coplanar / degenerate: qhull has no 3-D hull
+        return v
 
 
 def icp_stride(n_pixels: int, max_points: int, oversample: float = 4.0) -> int:
@@ -546,6 +687,7 @@ class _RegionData:
     icp_mask: np.ndarray | None = None   # (h', w') region on the ICP grid
     R: np.ndarray | None = None          # (3, 3) room_from_camera
     floor: float = float("nan")          # room-frame height the floor hypotheses rest on (NaN: none)
+    icp_stride: int = 1                  # stride of ``icp_cam`` (full-resolution pixels per step)
 
 
 def _union(a, b):
@@ -608,7 +750,7 @@ def _prepare_region(depth, camera, region_mask, R, cfg, floor_y=float("nan")) ->
     vxz = vxz / np.linalg.norm(vxz) if np.linalg.norm(vxz) > 1e-6 else np.array([0.0, 1.0])
     k0 = int(cfg.work_stride)
     n_full = int(region_mask.sum())
-    k = int(np.clip(np.floor(np.sqrt(n_full / max(cfg.work_pixels, 1))), k0, 2 * k0))
+    k = int(np.clip(np.floor(np.sqrt(n_full / max(cfg.work_pixels, 1))), k0, max(k0, int(cfg.max_work_stride))))
     cam = subsample_camera(camera, k)
     d_w = subsample(depth, k).astype(np.float64)
     m_w = subsample(region_mask, k).astype(bool)
@@ -628,7 +770,7 @@ def _prepare_region(depth, camera, region_mask, R, cfg, floor_y=float("nan")) ->
     return _RegionData(cam, d_w, m_w, bbox, pts, cKDTree(pts), lo, hi, vxz, int(m_w.sum()), icp_cam,
                        (k / k0) ** 2, _grid_rays(cam), _grid_rays(icp_cam),
                        subsample(depth, s_icp).astype(np.float32), subsample(region_mask, s_icp).astype(bool),
-                       R, floor)
+                       R, floor, int(s_icp))
 
 
 def source_on_floor(exemplar, tol: float = 0.1) -> bool:
@@ -712,7 +854,7 @@ def _cost(caster, pose, rd: _RegionData, cfg) -> tuple[float, np.ndarray, tuple]
     return _cost_of(d, win, rd, cfg), d, win
 
 
-def _model_costs(caster, poses, rd: _RegionData, cfg) -> list[float]:
+def _model_costs(caster, poses, rd: _RegionData, cfg, *, tag: str = "cost") -> list[float]:
     """FittingCost of each pose, as :func:`_cost` (the same value), casting only the model's window.
 
     A ray outside the window of the model's projection
@@ -726,7 +868,7 @@ def _model_costs(caster, poses, rd: _RegionData, cfg) -> list[float]:
     flat = None
     if cast:
         flat = caster.cast_flat([p for p, _ in cast], rd.cam, [_union(rd.bbox, w) for _, w in cast], None,
-                                sub=[w for _, w in cast])
+                                sub=[w for _, w in cast], tag=tag)
     out, start = [], 0
     for w in wins:
         t1 = t3 = 0.0
@@ -736,17 +878,155 @@ def _model_costs(caster, poses, rd: _RegionData, cfg) -> list[float]:
             n = (r1 - r0) * (c1 - c0)
             d = flat[start:start + n].reshape(r1 - r0, c1 - c0)
             start += n
-            s = d > 0
-            I = rd.depth[r0:r1, c0:c1][s]
-            r = rd.mask[r0:r1, c0:c1][s]
-            diff = I - d[s].astype(np.float64)
-            obs = I > 0
-            t1 = float(np.abs(diff)[r & obs].sum())
-            t3 = float(np.maximum(diff, 0)[~r & obs].sum())
-            n_rs = int(np.count_nonzero(r))
-        t2 = float(cfg.c_missing * (rd.n_mask - n_rs))
-        out.append((t1 + t2 + t3) * rd.unit)
+            out.append(_window_cost(d, w, rd, cfg))
+        else:
+            out.append(_window_cost(None, None, rd, cfg))
     return out
+
+
+def _window_cost(d: np.ndarray | None, w, rd: _RegionData, cfg) -> float:
+    """FittingCost (work_stride-grid units) of a model depth map ``d`` cast in its projection window ``w``.
+
+    The terms are summed over the rendered pixels in row-major order (as
+    :func:`fitting_cost` over a larger window); region pixels outside ``w``
+    (all of them for ``d`` None: the model is out of view) cost ``c_missing``.
+    """
+    t1 = t3 = 0.0
+    n_rs = 0
+    if d is not None:
+        r0, r1, c0, c1 = w
+        s = d > 0
+        I = rd.depth[r0:r1, c0:c1][s]
+        r = rd.mask[r0:r1, c0:c1][s]
+        diff = I - d[s].astype(np.float64)
+        obs = I > 0
+        t1 = float(np.abs(diff)[r & obs].sum())
+        t3 = float(np.maximum(diff, 0)[~r & obs].sum())
+        n_rs = int(np.count_nonzero(r))
+    t2 = float(cfg.c_missing * (rd.n_mask - n_rs))
+    return (t1 + t2 + t3) * rd.unit
+
+
+#: Pixel lattices of the staged cost (:func:`_model_costs_culled`): offsets (row, column) on a
+#: 2 × 2 grid; the first quarter gives every pose a lower bound, each further quarter a tighter one
+_PHASES = ((0, 0), (1, 1), (0, 1), (1, 0))
+
+
+#: After the first quarter, the quarters a surviving pose has after each round (one cast call per
+#: round): one more quarter a round drops most poses (cost rays −40 % against −17 % for (1, 4))
+_ROUNDS = (1, 2, 3, 4)
+
+
+def _next_stop(done: int) -> int:
+    """Quarters a pose with ``done`` quarters has after the next round."""
+    for r in _ROUNDS:
+        if r > done:
+            return r
+    return len(_PHASES)
+
+
+def _model_costs_culled(caster, poses, rd: _RegionData, cfg, bound: float = float("inf"), *,
+                        tag: str = "cost") -> list[float]:
+    """:func:`_model_costs` of the poses that can still be the best; ``inf`` for the others.
+
+    A pose's FittingCost is a sum of non-negative per-pixel terms, so the terms
+    of any subset of its window's pixels, plus ``c_missing`` for each region
+    pixel outside the window, bound it from below. The windows are cast in
+    four interleaved quarters (every second row and column, :data:`_PHASES`):
+    all poses' first quarter in one call; then, repeatedly, the pose with the
+    least estimated cost is completed, every pose whose bound exceeds the least
+    completed cost (or ``bound``) by more than a relative 1e-9 is dropped, and
+    the survivors' next quarter is cast in one call. A completed pose's cost is
+    computed from its full window exactly as :func:`_model_costs` computes it
+    (the same float); a dropped pose costs more than a completed one (or than
+    ``bound``). So when the least cost is at most ``bound``, it and the pose
+    that attains it (ties included: equal costs are never dropped) are those
+    of the exhaustive evaluation; finite entries are exact costs.
+    """
+    H = len(poses)
+    wins = caster.windows_of(poses, rd.cam)
+    c = float(cfg.c_missing)
+    out = [float("inf")] * H
+    best = float(bound)
+    maps, part, const, done, n_done = {}, {}, {}, {}, {}
+    for h, w in enumerate(wins):
+        if w is None:
+            out[h] = _window_cost(None, None, rd, cfg)
+            best = min(best, out[h])
+            continue
+        r0, r1, c0, c1 = w
+        maps[h] = np.zeros((r1 - r0, c1 - c0), np.float32)
+        part[h], done[h], n_done[h] = 0.0, 0, 0
+        const[h] = c * (rd.n_mask - int(np.count_nonzero(rd.mask[r0:r1, c0:c1])))
+
+    def cast(items):
+        """Cast (pose, phase) pairs in one call; add each phase's terms to its pose's partial sum."""
+        L = np.empty((len(items), 5), np.int64)
+        for q, (h, k) in enumerate(items):
+            r0, r1, c0, c1 = wins[h]
+            pr, pc = _PHASES[k]
+            L[q] = (r0 + pr, max(0, (r1 - r0 - pr + 1) // 2), c0 + pc, max(0, (c1 - c0 - pc + 1) // 2), 2)
+        d = caster.cast_lattices([poses[h] for h, _ in items], rd.cam, L, tag=tag)
+        n = L[:, 1] * L[:, 3]
+        I = np.empty(len(d))
+        m = np.empty(len(d), bool)
+        start = 0
+        for q, (h, k) in enumerate(items):
+            nq = int(n[q])
+            if nq:
+                r0, r1, c0, c1 = wins[h]
+                pr, pc = _PHASES[k]
+                sl = (slice(r0 + pr, r1, 2), slice(c0 + pc, c1, 2))
+                I[start:start + nq] = rd.depth[sl].ravel()
+                m[start:start + nq] = rd.mask[sl].ravel()
+                maps[h][pr::2, pc::2] = d[start:start + nq].reshape(int(L[q, 1]), int(L[q, 3]))
+            start += nq
+        s = d > 0
+        diff = I - d
+        ok = s & (I > 0)
+        term = np.where(m, np.where(ok, np.abs(diff), np.where(s, 0.0, c)), np.where(ok, np.maximum(diff, 0), 0.0))
+        sums = np.bincount(np.repeat(np.arange(len(items)), n), weights=term, minlength=len(items))
+        for q, (h, k) in enumerate(items):
+            part[h] += float(sums[q])
+            n_done[h] += int(n[q])
+            done[h] = k + 1
+
+    def finish(h):
+        POSE_COUNTS[tag, "completed"] += 1
+        out[h] = _window_cost(maps[h], wins[h], rd, cfg)
+        return out[h]
+
+    def cull(live):
+        tol = 1e-9 * max(1.0, abs(best))
+        keep = [g for g in live if (part[g] + const[g]) * rd.unit <= best + tol]
+        for g in set(live) - set(keep):
+            POSE_COUNTS[tag, f"dropped_{done[g]}"] += 1
+        return keep
+
+    live = list(maps)
+    if live:
+        cast([(h, 0) for h in live])
+    while live:
+        live = cull(live)
+        if not live:
+            break
+        # complete the most promising pose: its cost is the bound the others must beat
+        h = min(((part[g] * maps[g].size / max(n_done[g], 1)) + const[g], g) for g in live)[1]
+        rest = [(h, k) for k in range(done[h], len(_PHASES))]
+        if rest:
+            cast(rest)
+        best = min(best, finish(h))
+        live.remove(h)
+        live = cull(live)
+        nxt = [(g, k) for g in live for k in range(done[g], min(len(_PHASES), _next_stop(done[g])))]
+        if nxt:
+            cast(nxt)
+        for g in [g for g in live if done[g] == len(_PHASES)]:
+            best = min(best, finish(g))
+            live.remove(g)
+    return out
+
+
 
 
 def _model_points(d: np.ndarray, win, cam, max_points: int, observed: np.ndarray | None = None,
@@ -770,6 +1050,45 @@ def _model_points(d: np.ndarray, win, cam, max_points: int, observed: np.ndarray
     rr, cc = np.divmod(idx, d.shape[1])
     rays = cam.rays(win) if isinstance(cam, Camera) else cam[r0:r1, c0:c1]
     return (rays[rr, cc] * d[rr, cc][:, None]).astype(np.float64)
+
+
+def _icp_model_points(cs: ObjectCaster, poses, rd: _RegionData, cfg, depth: np.ndarray, camera: Camera,
+                      mask: np.ndarray) -> list[np.ndarray]:
+    """The model points (≤ ``cfg.max_points`` each, camera frame) ICP aligns, one array per pose.
+
+    Each pose is rendered in its model's window on the region's ICP grid
+    (``rd.icp_cam``, stride s); a pose whose window there holds more than
+    ``cfg.icp_max_window`` · ``max_points`` pixels (a model far larger on
+    screen than the region, e.g. close to the camera) on the grid of stride
+    s · ⌈√(window / that)⌉ instead, so no pose casts much more than that
+    many rays. One cast per grid.
+    """
+    wins = cs.windows_of(poses, rd.icp_cam)
+    cap = max(float(cfg.icp_max_window) * cfg.max_points, 1.0)
+    groups: dict[int, list[int]] = {}
+    for h, w in enumerate(wins):
+        if w is not None:
+            area = (w[1] - w[0]) * (w[3] - w[2])
+            f = 1 if area <= cap else int(np.ceil(np.sqrt(area / cap)))
+            groups.setdefault(f, []).append(h)
+    pts = [np.zeros((0, 3)) for _ in poses]
+    for f, hs in sorted(groups.items()):
+        if f == 1:
+            cam, rays, obs, reg, ws = rd.icp_cam, rd.icp_rays, rd.icp_depth, rd.icp_mask, [wins[h] for h in hs]
+        else:
+            k = rd.icp_stride * f
+            cam = subsample_camera(camera, k)
+            rays, obs, reg = _grid_rays(cam), subsample(depth, k).astype(np.float32), subsample(mask, k).astype(bool)
+            ws = cs.windows_of([poses[h] for h in hs], cam)
+        keep = [(h, w) for h, w in zip(hs, ws) if w is not None]
+        flat = cs.cast_flat([poses[h] for h, _ in keep], cam, [w for _, w in keep], tag="icp")
+        start = 0
+        for h, w in keep:
+            n = (w[1] - w[0]) * (w[3] - w[2])
+            d = flat[start:start + n].reshape(w[1] - w[0], w[3] - w[2])
+            start += n
+            pts[h] = _model_points(d, w, rays, cfg.max_points, obs, reg, cfg.occlusion_tol)
+    return pts
 
 
 def _icp_translation(model_pts: np.ndarray, rd: _RegionData, cfg) -> np.ndarray:
@@ -954,6 +1273,28 @@ def _masked_median(d: np.ndarray, ok: np.ndarray) -> np.ndarray:
     return np.where(n > 0, (lo + hi) / 2, np.inf)
 
 
+#: Ray-casting scenes of the exemplars fitted in this process, kept across images; the least
+#: recently used are dropped beyond ``_SHARED_MAX``. Open3D 0.20 crashes (segmentation fault in
+#: ``RaycastingScene``) once about 1000-1200 scenes are alive in a process, so the cache stays far
+#: below that (an image retrieves ~340 distinct exemplars; composition builds its own, ≤ 300)
+_SHARED_CASTERS: "OrderedDict[tuple, ObjectCaster]" = OrderedDict()
+_SHARED_MAX = 256
+
+
+def _shared_caster(exemplar) -> ObjectCaster:
+    """The process-wide :class:`ObjectCaster` of an exemplar (keyed by id, sizes and a checksum of its mesh)."""
+    v, f = np.asarray(exemplar.vertices), np.asarray(exemplar.faces)
+    key = (str(exemplar.id), v.shape, f.shape, float(np.asarray(v, np.float64).sum()), int(np.asarray(f).sum()))
+    cs = _SHARED_CASTERS.get(key)
+    if cs is None:
+        cs = _SHARED_CASTERS[key] = ObjectCaster(v, f)
+        while len(_SHARED_CASTERS) > _SHARED_MAX:
+            _SHARED_CASTERS.popitem(last=False)
+    else:
+        _SHARED_CASTERS.move_to_end(key)
+    return cs
+
+
 def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
                candidates: Sequence, cfg: FitConfig = FitConfig(), *,
                room_from_camera: np.ndarray, region: int = -1,
@@ -975,6 +1316,8 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         Cache ``exemplar id -> ObjectCaster`` shared across calls (the regions
         of one image retrieve the same exemplars again and again; building a
         ray-casting scene per call is the larger cost for small regions).
+        Its entries come from a process-wide cache (:func:`_shared_caster`), so
+        later images reuse the scenes too.
     floor_y : float, optional
         Room-frame height of the floor (``Preprocessed.floor_y``; NaN =
         unknown): enables the floor-supported hypotheses of ``cfg.support``.
@@ -1017,7 +1360,7 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
     for c in candidates:
         key = (str(c.id), len(c.vertices), len(c.faces))
         if key not in cache:
-            cache[key] = ObjectCaster(c.vertices, c.faces)
+            cache[key] = _shared_caster(c)
         casters.append(cache[key])
     floor_ok = np.isfinite(rd.floor)
     init = []
@@ -1027,7 +1370,11 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
             s0 = _base_scale(ex.extents, rd, cfg, fl)
             s, c = _initial_pose(ex.extents, rd, 1.0, 0.0, cfg, s0, fl)
             poses.append(pose_to_camera(R, s, 0.0, c))
-        costs = _model_costs(cs, poses, rd, cfg)
+        # an exemplar that costs more than the keep-th best of those before it is not kept
+        # (the sort below is by (cost, k)): with cfg.cull its poses are dropped once their bound says so
+        bound = sorted(x[0] for x in init)[cfg.keep - 1] if len(init) >= cfg.keep else float("inf")
+        costs = (_model_costs_culled(cs, poses, rd, cfg, bound, tag="screening") if cfg.cull
+                 else _model_costs(cs, poses, rd, cfg, tag="screening"))
         j = int(np.argmin(costs))
         # support_both=False: the screening also chooses the support, only the better one is aligned
         init.append((costs[j], k, sup if cfg.support_both else (sup[j],)))
@@ -1044,20 +1391,9 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
             s, c = _initial_pose(ex.extents, rd, rel, theta, cfg, s0[fl], fl)
             poses.append(pose_to_camera(R, s, theta, c))
             scales.append(s)
-        # the model points ICP needs (≤ max_points) are rendered on the region's ICP grid (icp_stride)
-        wins = cs.windows_of(poses, rd.icp_cam)
-        flat = cs.cast_flat([p for p, w in zip(poses, wins) if w is not None], rd.icp_cam,
-                            [w for w in wins if w is not None])
-        pts, start = [], 0
-        for w in wins:
-            if w is None:
-                pts.append(np.zeros((0, 3)))
-                continue
-            n = (w[1] - w[0]) * (w[3] - w[2])
-            d = flat[start:start + n].reshape(w[1] - w[0], w[3] - w[2])
-            start += n
-            pts.append(_model_points(d, w, rd.icp_rays, cfg.max_points, rd.icp_depth, rd.icp_mask,
-                                     cfg.occlusion_tol))
+        # the model points ICP needs (≤ max_points) are rendered on the region's ICP grid (icp_stride),
+        # a pose whose window there is much larger than the region on a coarser one
+        pts = _icp_model_points(cs, poses, rd, cfg, depth, camera, mask)
         T = _icp_translation_batch(pts, rd, cfg, fixed)
         aligned = []
         for p, t in zip(poses, T):
@@ -1065,13 +1401,16 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
             p[:3, 3] += t
             aligned.append(p)
         best = None
-        for h, cost in enumerate(_model_costs(cs, aligned, rd, cfg)):
+        # cfg.cull: poses whose cost cannot be the least are dropped part-way (the least and its pose are exact)
+        costs = _model_costs_culled(cs, aligned, rd, cfg) if cfg.cull else _model_costs(cs, aligned, rd, cfg)
+        for h, cost in enumerate(costs):
             if best is None or cost < best[0] - 1e-12:
                 best = (cost, aligned[h], scales[h], hyps[h][1])
         if cfg.stretch != "off":
             st = _stretched_pose(best[1], ex.vertices, best[2], best[3], rd, cfg)
             if st is not None:
-                c2 = _model_costs(cs, [st], rd, cfg)[0]
+                c2 = (_model_costs_culled(cs, [st], rd, cfg, best[0] if cfg.stretch == "cost" else float("inf"))
+                      if cfg.cull else _model_costs(cs, [st], rd, cfg))[0]
                 if cfg.stretch == "always" or c2 <= best[0]:
                     best = (c2, st, best[2], best[3])
         out.append(FitCandidate(str(ex.id), best[1], float(best[0]), float(best[2]), float(best[3]),
