@@ -141,7 +141,14 @@ def test_real_frame_glb(parsed, name):
         assert (cam[:3, :3] @ [0, 1.0, 0])[1] > 0.3
         for o in objects:
             assert nodes[o][:, 1].min() >= -SINK_TOL, f"{name}: {o} sinks {-nodes[o][:, 1].min():.2f} m into the floor"
-    # no object through a wall: an object on the room side reaches no farther than WALL_TOL beyond its plane
+    # no object through a wall: an object on the room side reaches no farther than WALL_TOL beyond its plane,
+    # unless the sensor saw points behind that wall there (the wall is misplaced in front of what was
+    # observed; confinement keeps what was observed of an object, SceneModel.confine_objects)
+    from scenelib.camera import backproject
+
+    T = scene.room_transform()
+    depth = np.nan_to_num(np.asarray(frame.depth, float), nan=0.0)
+    seen = backproject(depth, frame.camera)[depth > 0] @ T[:3, :3].T + T[:3, 3]
     for w in (n for n in nodes if n.startswith("layout_") and n.endswith("_wall")):
         V = nodes[w]
         axis = int(np.argmin(np.ptp(V, axis=0)))
@@ -154,8 +161,10 @@ def test_real_frame_glb(parsed, name):
             inside = np.all((P[:, others] >= lo) & (P[:, others] <= hi), axis=1)
             # an object wholly behind a wall is seen through an opening of it, not through it
             if inside.any() and inward * (P[:, axis].mean() - c) > 0:
-                depth = float(np.max(inward * (c - P[inside, axis])))
-                assert depth <= WALL_TOL, f"{name}: {o} is {depth:.2f} m through {w}"
+                through = float(np.max(inward * (c - P[inside, axis])))
+                at = np.all((seen[:, others] >= P[:, others].min(0)) & (seen[:, others] <= P[:, others].max(0)), axis=1)
+                seen_behind = int(np.sum(inward * (c - seen[at, axis]) > WALL_TOL / 2))
+                assert through <= WALL_TOL or seen_behind >= 20, f"{name}: {o} is {through:.2f} m through {w}"
 
 
 @pytest.mark.parametrize("name", ["sunrgbd_kv1_office_0063", "sunrgbd_kv2_office"])
