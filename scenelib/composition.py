@@ -704,6 +704,34 @@ class Composition:
                    int(attrs.get("stride", 1)), list(attrs.get("notes", [])))
 
 
+def _see_through_share(o: SceneObject, prep: Prepared, cfg: CompositionConfig) -> float:
+    """Share of an object's rendered working-resolution pixels with depth where it lies in front of
+    the observed depth by more than ``cfg.see_through_ratio``."""
+    F = ObjectCaster(o.vertices, o.faces).cast(o.object_to_camera, prep.camera).astype(np.float64)
+    seen = (F > 0) & (prep.depth > 0)
+    return float(np.mean(F[seen] * cfg.see_through_ratio < prep.depth[seen])) if seen.any() else 0.0
+
+
+def _drop_seen_through(scene: SceneModel, obj_idx: np.ndarray, prep: Prepared, cfg: CompositionConfig,
+                       notes: list[str]) -> tuple[SceneModel, np.ndarray]:
+    """Drop the objects that confinement or wall contact moved in front of what the sensor saw
+    (the search saw them before; e.g. a fit half under the floor, lifted onto it)."""
+    keep = []
+    for k, o in enumerate(scene.objects):
+        share = _see_through_share(o, prep, cfg)
+        if share > cfg.see_through:
+            notes.append(f"object {k} ({o.category}) dropped: after confinement the sensor sees through "
+                         f"{share:.0%} of it")
+        else:
+            keep.append(k)
+    if len(keep) == len(scene.objects):
+        return scene, obj_idx
+    objs = [scene.objects[k] for k in keep]
+    for j, o in enumerate(objs):
+        o.id = j
+    return SceneModel(scene.camera, scene.room_from_camera, scene.layouts, objs), np.asarray(obj_idx)[keep]
+
+
 def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Sequence[LayoutSurface],
             candidates: Sequence[tuple[SceneObject, np.ndarray]], cfg: CompositionConfig = CompositionConfig(),
             *, room_from_camera: np.ndarray | None = None, mode: str = "auto",
@@ -801,6 +829,8 @@ def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Se
     notes = scene.confine_objects(evidence=evidence) if cfg.confine else []
     if cfg.snap_walls > 0:
         notes += scene.snap_to_walls(cfg.snap_walls, evidence=evidence)
+    if mode == "auto" and cfg.see_through < 1 and scene.objects:
+        scene, obj_idx = _drop_seen_through(scene, obj_idx, prep, cfg, notes)
     terms = dict(zip(TERM_NAMES, (float(x) for x in st.terms)))
     terms["total"] = float(st.terms.sum())
     return Composition(scene, lay_idx, obj_idx, terms, prep.stride, notes)

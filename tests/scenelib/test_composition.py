@@ -240,11 +240,17 @@ def test_object_buried_in_the_floor_is_never_selected():
     assert mask.sum() > 100
     P = np.where(mask, 0.95, 0.05)
     args = (empty.depth, CAM, P, layouts(R, floor_y), [(obj, mask)])
-    off = compose(*args, CompositionConfig(work_width=80, min_rise=-1.0), room_from_camera=R, floor_y=floor_y)
+    off = compose(*args, CompositionConfig(work_width=80, min_rise=-1.0, see_through=1.0), room_from_camera=R,
+                  floor_y=floor_y)
     assert list(off.selected_objects) == [0]
+    # without the floor rule, the slab lifted onto the floor by confinement is seen through: dropped after it
+    lifted = compose(*args, CompositionConfig(work_width=80, min_rise=-1.0), room_from_camera=R, floor_y=floor_y)
+    assert len(lifted.selected_objects) == 0 and len(lifted.scene.objects) == 0
+    assert any("dropped" in n for n in lifted.notes), lifted.notes
     on = compose(*args, CompositionConfig(work_width=80), room_from_camera=R, floor_y=floor_y)
     assert len(on.selected_objects) == 0
-    unknown = compose(*args, CompositionConfig(work_width=80), room_from_camera=R, floor_y=float("nan"))
+    unknown = compose(*args, CompositionConfig(work_width=80, see_through=1.0), room_from_camera=R,
+                      floor_y=float("nan"))
     assert list(unknown.selected_objects) == [0]
     # 0.1 m above the floor, 0.2 m under it: still buried; 0.2 m above, 0.1 m under: kept
     for rise, want in ((0.1, []), (0.2, [0])):
