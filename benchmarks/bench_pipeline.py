@@ -49,7 +49,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from common import machine, peak_rss_mb, run_id, write_timing  # noqa: E402
+from common import machine, parse_cli_overrides, peak_rss_mb, run_id, write_timing  # noqa: E402
 
 STAGES = ("preprocess", "layout", "regions", "retrieval", "fitting", "composition")
 
@@ -139,16 +139,9 @@ def main() -> None:
     ap.add_argument("--no-write", action="store_true")
     ap.add_argument("--json", default=None, help="also write every row here")
     args = ap.parse_args()
-    from scenelib.config import parse_field_text
     from scenelib.fitting import FitConfig
 
-    fit = {}
-    for item in args.fit or []:
-        k, _, v = item.partition("=")
-        try:
-            fit[k] = parse_field_text(FitConfig, k, v, where=f"--fit {k}")
-        except ValueError as e:
-            raise SystemExit(str(e)) from None
+    fit = parse_cli_overrides(FitConfig, args.fit, "--fit")
     rows, info = bench_pipeline(args.workspace, args.dataset, args.images, args.skip, args.proposals,
                                 args.model_id, args.seed, fit)
     if fit:

@@ -32,7 +32,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import machine, peak_rss_mb, run_id, write_timing  # noqa: E402
+from common import machine, parse_cli_overrides, peak_rss_mb, run_id, write_timing  # noqa: E402
 
 
 def overlay_png(path: str, frame, regions, ids, iou) -> None:
@@ -98,15 +98,7 @@ def main() -> None:
             merge_model = MergeModel.from_store(*ws.load_model(mid, MergeModel.PART))
     except ImportError:
         pass
-    from scenelib.config import parse_field_text
-
-    over = {}
-    for it in args.set or []:
-        k, _, v = it.partition("=")
-        try:
-            over[k] = parse_field_text(RegionsStageConfig, k, v, where=f"--set {k}")
-        except ValueError as e:
-            raise SystemExit(str(e)) from None
+    over = parse_cli_overrides(RegionsStageConfig, args.set, "--set")
     cfg = RegionsStageConfig(**{"num_proposals": args.proposals, **over})
     curve = tuple(n for n in CURVE_COUNTS if n <= args.proposals)
     if args.png:

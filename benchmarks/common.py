@@ -56,3 +56,18 @@ def write_timing(workspace: str | None, run: str, rows: list[tuple[str, str, flo
          "num": float(v), "den": 1.0, "config_hash": "", "code_version": scenelib.__version__,
          "created_at": now}
         for metric, _, v in rows], run_id=run)
+
+
+def parse_cli_overrides(cls, items, flag: str) -> dict:
+    """``FIELD=VALUE`` command-line items -> config fields of dataclass ``cls``, typed by field;
+    a bad item ends the benchmark with one line naming ``flag`` and the field."""
+    from scenelib.config import parse_field_text
+
+    out = {}
+    for item in items or []:
+        k, _, v = item.partition("=")
+        try:
+            out[k] = parse_field_text(cls, k, v, where=f"{flag} {k}")
+        except ValueError as e:
+            raise SystemExit(str(e)) from None
+    return out
