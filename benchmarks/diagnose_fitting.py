@@ -67,16 +67,9 @@ def _cpu() -> float:
 
 
 def _parse_set(items, cls=FitConfig, option="--set") -> dict:
-    from scenelib.config import parse_field_text
+    from common import parse_cli_overrides
 
-    out = {}
-    for it in items or []:
-        k, _, v = it.partition("=")
-        try:
-            out[k] = parse_field_text(cls, k, v, where=f"{option} {k}")
-        except ValueError as e:
-            raise SystemExit(str(e)) from None
-    return out
+    return parse_cli_overrides(cls, items, option)
 
 
 def main() -> None:
