@@ -99,7 +99,9 @@ class CompositionConfig:
         than this fraction of its rendered pixels with depth is never selected: the
         sensor saw through it. The selection cost's depth term is symmetric and
         saturates at a factor of 2, so a wrong P_object (e.g. a real carpet unlike
-        SynthRooms' floors) can pay for a box over open floor. ≥ 1 = off.
+        SynthRooms' floors) can pay for a box over open floor. An object that confinement
+        or wall contact moves in front of the observation this way is dropped after them
+        (``Composition.notes``; the cost terms stay the search's). ≥ 1 = off.
     see_through_ratio : float
         How far in front of the observation (as a depth ratio) a pixel of a candidate
         counts as seen through.
