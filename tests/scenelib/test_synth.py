@@ -615,6 +615,7 @@ def test_tall_storage_across_from_the_camera():
     assert n_across >= 4, (n_across, n_tall)
 
 
+@pytest.mark.slow
 def test_v5_keeps_walls_away_from_the_lens_and_shows_more_layout():
     """No wall within ~1 m across the field of view; more layout surfaces per image than synthrooms/4."""
     from scenelib.camera import backproject
