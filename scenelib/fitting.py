@@ -57,9 +57,6 @@ RAY_COUNTS: Counter = Counter()
 #: Seconds (``time.perf_counter``, wall: the CPU time of a one-thread cast on an idle core) spent
 #: in Open3D's ``cast_rays`` by :class:`ObjectCaster`, by purpose.
 RAY_SECONDS: Counter = Counter()
-#: Poses the staged FittingCost (:func:`_model_costs_culled`) completed ("completed") and dropped
-#: after k quarters of their window ("dropped_k"), by purpose, e.g. ``POSE_COUNTS["cost", "dropped_1"]``.
-POSE_COUNTS: Counter = Counter()
 
 
 @dataclass(frozen=True)
@@ -92,12 +89,6 @@ class FitConfig:
     max_work_stride : int
         The coarsest cost grid (full-resolution pixels per step): a region
         of 640×480 pixels keeps 1200 grid pixels at 8.
-    cull : bool
-        Evaluate FittingCost in stages and drop poses whose lower bound
-        already exceeds the best cost (:func:`_model_costs_culled`): the same
-        chosen poses and costs, 17-40 % fewer cost rays; off by default, as
-        with the small library meshes here (median 60 triangles) a ray costs
-        less than the extra bookkeeping (equal or higher CPU time measured).
     icp_oversample : float
         The model points ICP uses (at most ``max_points``) are picked from
         renders on a grid whose stride adapts to the region (see
@@ -170,7 +161,6 @@ class FitConfig:
     work_stride: int = 2
     work_pixels: int = 1250
     max_work_stride: int = 8
-    cull: bool = False
     icp_oversample: float = 4.0
     icp_max_window: float = 32.0
     init_scale_range: tuple[float, float] = (0.6, 1.6)
@@ -433,55 +423,6 @@ class ObjectCaster:
         hit = np.isfinite(th) & (ans["geometry_ids"].numpy() != _MISS)
         return np.where(hit, th, np.float32(0)).astype(np.float32, copy=False)
 
-    def cast_lattices(self, poses: Sequence[np.ndarray], camera: Camera, lattices: np.ndarray, *,
-                      tag: str = "other") -> np.ndarray:
-        """Front depth of the mesh under several poses on regular pixel lattices, in ONE ray-casting call.
-
-        Parameters
-        ----------
-        poses : sequence of K (4, 4) object_to_camera
-        camera : Camera
-        lattices : (K, 5) int, per pose ``(r0, n_rows, c0, n_cols, step)``: the
-            pixels ``(r0 + step·i, c0 + step·j)``, i < n_rows, j < n_cols
-
-        Returns
-        -------
-        depth : (Σ n_rows·n_cols,) float32 z-depth (0 on a miss), lattice after
-            lattice, each row-major
-
-        Each ray is the one :meth:`cast_flat` (without ``rays``) casts for that
-        pixel under that pose: its object-frame direction is built in float64
-        as y_r · A⁻¹e₁ + (x_c · A⁻¹e₀ + A⁻¹e₂), then rounded to float32, so a
-        pixel's depth does not depend on which other pixels are cast with it.
-        """
-        L = np.asarray(lattices, np.int64).reshape(-1, 5)
-        K = len(L)
-        nr, nc = L[:, 1], L[:, 3]
-        n = nr * nc
-        total = int(n.sum())
-        if self.empty or total == 0:
-            return np.zeros(total, np.float32)
-        P = np.asarray(poses, np.float64).reshape(-1, 4, 4)
-        Ainv = np.linalg.inv(P[:, :3, :3])
-        # every lattice's row terms y·A⁻¹e₁ and column terms x·A⁻¹e₀ + A⁻¹e₂ at once (float64)
-        kr, kc = np.repeat(np.arange(K), nr), np.repeat(np.arange(K), nc)
-        sr, sc = np.cumsum(nr) - nr, np.cumsum(nc) - nc
-        y = ((L[kr, 0] + L[kr, 4] * (np.arange(len(kr)) - sr[kr])).astype(np.float64) - camera.cy) / camera.fy
-        x = ((L[kc, 2] + L[kc, 4] * (np.arange(len(kc)) - sc[kc])).astype(np.float64) - camera.cx) / camera.fx
-        row = y[:, None] * Ainv[kr, :, 1]
-        col = x[:, None] * Ainv[kc, :, 0] + Ainv[kc, :, 2]
-        ray = np.empty((total, 6), np.float32)
-        start = 0
-        for k in range(K):
-            m = int(n[k])
-            if m == 0:
-                continue
-            blk = ray[start:start + m]
-            blk[:, :3] = -(Ainv[k] @ P[k, :3, 3])
-            np.add(row[sr[k]:sr[k] + nr[k], None, :], col[None, sc[k]:sc[k] + nc[k], :],
-                   out=blk.reshape(int(nr[k]), int(nc[k]), 6)[..., 3:], casting="same_kind")
-            start += m
-        return self._cast_rays(ray, tag)
 
 
 def _clipped_window(p: np.ndarray, behind: np.ndarray, camera: Camera, near: float = 1e-3):
@@ -907,128 +848,6 @@ def _window_cost(d: np.ndarray | None, w, rd: _RegionData, cfg) -> float:
     return (t1 + t2 + t3) * rd.unit
 
 
-#: Pixel lattices of the staged cost (:func:`_model_costs_culled`): offsets (row, column) on a
-#: 2 × 2 grid; the first quarter gives every pose a lower bound, each further quarter a tighter one
-_PHASES = ((0, 0), (1, 1), (0, 1), (1, 0))
-
-
-#: After the first quarter, the quarters a surviving pose has after each round (one cast call per
-#: round): one more quarter a round drops most poses (cost rays −40 % against −17 % for (1, 4))
-_ROUNDS = (1, 2, 3, 4)
-
-
-def _next_stop(done: int) -> int:
-    """Quarters a pose with ``done`` quarters has after the next round."""
-    for r in _ROUNDS:
-        if r > done:
-            return r
-    return len(_PHASES)
-
-
-def _model_costs_culled(caster, poses, rd: _RegionData, cfg, bound: float = float("inf"), *,
-                        tag: str = "cost") -> list[float]:
-    """:func:`_model_costs` of the poses that can still be the best; ``inf`` for the others.
-
-    A pose's FittingCost is a sum of non-negative per-pixel terms, so the terms
-    of any subset of its window's pixels, plus ``c_missing`` for each region
-    pixel outside the window, bound it from below. The windows are cast in
-    four interleaved quarters (every second row and column, :data:`_PHASES`):
-    all poses' first quarter in one call; then, repeatedly, the pose with the
-    least estimated cost is completed, every pose whose bound exceeds the least
-    completed cost (or ``bound``) by more than a relative 1e-9 is dropped, and
-    the survivors' next quarter is cast in one call. A completed pose's cost is
-    computed from its full window exactly as :func:`_model_costs` computes it
-    (the same float); a dropped pose costs more than a completed one (or than
-    ``bound``). So when the least cost is at most ``bound``, it and the pose
-    that attains it (ties included: equal costs are never dropped) are those
-    of the exhaustive evaluation; finite entries are exact costs.
-    """
-    H = len(poses)
-    wins = caster.windows_of(poses, rd.cam)
-    c = float(cfg.c_missing)
-    out = [float("inf")] * H
-    best = float(bound)
-    maps, part, const, done, n_done = {}, {}, {}, {}, {}
-    for h, w in enumerate(wins):
-        if w is None:
-            out[h] = _window_cost(None, None, rd, cfg)
-            best = min(best, out[h])
-            continue
-        r0, r1, c0, c1 = w
-        maps[h] = np.zeros((r1 - r0, c1 - c0), np.float32)
-        part[h], done[h], n_done[h] = 0.0, 0, 0
-        const[h] = c * (rd.n_mask - int(np.count_nonzero(rd.mask[r0:r1, c0:c1])))
-
-    def cast(items):
-        """Cast (pose, phase) pairs in one call; add each phase's terms to its pose's partial sum."""
-        L = np.empty((len(items), 5), np.int64)
-        for q, (h, k) in enumerate(items):
-            r0, r1, c0, c1 = wins[h]
-            pr, pc = _PHASES[k]
-            L[q] = (r0 + pr, max(0, (r1 - r0 - pr + 1) // 2), c0 + pc, max(0, (c1 - c0 - pc + 1) // 2), 2)
-        d = caster.cast_lattices([poses[h] for h, _ in items], rd.cam, L, tag=tag)
-        n = L[:, 1] * L[:, 3]
-        I = np.empty(len(d))
-        m = np.empty(len(d), bool)
-        start = 0
-        for q, (h, k) in enumerate(items):
-            nq = int(n[q])
-            if nq:
-                r0, r1, c0, c1 = wins[h]
-                pr, pc = _PHASES[k]
-                sl = (slice(r0 + pr, r1, 2), slice(c0 + pc, c1, 2))
-                I[start:start + nq] = rd.depth[sl].ravel()
-                m[start:start + nq] = rd.mask[sl].ravel()
-                maps[h][pr::2, pc::2] = d[start:start + nq].reshape(int(L[q, 1]), int(L[q, 3]))
-            start += nq
-        s = d > 0
-        diff = I - d
-        ok = s & (I > 0)
-        term = np.where(m, np.where(ok, np.abs(diff), np.where(s, 0.0, c)), np.where(ok, np.maximum(diff, 0), 0.0))
-        sums = np.bincount(np.repeat(np.arange(len(items)), n), weights=term, minlength=len(items))
-        for q, (h, k) in enumerate(items):
-            part[h] += float(sums[q])
-            n_done[h] += int(n[q])
-            done[h] = k + 1
-
-    def finish(h):
-        POSE_COUNTS[tag, "completed"] += 1
-        out[h] = _window_cost(maps[h], wins[h], rd, cfg)
-        return out[h]
-
-    def cull(live):
-        tol = 1e-9 * max(1.0, abs(best))
-        keep = [g for g in live if (part[g] + const[g]) * rd.unit <= best + tol]
-        for g in set(live) - set(keep):
-            POSE_COUNTS[tag, f"dropped_{done[g]}"] += 1
-        return keep
-
-    live = list(maps)
-    if live:
-        cast([(h, 0) for h in live])
-    while live:
-        live = cull(live)
-        if not live:
-            break
-        # complete the most promising pose: its cost is the bound the others must beat
-        h = min(((part[g] * maps[g].size / max(n_done[g], 1)) + const[g], g) for g in live)[1]
-        rest = [(h, k) for k in range(done[h], len(_PHASES))]
-        if rest:
-            cast(rest)
-        best = min(best, finish(h))
-        live.remove(h)
-        live = cull(live)
-        nxt = [(g, k) for g in live for k in range(done[g], min(len(_PHASES), _next_stop(done[g])))]
-        if nxt:
-            cast(nxt)
-        for g in [g for g in live if done[g] == len(_PHASES)]:
-            best = min(best, finish(g))
-            live.remove(g)
-    return out
-
-
-
-
 def _model_points(d: np.ndarray, win, cam, max_points: int, observed: np.ndarray | None = None,
                   region: np.ndarray | None = None, occlusion_tol: float = 0.05) -> np.ndarray:
     """Camera-frame points of a depth map rendered in ``win`` (``cam``: Camera or its full (H, W, 3) rays).
@@ -1370,11 +1189,7 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
             s0 = _base_scale(ex.extents, rd, cfg, fl)
             s, c = _initial_pose(ex.extents, rd, 1.0, 0.0, cfg, s0, fl)
             poses.append(pose_to_camera(R, s, 0.0, c))
-        # an exemplar that costs more than the keep-th best of those before it is not kept
-        # (the sort below is by (cost, k)): with cfg.cull its poses are dropped once their bound says so
-        bound = sorted(x[0] for x in init)[cfg.keep - 1] if len(init) >= cfg.keep else float("inf")
-        costs = (_model_costs_culled(cs, poses, rd, cfg, bound, tag="screening") if cfg.cull
-                 else _model_costs(cs, poses, rd, cfg, tag="screening"))
+        costs = _model_costs(cs, poses, rd, cfg, tag="screening")
         j = int(np.argmin(costs))
         # support_both=False: the screening also chooses the support, only the better one is aligned
         init.append((costs[j], k, sup if cfg.support_both else (sup[j],)))
@@ -1401,16 +1216,14 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
             p[:3, 3] += t
             aligned.append(p)
         best = None
-        # cfg.cull: poses whose cost cannot be the least are dropped part-way (the least and its pose are exact)
-        costs = _model_costs_culled(cs, aligned, rd, cfg) if cfg.cull else _model_costs(cs, aligned, rd, cfg)
+        costs = _model_costs(cs, aligned, rd, cfg)
         for h, cost in enumerate(costs):
             if best is None or cost < best[0] - 1e-12:
                 best = (cost, aligned[h], scales[h], hyps[h][1])
         if cfg.stretch != "off":
             st = _stretched_pose(best[1], ex.vertices, best[2], best[3], rd, cfg)
             if st is not None:
-                c2 = (_model_costs_culled(cs, [st], rd, cfg, best[0] if cfg.stretch == "cost" else float("inf"))
-                      if cfg.cull else _model_costs(cs, [st], rd, cfg))[0]
+                c2 = _model_costs(cs, [st], rd, cfg)[0]
                 if cfg.stretch == "always" or c2 <= best[0]:
                     best = (c2, st, best[2], best[3])
         out.append(FitCandidate(str(ex.id), best[1], float(best[0]), float(best[2]), float(best[3]),
