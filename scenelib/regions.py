@@ -109,6 +109,14 @@ class RegionConfig:
     support_margin: float = 0.02
     max_supports: int = 8
 
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.diversity) and self.diversity >= 0):
+            raise ValueError(f"diversity must be a number >= 0 (0: plain score order), got {self.diversity!r}")
+        if not (0 < self.dup_iou <= 1):
+            raise ValueError(f"dup_iou must be an IoU in (0, 1], got {self.dup_iou!r}")
+        if not (0 <= self.object_threshold <= 1):
+            raise ValueError(f"object_threshold must be a probability in [0, 1], got {self.object_threshold!r}")
+
 
 @dataclass
 class RegionProposals:

@@ -123,3 +123,13 @@ def test_ranking_of_an_earlier_feature_subset_reads_its_columns_by_name():
     X = np.zeros((2, len(CANDIDATE_FEATURE_NAMES)))
     X[:, CANDIDATE_FEATURE_NAMES.index("log_area")] = [0.25, 1.0]
     np.testing.assert_allclose(m.rank(X), [0.5, 2.0])
+
+
+def test_region_config_rejects_bad_selection_settings():
+    from scenelib.regions import RegionConfig
+
+    for kw, word in (({"diversity": -1.0}, "diversity"), ({"dup_iou": 0.0}, "dup_iou"),
+                     ({"dup_iou": 1.5}, "dup_iou"), ({"object_threshold": 2.0}, "object_threshold")):
+        with pytest.raises(ValueError, match=word):
+            RegionConfig(**kw)
+    RegionConfig(diversity=0.0, dup_iou=1.0)
