@@ -80,6 +80,12 @@ class CompositionConfig:
         or the floor is compressed onto it. The depth constrains only what the
         camera sees of an object; the selection cost is that of the selected
         models before confinement.
+    confine_wall_keep : float
+        With ``confine``, a wall or the ceiling compresses an object only if it keeps
+        at least this share of its depth along the wall's normal; an object it would
+        crush further is left reaching through (``confine_objects``'
+        ``wall_min_factor``): the wall is then the likelier error. 0 = walls always
+        confine (compress, else move the object).
     snap_walls : float, metres
         After confinement, an object whose hidden back stops at most this far
         short of a wall is extended to it
@@ -124,6 +130,7 @@ class CompositionConfig:
     closure_weight: float = 1.0
     term_weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
     confine: bool = True
+    confine_wall_keep: float = 0.6
     snap_walls: float = 0.25
     see_through: float = 0.5
     see_through_ratio: float = 1.15
@@ -135,6 +142,8 @@ class CompositionConfig:
             raise ValueError(f"see_through must be a fraction > 0 (≥ 1 = off), got {self.see_through!r}")
         if not (float(self.see_through_ratio) >= 1.0) or not np.isfinite(self.see_through_ratio):
             raise ValueError(f"see_through_ratio must be a depth ratio ≥ 1, got {self.see_through_ratio!r}")
+        if not 0.0 <= float(self.confine_wall_keep) <= 1.0:
+            raise ValueError(f"confine_wall_keep must be a share in [0, 1], got {self.confine_wall_keep!r}")
         w = tuple(float(x) for x in self.term_weights)
         if len(w) != 4 or not all(np.isfinite(w)) or min(w) < 0:
             raise ValueError(f"term_weights must be 4 non-negative numbers (depth, object, region, overlap3d), "
@@ -828,7 +837,7 @@ def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Se
     scene = SceneModel(camera, R, [layouts[i] for i in lay_idx], out_objects)
     # the depth constrains what the camera sees of an object, not its hidden back or bottom
     evidence = [_region_points(prep, prep.n_layouts + int(i)) for i in obj_idx]
-    notes = scene.confine_objects(evidence=evidence) if cfg.confine else []
+    notes = scene.confine_objects(evidence=evidence, wall_min_factor=cfg.confine_wall_keep) if cfg.confine else []
     if cfg.snap_walls > 0:
         notes += scene.snap_to_walls(cfg.snap_walls, evidence=evidence)
     if mode == "auto" and cfg.see_through < 1 and scene.objects:

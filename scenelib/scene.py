@@ -315,12 +315,14 @@ def triangulate_surface(surface: LayoutSurface) -> tuple[np.ndarray, np.ndarray]
 
 
 def _confine_pass(o: SceneObject, V: np.ndarray, bounds: list, tol: float, min_factor: float,
-                  notes: list[str], E: np.ndarray | None = None) -> bool:
+                  notes: list[str], E: np.ndarray | None = None, wall_min_factor: float = 0.0,
+                  left: set | None = None) -> bool:
     """One pass of :meth:`SceneModel.confine_objects` over the surfaces; edits room-frame ``V`` in place.
 
-    ``E``: room-frame points observed on the object (or None); a surface is pushed back behind them."""
+    ``E``: room-frame points observed on the object (or None); a surface is pushed back behind them.
+    ``left``: indices into ``bounds`` of the walls this object was already left through (noted once)."""
     changed = False
-    for srf, axis, sgn, c, lo, hi, others, holes in bounds:
+    for k, (srf, axis, sgn, c, lo, hi, others, holes) in enumerate(bounds):
         inside = np.all((V[:, others] >= lo - 1e-9) & (V[:, others] <= hi + 1e-9), axis=1)
         if not inside.any():
             continue
@@ -341,6 +343,13 @@ def _confine_pass(o: SceneObject, V: np.ndarray, bounds: list, tol: float, min_f
             factor = 0.0                                          # under the floor: lifted onto it
         else:
             factor = u_max / (u_max - lo_all)
+        if srf.name != "floor" and factor < wall_min_factor:
+            # a wall / ceiling that would crush the object is more likely misplaced than the fit
+            if left is not None and k not in left:
+                left.add(k)
+                notes.append(f"object {o.id} ({o.category}) reaches {-u_min:.2f} m through the {srf.name}: "
+                             f"left (it would keep {factor:.0%} of its depth; the {srf.name} is likely misplaced)")
+            continue
         if factor >= min_factor:
             u2 = u_max - (u_max - u) * factor
             how = f"compressed to {factor:.0%}"
@@ -525,7 +534,8 @@ class SceneModel:
         return bounds
 
     def confine_objects(self, tol: float = 0.02, min_factor: float = 0.3,
-                        evidence: Sequence[np.ndarray | None] | None = None) -> list[str]:
+                        evidence: Sequence[np.ndarray | None] | None = None,
+                        wall_min_factor: float = 0.6) -> list[str]:
         """Keep every object inside the room its layout bounds (floor, walls, ceiling).
 
         A fitted exemplar's hidden parts are not constrained by the depth: its
@@ -543,6 +553,15 @@ class SceneModel:
         can bring an object's centre in front of another, so the passes repeat
         (at most three). Poses stay rigid: the object-frame vertices change.
 
+        ``wall_min_factor``: against a wall or the ceiling, an object that
+        would keep less than this share of its extent is left as it is (and
+        noted). The floor is measured from the same depth as the object and
+        is trusted; a wall hidden behind a run of furniture is placed from
+        what shows around it (often the furniture's fronts), and crushing the
+        objects in front of it to a sliver, or pushing them off the points
+        they were fitted to, is worse than letting their hidden backs reach
+        through it. 0 = every surface confines (compress, else move).
+
         ``evidence`` (optional, one entry per object, in ``objects`` order):
         (N, 3) camera-frame points observed on the object (e.g. the depth of
         the region it was fitted to), or None. The depth is right where it is
@@ -552,16 +571,20 @@ class SceneModel:
 
         Returns
         -------
-        list of str, one note per change (object and surface).
+        list of str, one note per change (object and surface) and per object left
+        reaching through a wall.
         """
         if not self.layouts or not self.objects:
             return []
         R, t, bounds, objects = self._objects_in_room(evidence)
         notes: list[str] = []
+        if not 0.0 <= wall_min_factor <= 1.0:
+            raise ValueError(f"wall_min_factor must be a share in [0, 1], got {wall_min_factor!r}")
         for o, V, E in objects:
             changed = False
+            left: set = set()
             for _ in range(3):
-                moved = _confine_pass(o, V, bounds, tol, min_factor, notes, E)
+                moved = _confine_pass(o, V, bounds, tol, min_factor, notes, E, wall_min_factor, left)
                 changed |= moved
                 if not moved:
                     break

@@ -167,6 +167,31 @@ def test_confine_objects_compresses_hidden_parts_through_floor_and_wall():
     assert s.confine_objects() == []
 
 
+def test_confine_objects_leaves_an_object_a_wall_would_crush():
+    """A wall that would keep less than ``wall_min_factor`` of an object's depth is the likelier
+    error (a wall placed at the fronts of a furniture run): the object is left, with a note; with
+    0 the wall confines as before (the object is moved out)."""
+    s = _tilted_scene()
+    R = s.room_from_camera
+    box = trimesh.creation.box([0.6, 0.6, 0.6])
+    T = np.eye(4)
+    T[:3, :3] = R.T
+    # room frame: on the floor, back 0.27 m through the front wall (z = -4): 55 % of its depth in the room
+    T[:3, 3] = R.T @ np.array([0.0, -1.4 + 0.3, -4.0 + 0.33 - 0.3])
+    s.objects.append(SceneObject(box.vertices, box.faces, T, "cabinet", id=7))
+    V0 = s.objects[-1].camera_vertices().copy()
+    notes = s.confine_objects()
+    assert len(notes) == 1 and "left" in notes[0] and "front_wall" in notes[0] and "55%" in notes[0]
+    assert np.allclose(s.objects[-1].camera_vertices(), V0)
+    assert len(s.confine_objects()) == 1 and np.allclose(s.objects[-1].camera_vertices(), V0)  # still left
+    notes = s.confine_objects(wall_min_factor=0.0)
+    assert len(notes) == 1 and "compressed to 55%" in notes[0]
+    z = (s.objects[-1].camera_vertices() @ R.T)[:, 2]
+    assert z.min() == pytest.approx(-4.0, abs=1e-9) and z.max() == pytest.approx(-3.67, abs=1e-9)
+    with pytest.raises(ValueError, match="wall_min_factor"):
+        s.confine_objects(wall_min_factor=1.5)
+
+
 def test_confine_objects_lifts_an_object_under_the_floor():
     s = _tilted_scene()
     R = s.room_from_camera
