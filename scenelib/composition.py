@@ -280,7 +280,8 @@ def prepare_candidates(depth: np.ndarray, camera: Camera, p_object: np.ndarray,
     casters: dict = {}
     regions: dict = {}
     for i, (o, m) in enumerate(zip(objects, masks)):
-        key = (o.exemplar, len(o.vertices), len(o.faces), float(np.round(o.vertices.sum(), 6)))
+        # one caster per mesh: candidates of one exemplar share it (the vertices' bytes tell stretched copies apart)
+        key = (o.exemplar, len(o.vertices), len(o.faces), hash(np.ascontiguousarray(o.vertices).tobytes()))
         if not o.exemplar or key not in casters:
             casters[key] = ObjectCaster(o.vertices, o.faces)
         cs = casters[key]

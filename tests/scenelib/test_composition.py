@@ -260,3 +260,23 @@ def test_object_buried_in_the_floor_is_never_selected():
         got = compose(seen.depth, CAM, P, layouts(R, floor_y), [(o2, mask)], CompositionConfig(work_width=80),
                       room_from_camera=R, floor_y=floor_y)
         assert list(got.selected_objects) == want, rise
+
+
+def test_candidates_of_one_exemplar_with_different_meshes_render_apart():
+    """Two stretched copies of one exemplar (same id, same vertex count, same vertex sum) are
+    two meshes: each candidate is rendered with its own."""
+    R = room_from_camera()
+    import trimesh
+
+    cands = []
+    for depth_m in (0.4, 0.8):
+        m = trimesh.creation.box([1.0, 1.0, depth_m])                   # centred: vertex sum 0 for both
+        T = pose_to_camera(R, 1.0, 0.0, np.array([0.0, -0.8, -4.6 - depth_m / 2]))
+        cands.append(SceneObject(np.asarray(m.vertices), np.asarray(m.faces), T, "cabinet", exemplar="lib/c"))
+    scene = SceneModel(CAM, R, layouts(R), cands[:1])
+    r = render(scene)
+    mask = r.instance >= 0
+    prep = prepare_candidates(r.depth, CAM, np.where(mask, 0.9, 0.05), scene.layouts, cands, [mask, mask],
+                              CompositionConfig(work_width=80))
+    a, b = prep.models[prep.n_layouts:]
+    assert b.back.max() - a.back.max() == pytest.approx(0.4, abs=0.05)
