@@ -81,11 +81,16 @@ class CompositionConfig:
         camera sees of an object; the selection cost is that of the selected
         models before confinement.
     confine_wall_keep : float
-        With ``confine``, a wall or the ceiling compresses an object only if it keeps
-        at least this share of its depth along the wall's normal; an object it would
-        crush further is left reaching through (``confine_objects``'
-        ``wall_min_factor``): the wall is then the likelier error. 0 = walls always
-        confine (compress, else move the object).
+        With ``confine``, a wall or the ceiling the sensor hardly sees (``wall_seen``)
+        compresses an object only if it keeps at least this share of its depth along
+        the wall's normal; an object it would crush further is left reaching through
+        (``confine_objects``' ``wall_min_factor``): such a wall, placed from what shows
+        around the furniture in front of it, is then the likelier error. 0 = walls
+        always confine (compress, else move the object).
+    wall_seen : float
+        A wall the observed depth matches (within ``noise_ratio``) on more than this
+        share of the pixels where it is the front-most selected model is where the
+        depth puts it and confines every object as the floor does.
     snap_walls : float, metres
         After confinement, an object whose hidden back stops at most this far
         short of a wall is extended to it
@@ -131,6 +136,7 @@ class CompositionConfig:
     term_weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
     confine: bool = True
     confine_wall_keep: float = 0.6
+    wall_seen: float = 0.2
     snap_walls: float = 0.25
     see_through: float = 0.5
     see_through_ratio: float = 1.15
@@ -142,6 +148,8 @@ class CompositionConfig:
             raise ValueError(f"see_through must be a fraction > 0 (≥ 1 = off), got {self.see_through!r}")
         if not (float(self.see_through_ratio) >= 1.0) or not np.isfinite(self.see_through_ratio):
             raise ValueError(f"see_through_ratio must be a depth ratio ≥ 1, got {self.see_through_ratio!r}")
+        if not 0.0 <= float(self.wall_seen) <= 1.0:
+            raise ValueError(f"wall_seen must be a share in [0, 1], got {self.wall_seen!r}")
         if not 0.0 <= float(self.confine_wall_keep) <= 1.0:
             raise ValueError(f"confine_wall_keep must be a share in [0, 1], got {self.confine_wall_keep!r}")
         w = tuple(float(x) for x in self.term_weights)
@@ -716,6 +724,22 @@ class Composition:
                    int(attrs.get("stride", 1)), list(attrs.get("notes", [])))
 
 
+def _wall_hidden(st: _State, c: int, cfg: CompositionConfig) -> bool:
+    """Whether the sensor leaves layout model ``c``'s position open: of the working pixels where
+    it is the front-most selected model (and depth was observed), at most ``wall_seen`` observe
+    it within ``noise_ratio``."""
+    m = st.prep.models[c]
+    if m.win is None:
+        return True
+    h, w = st.prep.depth.shape
+    r0, r1, c0, c1 = m.win
+    obs = st.prep.depth[r0:r1, c0:c1]
+    f = m.front
+    own = (st.O.reshape(h, w)[r0:r1, c0:c1] == c) & (f > 0) & (obs > 0)
+    seen = own & (np.maximum(obs, f) <= cfg.noise_ratio * np.minimum(obs, f))
+    return int(seen.sum()) <= cfg.wall_seen * int(own.sum())
+
+
 def _see_through_share(o: SceneObject, prep: Prepared, cfg: CompositionConfig) -> float:
     """Share of an object's rendered working-resolution pixels with depth where it lies in front of
     the observed depth by more than ``cfg.see_through_ratio``."""
@@ -838,7 +862,10 @@ def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Se
     scene = SceneModel(camera, R, [layouts[i] for i in lay_idx], out_objects)
     # the depth constrains what the camera sees of an object, not its hidden back or bottom
     evidence = [_region_points(prep, prep.n_layouts + int(i)) for i in obj_idx]
-    notes = scene.confine_objects(evidence=evidence, wall_min_factor=cfg.confine_wall_keep) if cfg.confine else []
+    notes = []
+    if cfg.confine:
+        placed = [not _wall_hidden(st, int(c), cfg) for c in lay_idx]
+        notes = scene.confine_objects(evidence=evidence, wall_min_factor=cfg.confine_wall_keep, placed=placed)
     if cfg.snap_walls > 0:
         notes += scene.snap_to_walls(cfg.snap_walls, evidence=evidence)
     if mode == "auto" and cfg.see_through < 1 and scene.objects:

@@ -316,11 +316,12 @@ def triangulate_surface(surface: LayoutSurface) -> tuple[np.ndarray, np.ndarray]
 
 def _confine_pass(o: SceneObject, V: np.ndarray, bounds: list, tol: float, min_factor: float,
                   notes: list[str], E: np.ndarray | None = None, wall_min_factor: float = 0.0,
-                  left: set | None = None) -> bool:
+                  left: set | None = None, soft: set | None = None) -> bool:
     """One pass of :meth:`SceneModel.confine_objects` over the surfaces; edits room-frame ``V`` in place.
 
     ``E``: room-frame points observed on the object (or None); a surface is pushed back behind them.
-    ``left``: indices into ``bounds`` of the walls this object was already left through (noted once)."""
+    ``left``: indices into ``bounds`` of the walls this object was already left through (noted once);
+    ``soft``: ids of the surfaces ``wall_min_factor`` applies to (None = every wall and the ceiling)."""
     changed = False
     for k, (srf, axis, sgn, c, lo, hi, others, holes) in enumerate(bounds):
         inside = np.all((V[:, others] >= lo - 1e-9) & (V[:, others] <= hi + 1e-9), axis=1)
@@ -343,7 +344,7 @@ def _confine_pass(o: SceneObject, V: np.ndarray, bounds: list, tol: float, min_f
             factor = 0.0                                          # under the floor: lifted onto it
         else:
             factor = u_max / (u_max - lo_all)
-        if srf.name != "floor" and factor < wall_min_factor:
+        if srf.name != "floor" and factor < wall_min_factor and (soft is None or id(srf) in soft):
             # a wall / ceiling that would crush the object is more likely misplaced than the fit
             if left is not None and k not in left:
                 left.add(k)
@@ -535,7 +536,7 @@ class SceneModel:
 
     def confine_objects(self, tol: float = 0.02, min_factor: float = 0.3,
                         evidence: Sequence[np.ndarray | None] | None = None,
-                        wall_min_factor: float = 0.6) -> list[str]:
+                        wall_min_factor: float = 0.6, placed: Sequence[bool] | None = None) -> list[str]:
         """Keep every object inside the room its layout bounds (floor, walls, ceiling).
 
         A fitted exemplar's hidden parts are not constrained by the depth: its
@@ -561,6 +562,10 @@ class SceneModel:
         objects in front of it to a sliver, or pushing them off the points
         they were fitted to, is worse than letting their hidden backs reach
         through it. 0 = every surface confines (compress, else move).
+        ``placed`` (optional, one flag per layout surface): True for a surface
+        whose position the sensor confirms (e.g. seen where nothing stands in
+        front of it); ``wall_min_factor`` then does not apply to it, and it
+        confines as the floor does. Default: no surface is confirmed.
 
         ``evidence`` (optional, one entry per object, in ``objects`` order):
         (N, 3) camera-frame points observed on the object (e.g. the depth of
@@ -580,11 +585,17 @@ class SceneModel:
         notes: list[str] = []
         if not 0.0 <= wall_min_factor <= 1.0:
             raise ValueError(f"wall_min_factor must be a share in [0, 1], got {wall_min_factor!r}")
+        soft = None
+        if placed is not None:
+            if len(placed) != len(self.layouts):
+                raise ValueError(f"placed must have one flag per layout surface ({len(self.layouts)}), "
+                                 f"got {len(placed)}")
+            soft = {id(srf) for srf, ok in zip(self.layouts, placed) if not ok}
         for o, V, E in objects:
             changed = False
             left: set = set()
             for _ in range(3):
-                moved = _confine_pass(o, V, bounds, tol, min_factor, notes, E, wall_min_factor, left)
+                moved = _confine_pass(o, V, bounds, tol, min_factor, notes, E, wall_min_factor, left, soft)
                 changed |= moved
                 if not moved:
                     break

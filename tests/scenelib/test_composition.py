@@ -280,3 +280,27 @@ def test_candidates_of_one_exemplar_with_different_meshes_render_apart():
                               CompositionConfig(work_width=80))
     a, b = prep.models[prep.n_layouts:]
     assert b.back.max() - a.back.max() == pytest.approx(0.4, abs=0.05)
+
+
+def test_a_hidden_wall_leaves_the_object_it_would_crush_a_seen_wall_confines_it():
+    """A cabinet whose hidden back reaches 0.27 m through the wall (it would keep 55 % of its
+    depth): compressed onto a wall the sensor sees around it; left reaching through a wall the
+    sensor sees through everywhere (the layout placed it 0.6 m in front of the room's end)."""
+    R = room_from_camera()
+    import trimesh
+
+    m = trimesh.creation.box([1.0, 1.0, 0.6])
+    T = pose_to_camera(R, 1.0, 0.0, np.array([0.0, -1.3 + 0.5, -5.0 + 0.33 - 0.3]))  # z from -5.27 to -4.67
+    obj = SceneObject(np.asarray(m.vertices), np.asarray(m.faces), T, "cabinet", exemplar="lib/c", source_region=0)
+    cfg = CompositionConfig(work_width=80, snap_walls=0.0)
+    for wall_seen_at, want in ((-5.0, "compressed"), (-5.6, "left")):
+        seen = render(SceneModel(CAM, R, layouts(R, wall_z=wall_seen_at), [obj]))
+        mask = seen.instance >= 0
+        P = np.where(mask, 0.9, 0.05)
+        comp = compose(seen.depth, CAM, P, layouts(R), [(obj, mask)], cfg, room_from_camera=R)
+        assert list(comp.selected_objects) == [0]
+        wall_notes = [n for n in comp.notes if "front_wall" in n]
+        assert len(wall_notes) == 1 and want in wall_notes[0], (wall_seen_at, comp.notes)
+        z = (comp.scene.objects[0].camera_vertices() @ R.T)[:, 2]
+        assert z.max() == pytest.approx(-4.67, abs=1e-6)                 # the seen front stays
+        assert z.min() == pytest.approx(-5.0 if want == "compressed" else -5.27, abs=1e-6)

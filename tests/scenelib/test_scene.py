@@ -190,6 +190,13 @@ def test_confine_objects_leaves_an_object_a_wall_would_crush():
     assert z.min() == pytest.approx(-4.0, abs=1e-9) and z.max() == pytest.approx(-3.67, abs=1e-9)
     with pytest.raises(ValueError, match="wall_min_factor"):
         s.confine_objects(wall_min_factor=1.5)
+    # a wall the sensor confirms confines as the floor does, whatever it leaves of the object
+    s2 = _tilted_scene()
+    s2.objects.append(SceneObject(box.vertices, box.faces, T, "cabinet", id=7))
+    notes = s2.confine_objects(placed=[True] * len(s2.layouts))
+    assert len(notes) == 1 and "compressed to 55%" in notes[0]
+    with pytest.raises(ValueError, match="one flag per layout surface"):
+        s2.confine_objects(placed=[True])
 
 
 def test_confine_objects_lifts_an_object_under_the_floor():
