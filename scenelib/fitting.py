@@ -254,11 +254,17 @@ class ObjectCaster:
         vertex. A mesh that straddles the camera plane (some vertex at
         z ≤ 1 mm) is clipped there first (:func:`_clipped_window`).
         """
+        return self.windows_and_near(poses, camera)[0]
+
+    def windows_and_near(self, poses: Sequence[np.ndarray], camera: Camera
+                         ) -> tuple[list[tuple[int, int, int, int] | None], np.ndarray]:
+        """:meth:`windows_of` and, per pose, the smallest z of the posed mesh (n,) (a lower bound of every
+        z-depth it renders; the extreme points of its hull attain it)."""
         n = len(poses)
         if n == 0:
-            return []
+            return [], np.zeros(0)
         if len(self.vertices) == 0:
-            return [None] * n
+            return [None] * n, np.full(n, np.inf)
         P = np.asarray(poses, np.float64).reshape(n, 4, 4)
         # the bounds of a projection (and the sign of z) are attained at extreme points of the mesh
         p = np.matmul(self._extreme[None], P[:, :3, :3].transpose(0, 2, 1)) + P[:, None, :3, 3]   # (n, V, 3)
@@ -281,7 +287,7 @@ class ObjectCaster:
                 out.append(None)
             else:
                 out.append((int(r0[k]), int(r1[k]), int(c0[k]), int(c1[k])))
-        return out
+        return out, z.min(1)
 
     def cast(self, pose: np.ndarray, camera: Camera, window=None, *, back: bool = False) -> np.ndarray:
         """Depth of the posed mesh.
@@ -355,7 +361,7 @@ class ObjectCaster:
     def cast_flat(self, poses: Sequence[np.ndarray], camera: Camera,
                   windows: Sequence[tuple[int, int, int, int]], rays: np.ndarray | None = None,
                   sub: Sequence[tuple[int, int, int, int] | None] | None = None, *,
-                  tag: str = "other") -> np.ndarray:
+                  tag: str = "other", keep: Sequence[np.ndarray | None] | None = None) -> np.ndarray:
         """:meth:`cast_many`'s depth maps, raveled and concatenated: one (Σ h_i·w_i,) float32 array.
 
         Parameters
@@ -373,6 +379,10 @@ class ObjectCaster:
             :meth:`cast_many` would cast for that pixel of the full window,
             so the depths equal the corresponding crop of its maps.
         tag : str, the purpose :data:`RAY_COUNTS` counts these rays under
+        keep : sequence of (h_i, w_i) bool or None, optional
+            Per cast (sub-)window, the pixels to cast (None: all of them);
+            the others are returned as misses (0) without being cast. A kept
+            ray is the same ray, so its depth is the one a full cast gives.
         """
         cw = list(windows) if sub is None else list(sub)
         sizes = [0 if w is None else (int(w[1]) - int(w[0])) * (int(w[3]) - int(w[2])) for w in cw]
@@ -409,7 +419,14 @@ class ObjectCaster:
                 blk.reshape(s1 - s0, s3 - s2, 6)[..., 3:] = \
                     dirs.reshape(h, w, 3)[s0 - win[0]:s1 - win[0], s2 - win[2]:s3 - win[2]]
             start += n
-        return self._cast_rays(ray, tag)
+        if keep is None:
+            return self._cast_rays(ray, tag)
+        sel = np.concatenate([np.ones(n, bool) if k is None else np.asarray(k, bool).reshape(n)
+                              for k, n in zip(keep, sizes) if n])
+        out = np.zeros(total, np.float32)
+        if sel.any():
+            out[sel] = self._cast_rays(ray[sel], tag)
+        return out
 
     def _cast_rays(self, ray: np.ndarray, tag: str) -> np.ndarray:
         """Front z-depth (0 on a miss) of (n, 6) float32 object-frame rays, one Open3D call."""
@@ -522,7 +539,9 @@ def fitting_cost(observed: np.ndarray, rendered: np.ndarray, region: np.ndarray,
     ``max(I_d - d̂, 0)``: a model rendered *behind* observed surfaces outside
     its region (occluded) costs nothing, one sticking out in front of them
     does. Pixels with missing observed depth add nothing to terms 1 and 3
-    (they still count as region pixels for term 2).
+    (they still count as region pixels for term 2). Term 3 is summed over
+    its positive entries only, so pixels that add zero to it need not be
+    rendered (:func:`_cost_pixels`) for the sum to stay the same float.
     """
     I = np.asarray(observed, np.float64)
     d = np.asarray(rendered, np.float64)
@@ -531,7 +550,8 @@ def fitting_cost(observed: np.ndarray, rendered: np.ndarray, region: np.ndarray,
     obs = I > 0
     t1 = float(np.abs(I - d)[r & s & obs].sum())
     t2 = float(c_missing * np.count_nonzero(r & ~s))
-    t3 = float(np.maximum(I - d, 0)[~r & s & obs].sum())
+    diff = I - d
+    t3 = float(diff[~r & s & obs & (diff > 0)].sum())      # summed over its positive terms only
     cost = t1 + t2 + t3
     return (cost, (t1, t2, t3)) if terms else cost
 
@@ -804,12 +824,13 @@ def _model_costs(caster, poses, rd: _RegionData, cfg, *, tag: str = "cost") -> l
     pixels nothing. The terms are summed over the rendered pixels in the same
     (row-major) order as :func:`fitting_cost` sums them over the larger window.
     """
-    wins = caster.windows_of(poses, rd.cam)
-    cast = [(p, w) for p, w in zip(poses, wins) if w is not None]
+    wins, near = caster.windows_and_near(poses, rd.cam)
+    cast = [(p, w, z) for p, w, z in zip(poses, wins, near) if w is not None]
     flat = None
     if cast:
-        flat = caster.cast_flat([p for p, _ in cast], rd.cam, [_union(rd.bbox, w) for _, w in cast], None,
-                                sub=[w for _, w in cast], tag=tag)
+        flat = caster.cast_flat([p for p, _, _ in cast], rd.cam, [_union(rd.bbox, w) for _, w, _ in cast], None,
+                                sub=[w for _, w, _ in cast], tag=tag,
+                                keep=[_cost_pixels(w, z, rd) for _, w, z in cast])
     out, start = [], 0
     for w in wins:
         t1 = t3 = 0.0
@@ -823,6 +844,25 @@ def _model_costs(caster, poses, rd: _RegionData, cfg, *, tag: str = "cost") -> l
         else:
             out.append(_window_cost(None, None, rd, cfg))
     return out
+
+
+#: Relative margin by which an observed depth must exceed a pose's nearest vertex depth for a pixel
+#: outside the region to be cast (far above the float32 error of a rendered depth)
+_NEAR_MARGIN = 1e-4
+
+
+def _cost_pixels(w, near: float, rd: _RegionData) -> np.ndarray:
+    """The pixels of window ``w`` where FittingCost can depend on the posed model's depth (bool map).
+
+    Region pixels (terms 1 and 2) and the other pixels whose observed depth
+    lies beyond the model's nearest vertex depth ``near`` (term 3: only
+    there can the model stick out in front of an observed surface). Elsewhere
+    a hit adds nothing: no observed depth, or ``max(I_d − d̂, 0)`` = 0 since
+    every rendered depth is at least ``near``; FittingCost sums only the
+    positive terms, so leaving these pixels uncast changes no float.
+    """
+    r0, r1, c0, c1 = w
+    return rd.mask[r0:r1, c0:c1] | (rd.depth[r0:r1, c0:c1] > near * (1.0 - _NEAR_MARGIN))
 
 
 def _window_cost(d: np.ndarray | None, w, rd: _RegionData, cfg) -> float:
@@ -842,7 +882,7 @@ def _window_cost(d: np.ndarray | None, w, rd: _RegionData, cfg) -> float:
         diff = I - d[s].astype(np.float64)
         obs = I > 0
         t1 = float(np.abs(diff)[r & obs].sum())
-        t3 = float(np.maximum(diff, 0)[~r & obs].sum())
+        t3 = float(diff[~r & obs & (diff > 0)].sum())       # the positive terms (as fitting_cost)
         n_rs = int(np.count_nonzero(r))
     t2 = float(cfg.c_missing * (rd.n_mask - n_rs))
     return (t1 + t2 + t3) * rd.unit
@@ -871,6 +911,18 @@ def _model_points(d: np.ndarray, win, cam, max_points: int, observed: np.ndarray
     return (rays[rr, cc] * d[rr, cc][:, None]).astype(np.float64)
 
 
+def _icp_pixels(w, near: float, observed: np.ndarray, region: np.ndarray, occlusion_tol: float) -> np.ndarray:
+    """The pixels of window ``w`` whose hits :func:`_model_points` can keep (bool map).
+
+    Outside the region, a pixel whose observed depth (times 1 + ``occlusion_tol``)
+    is nearer than the posed model's nearest vertex depth ``near`` only ever
+    has occluded hits, which are dropped; leaving it uncast keeps the same points.
+    """
+    r0, r1, c0, c1 = w
+    o = observed[r0:r1, c0:c1].astype(np.float64)
+    return region[r0:r1, c0:c1] | (o <= 0) | (o * (1.0 + occlusion_tol) >= near * (1.0 - _NEAR_MARGIN))
+
+
 def _icp_model_points(cs: ObjectCaster, poses, rd: _RegionData, cfg, depth: np.ndarray, camera: Camera,
                       mask: np.ndarray) -> list[np.ndarray]:
     """The model points (≤ ``cfg.max_points`` each, camera frame) ICP aligns, one array per pose.
@@ -882,7 +934,7 @@ def _icp_model_points(cs: ObjectCaster, poses, rd: _RegionData, cfg, depth: np.n
     s · ⌈√(window / that)⌉ instead, so no pose casts much more than that
     many rays. One cast per grid.
     """
-    wins = cs.windows_of(poses, rd.icp_cam)
+    wins, near = cs.windows_and_near(poses, rd.icp_cam)
     cap = max(float(cfg.icp_max_window) * cfg.max_points, 1.0)
     groups: dict[int, list[int]] = {}
     for h, w in enumerate(wins):
@@ -900,7 +952,8 @@ def _icp_model_points(cs: ObjectCaster, poses, rd: _RegionData, cfg, depth: np.n
             rays, obs, reg = _grid_rays(cam), subsample(depth, k).astype(np.float32), subsample(mask, k).astype(bool)
             ws = cs.windows_of([poses[h] for h in hs], cam)
         keep = [(h, w) for h, w in zip(hs, ws) if w is not None]
-        flat = cs.cast_flat([poses[h] for h, _ in keep], cam, [w for _, w in keep], tag="icp")
+        flat = cs.cast_flat([poses[h] for h, _ in keep], cam, [w for _, w in keep], tag="icp",
+                            keep=[_icp_pixels(w, near[h], obs, reg, cfg.occlusion_tol) for h, w in keep])
         start = 0
         for h, w in keep:
             n = (w[1] - w[0]) * (w[3] - w[2])
