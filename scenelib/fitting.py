@@ -391,6 +391,8 @@ class ObjectCaster:
             return np.zeros(total, np.float32)
         P = np.asarray(poses, np.float64).reshape(-1, 4, 4)
         Ainv = np.linalg.inv(P[:, :3, :3])
+        if rays is None:
+            return self._cast_flat_rows(P, Ainv, camera, cw, sizes, total, keep, tag)
         ray = np.empty((total, 6), np.float32)
         start = 0
         for k, (win, n) in enumerate(zip(windows, sizes)):
@@ -398,17 +400,6 @@ class ObjectCaster:
                 continue
             blk = ray[start:start + n]
             blk[:, :3] = -(Ainv[k] @ P[k, :3, 3])
-            if rays is None:
-                s0, s1, s2, s3 = (int(x) for x in (win if sub is None else sub[k]))
-                x = (np.arange(s2, s3, dtype=np.float64) - camera.cx) / camera.fx
-                y = (np.arange(s0, s1, dtype=np.float64) - camera.cy) / camera.fy
-                A = Ainv[k]
-                col = x[:, None] * A[:, 0] + A[:, 2]            # (w, 3)
-                row = y[:, None] * A[:, 1]                      # (h, 3)
-                np.add(row[:, None, :], col[None, :, :], out=blk.reshape(s1 - s0, s3 - s2, 6)[..., 3:],
-                       casting="same_kind")
-                start += n
-                continue
             d = rays[win[0]:win[1], win[2]:win[3]]
             h, w = d.shape[:2]
             dirs = d.reshape(-1, 3) @ Ainv[k].T.astype(np.float32)
@@ -426,6 +417,46 @@ class ObjectCaster:
         out = np.zeros(total, np.float32)
         if sel.any():
             out[sel] = self._cast_rays(ray[sel], tag)
+        return out
+
+    def _cast_flat_rows(self, P, Ainv, camera: Camera, cw, sizes, total: int, keep, tag: str) -> np.ndarray:
+        """:meth:`cast_flat` without ``rays``: directions from the intrinsics, built for the kept pixels only.
+
+        The direction of pixel (r, c) is ``float32(y_r · A⁻¹e₁ + (x_c · A⁻¹e₀ + A⁻¹e₂))``, each
+        component evaluated in float64 with the same operations whatever the window or the kept set.
+        """
+        sels = [None] * len(cw)
+        if keep is not None:
+            for k, (m, n) in enumerate(zip(keep, sizes)):
+                if n and m is not None:
+                    sels[k] = np.flatnonzero(np.asarray(m, bool).reshape(n))
+        counts = [n if sel is None else len(sel) for n, sel in zip(sizes, sels)]
+        ray = np.empty((int(sum(counts)), 6), np.float32)
+        start = 0
+        for k, (win, n, m) in enumerate(zip(cw, sizes, counts)):
+            if m == 0:
+                continue
+            blk = ray[start:start + m]
+            start += m
+            A = Ainv[k]
+            o = -(A @ P[k, :3, 3])
+            s0, s1, s2, s3 = (int(x) for x in win)
+            x = (np.arange(s2, s3, dtype=np.float64) - camera.cx) / camera.fx
+            y = (np.arange(s0, s1, dtype=np.float64) - camera.cy) / camera.fy
+            col = x[:, None] * A[:, 0] + A[:, 2]            # (w, 3)
+            row = y[:, None] * A[:, 1]                      # (h, 3)
+            sel = sels[k]
+            for j in range(3):      # one component at a time: long inner loops
+                blk[:, j] = o[j]
+                d = np.add.outer(row[:, j], col[:, j]).reshape(-1)
+                blk[:, 3 + j] = d if sel is None else d[sel]
+        if keep is None:
+            return self._cast_rays(ray, tag)
+        out = np.zeros(total, np.float32)
+        if len(ray):
+            idx = np.concatenate([(np.arange(n) if sel is None else sel) + off for n, sel, off, m
+                                  in zip(sizes, sels, np.cumsum([0] + sizes[:-1]), counts) if m])
+            out[idx] = self._cast_rays(ray, tag)
         return out
 
     def _cast_rays(self, ray: np.ndarray, tag: str) -> np.ndarray:
