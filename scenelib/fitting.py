@@ -425,38 +425,38 @@ class ObjectCaster:
         The direction of pixel (r, c) is ``float32(y_r · A⁻¹e₁ + (x_c · A⁻¹e₀ + A⁻¹e₂))``, each
         component evaluated in float64 with the same operations whatever the window or the kept set.
         """
-        sels = [None] * len(cw)
+        n_win = len(cw)
+        wa = np.array([w if w is not None else (0, 0, 0, 0) for w in cw], np.int64).reshape(n_win, 4)
+        hh, ww = wa[:, 1] - wa[:, 0], wa[:, 3] - wa[:, 2]
+        # per window, the row terms y_r · A⁻¹e₁ and column terms x_c · A⁻¹e₀ + A⁻¹e₂ (concatenated tables)
+        kr, kc = np.repeat(np.arange(n_win), hh), np.repeat(np.arange(n_win), ww)
+        ro, co = np.concatenate([[0], np.cumsum(hh)[:-1]]), np.concatenate([[0], np.cumsum(ww)[:-1]])
+        y = ((np.arange(len(kr)) - ro[kr] + wa[kr, 0]).astype(np.float64) - camera.cy) / camera.fy
+        x = ((np.arange(len(kc)) - co[kc] + wa[kc, 2]).astype(np.float64) - camera.cx) / camera.fx
+        rt = np.ascontiguousarray((y[:, None] * Ainv[kr, :, 1]).T)                       # (3, Σh)
+        ct = np.ascontiguousarray((x[:, None] * Ainv[kc, :, 0] + Ainv[kc, :, 2]).T)      # (3, Σw)
+        # every pixel's window, table row and table column (windows in order, row-major), then the kept ones
+        sizes_a = hh * ww
+        kp = np.repeat(np.arange(n_win), sizes_a)
+        offs = np.concatenate([[0], np.cumsum(sizes_a)[:-1]])
+        r_loc, c_loc = np.divmod(np.arange(total) - offs[kp], ww[kp])
+        ri, ci = r_loc + ro[kp], c_loc + co[kp]
+        sel = None
         if keep is not None:
-            for k, (m, n) in enumerate(zip(keep, sizes)):
-                if n and m is not None:
-                    sels[k] = np.flatnonzero(np.asarray(m, bool).reshape(n))
-        counts = [n if sel is None else len(sel) for n, sel in zip(sizes, sels)]
-        ray = np.empty((int(sum(counts)), 6), np.float32)
-        start = 0
-        for k, (win, n, m) in enumerate(zip(cw, sizes, counts)):
-            if m == 0:
-                continue
-            blk = ray[start:start + m]
-            start += m
-            A = Ainv[k]
-            o = -(A @ P[k, :3, 3])
-            s0, s1, s2, s3 = (int(x) for x in win)
-            x = (np.arange(s2, s3, dtype=np.float64) - camera.cx) / camera.fx
-            y = (np.arange(s0, s1, dtype=np.float64) - camera.cy) / camera.fy
-            col = x[:, None] * A[:, 0] + A[:, 2]            # (w, 3)
-            row = y[:, None] * A[:, 1]                      # (h, 3)
-            sel = sels[k]
-            for j in range(3):      # one component at a time: long inner loops
-                blk[:, j] = o[j]
-                d = np.add.outer(row[:, j], col[:, j]).reshape(-1)
-                blk[:, 3 + j] = d if sel is None else d[sel]
-        if keep is None:
+            sel = np.concatenate([np.ones(n, bool) if m is None else np.asarray(m, bool).reshape(n)
+                                  for m, n in zip(keep, sizes) if n])
+            ri, ci, kp = ri[sel], ci[sel], kp[sel]
+        o = np.array([-(Ainv[i] @ P[i, :3, 3]) for i in range(len(P))]).reshape(-1, 3)    # object-frame origins
+        ot = np.ascontiguousarray(o.T)
+        ray = np.empty((len(ri), 6), np.float32)
+        for j in range(3):      # one component at a time (long inner loops)
+            ray[:, j] = ot[j][kp]
+            ray[:, 3 + j] = rt[j][ri] + ct[j][ci]
+        if sel is None:
             return self._cast_rays(ray, tag)
         out = np.zeros(total, np.float32)
         if len(ray):
-            idx = np.concatenate([(np.arange(n) if sel is None else sel) + off for n, sel, off, m
-                                  in zip(sizes, sels, np.cumsum([0] + sizes[:-1]), counts) if m])
-            out[idx] = self._cast_rays(ray, tag)
+            out[sel] = self._cast_rays(ray, tag)
         return out
 
     def _cast_rays(self, ray: np.ndarray, tag: str) -> np.ndarray:
