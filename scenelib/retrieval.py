@@ -30,6 +30,7 @@ features" of Silberman et al.).
 
 from __future__ import annotations
 
+from functools import lru_cache
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -300,8 +301,31 @@ def prepare_image(rgb: np.ndarray, depth: np.ndarray, points_room: np.ndarray,
                         floor_y=floor_y)
 
 
+@lru_cache(maxsize=64)
+def _bin_edges(bins: int, lo: float, hi: float) -> np.ndarray:
+    e = np.linspace(lo, hi, bins + 1, endpoint=True)
+    e.flags.writeable = False
+    return e
+
+
 def _hist(x: np.ndarray, bins: int, lo: float, hi: float) -> np.ndarray:
-    h = np.histogram(x, bins=bins, range=(lo, hi))[0].astype(np.float64)
+    """L1-normalised ``np.histogram(x, bins, range=(lo, hi))`` counts, by numpy's own equal-bin rule.
+
+    The bin of each value in [lo, hi] is computed as numpy computes it (scaled
+    offset, then corrected against the ``linspace`` edges; the last bin holds
+    ``hi``), without its per-call overhead: the same counts.
+    """
+    lo, hi = float(lo), float(hi)
+    x = np.asarray(x).ravel()
+    x = x[(x >= lo) & (x <= hi)].astype(np.float64, copy=False)
+    if len(x) == 0:
+        return np.zeros(bins)
+    edges = _bin_edges(int(bins), lo, hi)
+    idx = ((x - lo) / (hi - lo) * bins).astype(np.intp)
+    idx[idx == bins] -= 1
+    idx[x < edges[idx]] -= 1
+    idx[(x >= edges[idx + 1]) & (idx != bins - 1)] += 1
+    h = np.bincount(idx, minlength=bins).astype(np.float64)
     return h / max(h.sum(), 1.0)
 
 
@@ -310,15 +334,13 @@ def _one_region(ctx: ImageContext, mask: np.ndarray) -> np.ndarray:
     k = ctx.codebook_size
     g = feature_groups(k)
     feats = np.zeros(g["sift"].stop)
-    rows_any = mask.any(1)
-    if not rows_any.any():
+    flat = np.flatnonzero(mask)
+    if len(flat) == 0:
         return feats
     # everything below reads the region's bounding box only (the same pixels in the same order)
-    r0 = int(np.argmax(rows_any))
-    r1 = H - int(np.argmax(rows_any[::-1]))
-    cols_any = mask[r0:r1].any(0)
-    c0 = int(np.argmax(cols_any))
-    c1 = W - int(np.argmax(cols_any[::-1]))
+    rows, cols = np.divmod(flat, W)
+    r0, r1 = int(rows[0]), int(rows[-1]) + 1
+    c0, c1 = int(cols.min()), int(cols.max()) + 1
     box = (slice(r0, r1), slice(c0, c1))
     m = mask[box]
     depth = ctx.depth[box]
@@ -331,10 +353,7 @@ def _one_region(ctx: ImageContext, mask: np.ndarray) -> np.ndarray:
         azim = np.arctan2(n[:, 2], n[:, 0]) % (np.pi / 2)
         horiz = np.hypot(n[:, 0], n[:, 2]) > 0.5
         feats[g["normal"]] = np.concatenate([elev, _hist(azim[horiz], _N_AZIM, 0, np.pi / 2)])
-    # 2D box
-    rows, cols = np.nonzero(m)
-    rows += r0
-    cols += c0
+    # 2D box (rows, cols: the region's pixels in row-major order)
     h2 = (rows.max() - rows.min() + 1) / H
     w2 = (cols.max() - cols.min() + 1) / W
     area = m.sum() / (H * W)
