@@ -420,7 +420,39 @@ class ObjectCaster:
         return out
 
     def _cast_flat_rows(self, P, Ainv, camera: Camera, cw, sizes, total: int, keep, tag: str) -> np.ndarray:
-        """:meth:`cast_flat` without ``rays``: directions from the intrinsics, built for the kept pixels only.
+        """:meth:`cast_flat` without ``rays``: directions from the intrinsics, built for the kept pixels only."""
+        ray, _, _, _, sel = self._pixel_rays(P, Ainv, camera, cw, sizes, total, keep)
+        if sel is None:
+            return self._cast_rays(ray, tag)
+        out = np.zeros(total, np.float32)
+        if len(ray):
+            out[sel] = self._cast_rays(ray, tag)
+        return out
+
+    def cast_pixels(self, poses: Sequence[np.ndarray], camera: Camera, windows: Sequence[tuple[int, int, int, int]],
+                    keep: Sequence[np.ndarray | None] | None = None, *, tag: str = "other"):
+        """The kept pixels of each pose's window, cast in ONE call: ``(k, rows, cols, depth)``.
+
+        ``k`` (n,) is the pose of each cast pixel, ``rows`` / ``cols`` its
+        camera-grid coordinates, ``depth`` (n,) float32 its front z-depth (0
+        on a miss); pixels in pose order, row-major within a window. The rays
+        and depths are those of :meth:`cast_flat` (without ``rays``).
+        """
+        cw = list(windows)
+        sizes = [(int(w[1]) - int(w[0])) * (int(w[3]) - int(w[2])) for w in cw]
+        total = int(sum(sizes))
+        if self.empty or total == 0:
+            z = np.zeros(0, np.int64)
+            return z, z, z, np.zeros(0, np.float32)
+        P = np.asarray(poses, np.float64).reshape(-1, 4, 4)
+        Ainv = np.linalg.inv(P[:, :3, :3])
+        ray, kp, rr, cc, _ = self._pixel_rays(P, Ainv, camera, cw, sizes, total, keep)
+        d = self._cast_rays(ray, tag) if len(ray) else np.zeros(0, np.float32)
+        return kp, rr, cc, d
+
+    def _pixel_rays(self, P, Ainv, camera: Camera, cw, sizes, total: int, keep):
+        """Object-frame rays (n, 6) float32 of the kept pixels of windows ``cw``, their pose, row, column
+        (camera grid) and the kept mask over the concatenated windows (None: every pixel).
 
         The direction of pixel (r, c) is ``float32(y_r · A⁻¹e₁ + (x_c · A⁻¹e₀ + A⁻¹e₂))``, each
         component evaluated in float64 with the same operations whatever the window or the kept set.
@@ -445,19 +477,14 @@ class ObjectCaster:
         if keep is not None:
             sel = np.concatenate([np.ones(n, bool) if m is None else np.asarray(m, bool).reshape(n)
                                   for m, n in zip(keep, sizes) if n])
-            ri, ci, kp = ri[sel], ci[sel], kp[sel]
+            ri, ci, kp, r_loc, c_loc = ri[sel], ci[sel], kp[sel], r_loc[sel], c_loc[sel]
         o = np.array([-(Ainv[i] @ P[i, :3, 3]) for i in range(len(P))]).reshape(-1, 3)    # object-frame origins
         ot = np.ascontiguousarray(o.T)
         ray = np.empty((len(ri), 6), np.float32)
         for j in range(3):      # one component at a time (long inner loops)
             ray[:, j] = ot[j][kp]
             ray[:, 3 + j] = rt[j][ri] + ct[j][ci]
-        if sel is None:
-            return self._cast_rays(ray, tag)
-        out = np.zeros(total, np.float32)
-        if len(ray):
-            out[sel] = self._cast_rays(ray, tag)
-        return out
+        return ray, kp, r_loc + wa[kp, 0], c_loc + wa[kp, 2], sel
 
     def _cast_rays(self, ray: np.ndarray, tag: str) -> np.ndarray:
         """Front z-depth (0 on a miss) of (n, 6) float32 object-frame rays, one Open3D call."""
@@ -852,28 +879,46 @@ def _model_costs(caster, poses, rd: _RegionData, cfg, *, tag: str = "cost") -> l
     A ray outside the window of the model's projection
     (:meth:`ObjectCaster.windows_of`) cannot hit it, so those pixels of
     region ∪ model are misses: region pixels there cost ``c_missing``, other
-    pixels nothing. The terms are summed over the rendered pixels in the same
-    (row-major) order as :func:`fitting_cost` sums them over the larger window.
+    pixels nothing; inside it only the pixels where a term can depend on the
+    model are cast (:func:`_cost_pixels`). The terms are summed over the
+    rendered pixels in the same (row-major) order as :func:`fitting_cost`
+    sums them over the larger window (:func:`_pixel_costs`).
     """
     wins, near = caster.windows_and_near(poses, rd.cam)
-    cast = [(p, w, z) for p, w, z in zip(poses, wins, near) if w is not None]
-    flat = None
-    if cast:
-        flat = caster.cast_flat([p for p, _, _ in cast], rd.cam, [_union(rd.bbox, w) for _, w, _ in cast], None,
-                                sub=[w for _, w, _ in cast], tag=tag,
-                                keep=[_cost_pixels(w, z, rd) for _, w, z in cast])
-    out, start = [], 0
-    for w in wins:
-        t1 = t3 = 0.0
-        n_rs = 0
-        if w is not None:
-            r0, r1, c0, c1 = w
-            n = (r1 - r0) * (c1 - c0)
-            d = flat[start:start + n].reshape(r1 - r0, c1 - c0)
-            start += n
-            out.append(_window_cost(d, w, rd, cfg))
-        else:
-            out.append(_window_cost(None, None, rd, cfg))
+    ci = [i for i, w in enumerate(wins) if w is not None]
+    out = [_window_cost(None, None, rd, cfg)] * len(poses)
+    if ci:
+        k, r, c, d = caster.cast_pixels([poses[i] for i in ci], rd.cam, [wins[i] for i in ci],
+                                        keep=[_cost_pixels(wins[i], near[i], rd) for i in ci], tag=tag)
+        for i, cost in zip(ci, _pixel_costs(k, r, c, d, len(ci), rd, cfg)):
+            out[i] = cost
+    return out
+
+
+def _pixel_costs(k: np.ndarray, r: np.ndarray, c: np.ndarray, d: np.ndarray, n: int, rd: _RegionData,
+                 cfg) -> list[float]:
+    """:func:`_window_cost` of ``n`` poses from their cast pixels (pose ``k``, work-grid row ``r`` / column ``c``,
+    depth ``d``; pose order, row-major within a pose), the same floats: each pose's terms are summed
+    (``np.sum``) over its hits in the same order."""
+    hit = d > 0
+    k, d = k[hit], d[hit]
+    g = r[hit] * rd.depth.shape[1] + c[hit]
+    I = rd.depth.reshape(-1)[g]
+    reg = rd.mask.reshape(-1)[g]
+    diff = I - d.astype(np.float64)
+    obs = I > 0
+    m1 = reg & obs
+    m3 = ~reg & obs & (diff > 0)
+    a1, a3 = np.abs(diff[m1]), diff[m3]
+    poses = np.arange(n + 1)
+    b1, b3 = np.searchsorted(k[m1], poses), np.searchsorted(k[m3], poses)
+    n_rs = np.bincount(k[reg], minlength=n)
+    out = []
+    for j in range(n):
+        t1 = float(a1[b1[j]:b1[j + 1]].sum())
+        t3 = float(a3[b3[j]:b3[j + 1]].sum())
+        t2 = float(cfg.c_missing * (rd.n_mask - int(n_rs[j])))
+        out.append((t1 + t2 + t3) * rd.unit)
     return out
 
 
@@ -983,15 +1028,41 @@ def _icp_model_points(cs: ObjectCaster, poses, rd: _RegionData, cfg, depth: np.n
             rays, obs, reg = _grid_rays(cam), subsample(depth, k).astype(np.float32), subsample(mask, k).astype(bool)
             ws = cs.windows_of([poses[h] for h in hs], cam)
         keep = [(h, w) for h, w in zip(hs, ws) if w is not None]
-        flat = cs.cast_flat([poses[h] for h, _ in keep], cam, [w for _, w in keep], tag="icp",
-                            keep=[_icp_pixels(w, near[h], obs, reg, cfg.occlusion_tol) for h, w in keep])
-        start = 0
-        for h, w in keep:
-            n = (w[1] - w[0]) * (w[3] - w[2])
-            d = flat[start:start + n].reshape(w[1] - w[0], w[3] - w[2])
-            start += n
-            pts[h] = _model_points(d, w, rays, cfg.max_points, obs, reg, cfg.occlusion_tol)
+        if not keep:
+            continue
+        kk, rr, cc, d = cs.cast_pixels([poses[h] for h, _ in keep], cam, [w for _, w in keep], tag="icp",
+                                       keep=[_icp_pixels(w, near[h], obs, reg, cfg.occlusion_tol) for h, w in keep])
+        for j, p in enumerate(_pixel_model_points(kk, rr, cc, d, len(keep), rays, cfg.max_points, obs, reg,
+                                                  cfg.occlusion_tol)):
+            pts[keep[j][0]] = p
     return pts
+
+
+@lru_cache(maxsize=4096)
+def _even_picks(n: int, m: int) -> np.ndarray:
+    """``np.linspace(0, n - 1, m).astype(int)``: the evenly spaced positions :func:`_model_points` keeps."""
+    a = np.linspace(0, n - 1, m).astype(int)
+    a.flags.writeable = False
+    return a
+
+
+def _pixel_model_points(k, r, c, d, n: int, rays: np.ndarray, max_points: int, observed: np.ndarray,
+                        region: np.ndarray, occlusion_tol: float) -> list[np.ndarray]:
+    """:func:`_model_points` of ``n`` poses from their cast pixels (as :meth:`ObjectCaster.cast_pixels` gives
+    them, on the grid of ``rays`` / ``observed`` / ``region``): the same points, one array per pose."""
+    g = r * observed.shape[1] + c
+    o = observed.reshape(-1)[g]
+    hit = (d > 0) & (region.reshape(-1)[g] | (o <= 0) | (d <= o * (1 + occlusion_tol)))
+    k, g, d = k[hit], g[hit], d[hit]
+    b = np.searchsorted(k, np.arange(n + 1))
+    pick = []
+    for j in range(n):
+        m = int(b[j + 1] - b[j])
+        pick.append(np.arange(b[j], b[j + 1]) if m <= max_points else b[j] + _even_picks(m, max_points))
+    sel = np.concatenate(pick) if pick else np.zeros(0, np.int64)
+    P = (rays.reshape(-1, 3)[g[sel]] * d[sel][:, None]).astype(np.float64)
+    cnt = np.minimum(np.diff(b), max_points)
+    return np.split(P, np.cumsum(cnt)[:-1]) if n else []
 
 
 def _icp_translation(model_pts: np.ndarray, rd: _RegionData, cfg) -> np.ndarray:

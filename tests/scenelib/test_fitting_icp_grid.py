@@ -59,14 +59,14 @@ def test_rays_per_pose_on_the_icp_grid_are_bounded_and_the_fit_is_kept(monkeypat
     mask = depth > 0
     rd = _prepare_region(depth, CAM640, mask, R_ROOM, cfg)
     per_pose = []
-    orig = ObjectCaster.cast_flat
+    orig = ObjectCaster.cast_pixels
 
-    def spy(self, poses, camera, windows, rays=None, sub=None, **kw):
-        if camera == rd.icp_cam and sub is None:
+    def spy(self, poses, camera, windows, keep=None, **kw):
+        if camera == rd.icp_cam and kw.get("tag") == "icp":
             per_pose.extend((w[1] - w[0]) * (w[3] - w[2]) for w in windows)
-        return orig(self, poses, camera, windows, rays, sub, **kw)
+        return orig(self, poses, camera, windows, keep, **kw)
 
-    monkeypatch.setattr(ObjectCaster, "cast_flat", spy)
+    monkeypatch.setattr(ObjectCaster, "cast_pixels", spy)
     ex = Exemplar("lib/0", "box", v, f, np.array([1.6, 1.2, 0.6]), np.zeros(1))
     fits = fit_models(depth, CAM640, mask, [ex], cfg, room_from_camera=R_ROOM, region=1)
     assert len(per_pose) == len(cfg.scales) * len(cfg.rotations_deg)
