@@ -421,12 +421,12 @@ class ObjectCaster:
 
     def _cast_flat_rows(self, P, Ainv, camera: Camera, cw, sizes, total: int, keep, tag: str) -> np.ndarray:
         """:meth:`cast_flat` without ``rays``: directions from the intrinsics, built for the kept pixels only."""
-        ray, _, _, _, sel = self._pixel_rays(P, Ainv, camera, cw, sizes, total, keep)
-        if sel is None:
+        ray, _, _, _, idx = self._pixel_rays(P, Ainv, camera, cw, sizes, total, keep)
+        if idx is None:
             return self._cast_rays(ray, tag)
         out = np.zeros(total, np.float32)
         if len(ray):
-            out[sel] = self._cast_rays(ray, tag)
+            out[idx] = self._cast_rays(ray, tag)
         return out
 
     def cast_pixels(self, poses: Sequence[np.ndarray], camera: Camera, windows: Sequence[tuple[int, int, int, int]],
@@ -452,7 +452,7 @@ class ObjectCaster:
 
     def _pixel_rays(self, P, Ainv, camera: Camera, cw, sizes, total: int, keep):
         """Object-frame rays (n, 6) float32 of the kept pixels of windows ``cw``, their pose, row, column
-        (camera grid) and the kept mask over the concatenated windows (None: every pixel).
+        (camera grid) and their flat indices into the concatenated windows (None: every pixel).
 
         The direction of pixel (r, c) is ``float32(y_r · A⁻¹e₁ + (x_c · A⁻¹e₀ + A⁻¹e₂))``, each
         component evaluated in float64 with the same operations whatever the window or the kept set.
@@ -467,24 +467,25 @@ class ObjectCaster:
         x = ((np.arange(len(kc)) - co[kc] + wa[kc, 2]).astype(np.float64) - camera.cx) / camera.fx
         rt = np.ascontiguousarray((y[:, None] * Ainv[kr, :, 1]).T)                       # (3, Σh)
         ct = np.ascontiguousarray((x[:, None] * Ainv[kc, :, 0] + Ainv[kc, :, 2]).T)      # (3, Σw)
-        # every pixel's window, table row and table column (windows in order, row-major), then the kept ones
+        # the kept pixels (flat indices into the concatenated windows), per window, then their rows / columns
         sizes_a = hh * ww
-        kp = np.repeat(np.arange(n_win), sizes_a)
         offs = np.concatenate([[0], np.cumsum(sizes_a)[:-1]])
-        r_loc, c_loc = np.divmod(np.arange(total) - offs[kp], ww[kp])
-        ri, ci = r_loc + ro[kp], c_loc + co[kp]
-        sel = None
-        if keep is not None:
-            sel = np.concatenate([np.ones(n, bool) if m is None else np.asarray(m, bool).reshape(n)
-                                  for m, n in zip(keep, sizes) if n])
-            ri, ci, kp, r_loc, c_loc = ri[sel], ci[sel], kp[sel], r_loc[sel], c_loc[sel]
+        if keep is None:
+            idx, cnt = np.arange(total), sizes_a
+        else:
+            idx = np.flatnonzero(np.concatenate([np.ones(n, bool) if m is None else np.asarray(m, bool).reshape(n)
+                                                 for m, n in zip(keep, sizes) if n]))
+            cnt = np.diff(np.searchsorted(idx, np.append(offs, total)))
+        kp = np.repeat(np.arange(n_win), cnt)
+        r_loc, c_loc = np.divmod(idx - np.repeat(offs, cnt), np.repeat(ww, cnt))
+        ri, ci = r_loc + np.repeat(ro, cnt), c_loc + np.repeat(co, cnt)
         o = np.array([-(Ainv[i] @ P[i, :3, 3]) for i in range(len(P))]).reshape(-1, 3)    # object-frame origins
-        ot = np.ascontiguousarray(o.T)
-        ray = np.empty((len(ri), 6), np.float32)
-        for j in range(3):      # one component at a time (long inner loops)
-            ray[:, j] = ot[j][kp]
-            ray[:, 3 + j] = rt[j][ri] + ct[j][ci]
-        return ray, kp, r_loc + wa[kp, 0], c_loc + wa[kp, 2], sel
+        ray_t = np.empty((6, len(idx)), np.float32)
+        for j in range(3):      # one component at a time (long inner loops), then one transposed copy
+            ray_t[j] = np.repeat(o[:, j], cnt)
+            ray_t[3 + j] = rt[j][ri] + ct[j][ci]
+        return (np.ascontiguousarray(ray_t.T), kp, r_loc + np.repeat(wa[:, 0], cnt), c_loc + np.repeat(wa[:, 2], cnt),
+                None if keep is None else idx)
 
     def _cast_rays(self, ray: np.ndarray, tag: str) -> np.ndarray:
         """Front z-depth (0 on a miss) of (n, 6) float32 object-frame rays, one Open3D call."""
