@@ -278,15 +278,18 @@ class ObjectCaster:
         r0 = np.maximum(np.floor(v.min(1)), 0)
         r1 = np.minimum(np.ceil(v.max(1)) + 1, camera.height)
         out: list[tuple[int, int, int, int] | None] = []
+        all_behind, any_behind = behind.all(1), behind.any(1)
+        empty = (r0 >= r1) | (c0 >= c1)
+        box = np.stack([r0, r1, c0, c1], 1).astype(np.int64).tolist()
         for k in range(n):
-            if behind[k].all():
+            if all_behind[k]:
                 out.append(None)
-            elif behind[k].any():  # straddles the camera plane: the part in front of it
+            elif any_behind[k]:  # straddles the camera plane: the part in front of it
                 out.append(_clipped_window(p[k], behind[k], camera))
-            elif r0[k] >= r1[k] or c0[k] >= c1[k]:
+            elif empty[k]:
                 out.append(None)
             else:
-                out.append((int(r0[k]), int(r1[k]), int(c0[k]), int(c1[k])))
+                out.append(tuple(box[k]))
         return out, z.min(1)
 
     def cast(self, pose: np.ndarray, camera: Camera, window=None, *, back: bool = False) -> np.ndarray:
@@ -430,10 +433,12 @@ class ObjectCaster:
         return out
 
     def cast_pixels(self, poses: Sequence[np.ndarray], camera: Camera, windows: Sequence[tuple[int, int, int, int]],
-                    keep: Sequence[np.ndarray | None] | None = None, *, tag: str = "other"):
+                    keep=None, *, tag: str = "other"):
         """The kept pixels of each pose's window, cast in ONE call: ``(k, rows, cols, depth)``.
 
-        ``k`` (n,) is the pose of each cast pixel, ``rows`` / ``cols`` its
+        ``keep``: per window a bool map of the pixels to cast (None: all), or one
+        function ``keep(k, rows, cols) -> bool`` of every pixel's window and
+        camera-grid coordinates. ``k`` (n,) is the pose of each cast pixel, ``rows`` / ``cols`` its
         camera-grid coordinates, ``depth`` (n,) float32 its front z-depth (0
         on a miss); pixels in pose order, row-major within a window. The rays
         and depths are those of :meth:`cast_flat` (without ``rays``).
@@ -470,7 +475,7 @@ class ObjectCaster:
         # the kept pixels (flat indices into the concatenated windows), per window, then their rows / columns
         sizes_a = hh * ww
         offs = np.concatenate([[0], np.cumsum(sizes_a)[:-1]])
-        if keep is None:
+        if keep is None or callable(keep):
             idx, cnt = np.arange(total), sizes_a
         else:
             idx = np.flatnonzero(np.concatenate([np.ones(n, bool) if m is None else np.asarray(m, bool).reshape(n)
@@ -478,6 +483,10 @@ class ObjectCaster:
             cnt = np.diff(np.searchsorted(idx, np.append(offs, total)))
         kp = np.repeat(np.arange(n_win), cnt)
         r_loc, c_loc = np.divmod(idx - np.repeat(offs, cnt), np.repeat(ww, cnt))
+        if callable(keep):      # a rule on (window, camera-grid row, column), evaluated for every pixel at once
+            m = np.asarray(keep(kp, r_loc + wa[kp, 0], c_loc + wa[kp, 2]), bool)
+            idx, kp, r_loc, c_loc = idx[m], kp[m], r_loc[m], c_loc[m]
+            cnt = np.bincount(kp, minlength=n_win)
         ri, ci = r_loc + np.repeat(ro, cnt), c_loc + np.repeat(co, cnt)
         o = np.array([-(Ainv[i] @ P[i, :3, 3]) for i in range(len(P))]).reshape(-1, 3)    # object-frame origins
         ray_t = np.empty((6, len(idx)), np.float32)
@@ -485,7 +494,7 @@ class ObjectCaster:
             ray_t[j] = np.repeat(o[:, j], cnt)
             ray_t[3 + j] = rt[j][ri] + ct[j][ci]
         return (np.ascontiguousarray(ray_t.T), kp, r_loc + np.repeat(wa[:, 0], cnt), c_loc + np.repeat(wa[:, 2], cnt),
-                None if keep is None else idx)
+                None if keep is None else idx)   # (keep None: every pixel, in order)
 
     def _cast_rays(self, ray: np.ndarray, tag: str) -> np.ndarray:
         """Front z-depth (0 on a miss) of (n, 6) float32 object-frame rays, one Open3D call."""
@@ -890,7 +899,7 @@ def _model_costs(caster, poses, rd: _RegionData, cfg, *, tag: str = "cost") -> l
     out = [_window_cost(None, None, rd, cfg)] * len(poses)
     if ci:
         k, r, c, d = caster.cast_pixels([poses[i] for i in ci], rd.cam, [wins[i] for i in ci],
-                                        keep=[_cost_pixels(wins[i], near[i], rd) for i in ci], tag=tag)
+                                        keep=_cost_pixels(near[ci], rd), tag=tag)
         for i, cost in zip(ci, _pixel_costs(k, r, c, d, len(ci), rd, cfg)):
             out[i] = cost
     return out
@@ -928,18 +937,24 @@ def _pixel_costs(k: np.ndarray, r: np.ndarray, c: np.ndarray, d: np.ndarray, n: 
 _NEAR_MARGIN = 1e-4
 
 
-def _cost_pixels(w, near: float, rd: _RegionData) -> np.ndarray:
-    """The pixels of window ``w`` where FittingCost can depend on the posed model's depth (bool map).
+def _cost_pixels(near: np.ndarray, rd: _RegionData):
+    """The rule ``keep(k, rows, cols)`` (:meth:`ObjectCaster.cast_pixels`) of the pixels where FittingCost can
+    depend on the depth of pose ``k`` (nearest vertex depth ``near[k]``).
 
     Region pixels (terms 1 and 2) and the other pixels whose observed depth
-    lies beyond the model's nearest vertex depth ``near`` (term 3: only
-    there can the model stick out in front of an observed surface). Elsewhere
-    a hit adds nothing: no observed depth, or ``max(I_d − d̂, 0)`` = 0 since
-    every rendered depth is at least ``near``; FittingCost sums only the
-    positive terms, so leaving these pixels uncast changes no float.
+    lies beyond the model's nearest vertex depth (term 3: only there can
+    the model stick out in front of an observed surface). Elsewhere a hit
+    adds nothing: no observed depth, or ``max(I_d − d̂, 0)`` = 0 since every
+    rendered depth is at least ``near``; FittingCost sums only the positive
+    terms, so leaving these pixels uncast changes no float.
     """
-    r0, r1, c0, c1 = w
-    return rd.mask[r0:r1, c0:c1] | (rd.depth[r0:r1, c0:c1] > near * (1.0 - _NEAR_MARGIN))
+    thr = np.asarray(near, np.float64) * (1.0 - _NEAR_MARGIN)
+    mask, depth, W = rd.mask.reshape(-1), rd.depth.reshape(-1), rd.depth.shape[1]
+
+    def keep(k, r, c):
+        g = r * W + c
+        return mask[g] | (depth[g] > thr[k])
+    return keep
 
 
 def _window_cost(d: np.ndarray | None, w, rd: _RegionData, cfg) -> float:
@@ -988,16 +1003,22 @@ def _model_points(d: np.ndarray, win, cam, max_points: int, observed: np.ndarray
     return (rays[rr, cc] * d[rr, cc][:, None]).astype(np.float64)
 
 
-def _icp_pixels(w, near: float, observed: np.ndarray, region: np.ndarray, occlusion_tol: float) -> np.ndarray:
-    """The pixels of window ``w`` whose hits :func:`_model_points` can keep (bool map).
+def _icp_pixels(near: np.ndarray, observed: np.ndarray, region: np.ndarray, occlusion_tol: float):
+    """The rule ``keep(k, rows, cols)`` (:meth:`ObjectCaster.cast_pixels`) of the pixels whose hits
+    :func:`_model_points` can keep for pose ``k`` (nearest vertex depth ``near[k]``).
 
     Outside the region, a pixel whose observed depth (times 1 + ``occlusion_tol``)
-    is nearer than the posed model's nearest vertex depth ``near`` only ever
-    has occluded hits, which are dropped; leaving it uncast keeps the same points.
+    is nearer than the posed model's nearest vertex depth only ever has
+    occluded hits, which are dropped; leaving it uncast keeps the same points.
     """
-    r0, r1, c0, c1 = w
-    o = observed[r0:r1, c0:c1].astype(np.float64)
-    return region[r0:r1, c0:c1] | (o <= 0) | (o * (1.0 + occlusion_tol) >= near * (1.0 - _NEAR_MARGIN))
+    thr = np.asarray(near, np.float64) * (1.0 - _NEAR_MARGIN)
+    reg, obs, W = region.reshape(-1), observed.reshape(-1), observed.shape[1]
+
+    def keep(k, r, c):
+        g = r * W + c
+        o = obs[g].astype(np.float64)
+        return reg[g] | (o <= 0) | (o * (1.0 + occlusion_tol) >= thr[k])
+    return keep
 
 
 def _icp_model_points(cs: ObjectCaster, poses, rd: _RegionData, cfg, depth: np.ndarray, camera: Camera,
@@ -1032,7 +1053,7 @@ def _icp_model_points(cs: ObjectCaster, poses, rd: _RegionData, cfg, depth: np.n
         if not keep:
             continue
         kk, rr, cc, d = cs.cast_pixels([poses[h] for h, _ in keep], cam, [w for _, w in keep], tag="icp",
-                                       keep=[_icp_pixels(w, near[h], obs, reg, cfg.occlusion_tol) for h, w in keep])
+                                       keep=_icp_pixels(near[[h for h, _ in keep]], obs, reg, cfg.occlusion_tol))
         for j, p in enumerate(_pixel_model_points(kk, rr, cc, d, len(keep), rays, cfg.max_points, obs, reg,
                                                   cfg.occlusion_tol)):
             pts[keep[j][0]] = p
