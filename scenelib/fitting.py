@@ -186,9 +186,16 @@ class FitConfig:
 # --------------------------------------------------------------------------- geometry helpers
 def rotation_y(theta_deg: float) -> np.ndarray:
     """(3, 3) rotation by ``theta_deg`` about the y axis (room frame: up)."""
+    return _rotation_y(float(theta_deg)).copy()
+
+
+@lru_cache(maxsize=256)
+def _rotation_y(theta_deg: float) -> np.ndarray:
     t = np.deg2rad(theta_deg)
     c, s = np.cos(t), np.sin(t)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    r = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    r.flags.writeable = False
+    return r
 
 
 def pose_to_camera(room_from_camera: np.ndarray, scale: float, theta_deg: float,
@@ -1264,8 +1271,9 @@ def _masked_median(d: np.ndarray, ok: np.ndarray) -> np.ndarray:
     """Median of each row of ``d`` over its ``ok`` entries (as ``np.median``); inf for a row without any."""
     x = np.sort(np.where(ok, d, np.inf), axis=1)
     n = ok.sum(1)
-    lo = np.take_along_axis(x, np.maximum((n - 1) // 2, 0)[:, None], 1)[:, 0]
-    hi = np.take_along_axis(x, np.minimum(n // 2, x.shape[1] - 1)[:, None], 1)[:, 0]
+    rows = np.arange(len(x))
+    lo = x[rows, np.maximum((n - 1) // 2, 0)]
+    hi = x[rows, np.minimum(n // 2, x.shape[1] - 1)]
     return np.where(n > 0, (lo + hi) / 2, np.inf)
 
 
