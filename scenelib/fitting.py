@@ -1380,12 +1380,14 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         init.append((costs[j], k, sup if cfg.support_both else (sup[j],)))
     init.sort(key=lambda x: (x[0], x[1]))
     out: list[FitCandidate] = []
+    # the scale × rotation (× support) hypotheses of the kept exemplars: their model points (one cast per
+    # exemplar), one batched ICP for all of them (row-wise: each translation is that of its own ICP), then
+    # one FittingCost cast per exemplar
+    kept = []
     for init_cost, k, supports in init[: cfg.keep]:
         ex, cs = candidates[k], casters[k]
         hyps = [(rel, theta, fl) for fl in supports for rel in cfg.scales for theta in cfg.rotations_deg]
-        fixed = np.array([h[2] for h in hyps], bool)
         s0 = {fl: _base_scale(ex.extents, rd, cfg, fl) for fl in supports}
-        # all scale × rotation (× support) hypotheses at once: one cast, one batched ICP, one cast
         poses, scales = [], []
         for rel, theta, fl in hyps:
             s, c = _initial_pose(ex.extents, rd, rel, theta, cfg, s0[fl], fl)
@@ -1394,7 +1396,14 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         # the model points ICP needs (≤ max_points) are rendered on the region's ICP grid (icp_stride),
         # a pose whose window there is much larger than the region on a coarser one
         pts = _icp_model_points(cs, poses, rd, cfg, depth, camera, mask)
-        T = _icp_translation_batch(pts, rd, cfg, fixed)
+        kept.append((init_cost, k, hyps, poses, scales, pts))
+    T_all = _icp_translation_batch([p for *_, pts in kept for p in pts], rd, cfg,
+                                   np.array([h[2] for _, _, hyps, *_ in kept for h in hyps], bool))
+    start = 0
+    for init_cost, k, hyps, poses, scales, pts in kept:
+        ex, cs = candidates[k], casters[k]
+        T = T_all[start:start + len(poses)]
+        start += len(poses)
         aligned = []
         for p, t in zip(poses, T):
             p = p.copy()
