@@ -233,3 +233,23 @@ def test_region_features_of_irregular_and_border_regions_equal_full_image_formul
     stop = feature_groups(8)["color"].stop
     for m, f in zip(masks, got):
         np.testing.assert_array_equal(f[:stop], _features_reference(ctx, m, 8))
+
+
+def test_region_histograms_equal_numpy_histogram_on_edges_nans_and_integers():
+    from scenelib.retrieval import _hist
+
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        bins = int(rng.integers(1, 40))
+        lo = float(rng.normal())
+        hi = lo + float(rng.uniform(0.01, 5.0))
+        n = int(rng.integers(0, 200))
+        x = rng.uniform(lo - 0.5, hi + 0.5, n)
+        x[: n // 3] = rng.choice(np.linspace(lo, hi, bins + 1), n // 3)     # values on the bin edges
+        if n > 5:
+            x[0] = np.nan
+        want = np.histogram(x, bins=bins, range=(lo, hi))[0].astype(np.float64)
+        np.testing.assert_array_equal(_hist(x, bins, lo, hi), want / max(want.sum(), 1.0))
+        words = rng.integers(-2, bins + 2, n)
+        want = np.histogram(words, bins=bins, range=(-0.5, bins - 0.5))[0].astype(np.float64)
+        np.testing.assert_array_equal(_hist(words, bins, -0.5, bins - 0.5), want / max(want.sum(), 1.0))
