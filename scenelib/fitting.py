@@ -1196,8 +1196,8 @@ def _icp_block(P: np.ndarray, valid: np.ndarray, active: np.ndarray, R: np.ndarr
         a = len(idx)
         rows = np.arange(a)[:, None]
         ti = t[idx]
-        Q = P32[idx] + ti[:, None, :].astype(np.float32)      # (a, N, 3)
-        V = valid[idx]
+        Pi, P32i, V = (P, P32, valid) if a == A else (P[idx], P32[idx], valid[idx])
+        Q = P32i + ti[:, None, :].astype(np.float32)          # (a, N, 3)
         # squared distances (a, N, M) = max(|q|² + |r|² − 2 q·r, 0), evaluated as written with fewer passes:
         # (2q)·r is exactly 2(q·r); |q|² summed left to right as np.sum does over 3 terms; the clip
         # to 0 is applied where a minimum is negative (it changes the arg-min only there)
@@ -1223,13 +1223,15 @@ def _icp_block(P: np.ndarray, valid: np.ndarray, active: np.ndarray, R: np.ndarr
         ok1 = V & (d1 < md)                                    # strict, as cKDTree's distance_upper_bound
         ok2 = np.isfinite(d2) & (d2 < md)
         n_ok = ok1.sum(1) + ok2.sum(1)
-        Qd = P[idx] + ti[:, None, :]
+        Qd = Pi + ti[:, None, :]
         res1 = R[j1] - Qd                                      # (a, N, 3)
         res2 = R[None, :, :] - Qd[rows, i2]                    # (a, M, 3)
         k1 = ok1 & (d1 <= np.maximum(2.5 * _masked_median(d1, ok1), 0.02)[:, None])
         k2 = ok2 & (d2 <= np.maximum(2.5 * _masked_median(d2, ok2), 0.02)[:, None])
         cnt = k1.sum(1) + k2.sum(1)
-        step = ((res1 * k1[..., None]).sum(1) + (res2 * k2[..., None]).sum(1)) / np.maximum(cnt, 1)[:, None]
+        # the kept residuals summed over the points in order (as (res * k).sum(1)), without the products array
+        step = (np.einsum("anc,an->ac", res1, k1.astype(np.float64))
+                + np.einsum("amc,am->ac", res2, k2.astype(np.float64))) / np.maximum(cnt, 1)[:, None]
         stop = n_ok < 3
         step[stop] = 0
         if fix is not None and fix[idx].any():
