@@ -482,15 +482,24 @@ class ObjectCaster:
         # the kept pixels (flat indices into the concatenated windows), per window, then their rows / columns
         sizes_a = hh * ww
         offs = np.concatenate([[0], np.cumsum(sizes_a)[:-1]])
-        if keep is None or callable(keep):
-            idx, cnt = np.arange(total), sizes_a
+        if hasattr(keep, "window"):      # a rule that gives each window's map: its kept pixels by np.nonzero
+            rc = [np.nonzero(keep.window(j, w)) if n else (np.zeros(0, np.int64),) * 2
+                  for j, (w, n) in enumerate(zip(cw, sizes))]
+            cnt = np.array([len(r) for r, _ in rc], np.int64)
+            r_loc = np.concatenate([r for r, _ in rc]).astype(np.int64, copy=False)
+            c_loc = np.concatenate([c for _, c in rc]).astype(np.int64, copy=False)
+            kp = np.repeat(np.arange(n_win), cnt)
+            idx = np.repeat(offs, cnt) + r_loc * np.repeat(ww, cnt) + c_loc
         else:
-            idx = np.flatnonzero(np.concatenate([np.ones(n, bool) if m is None else np.asarray(m, bool).reshape(n)
-                                                 for m, n in zip(keep, sizes) if n]))
-            cnt = np.diff(np.searchsorted(idx, np.append(offs, total)))
-        kp = np.repeat(np.arange(n_win), cnt)
-        r_loc, c_loc = np.divmod(idx - np.repeat(offs, cnt), np.repeat(ww, cnt))
-        if callable(keep):      # a rule on (window, camera-grid row, column), evaluated for every pixel at once
+            if keep is None or callable(keep):
+                idx, cnt = np.arange(total), sizes_a
+            else:
+                idx = np.flatnonzero(np.concatenate([np.ones(n, bool) if m is None else np.asarray(m, bool).reshape(n)
+                                                     for m, n in zip(keep, sizes) if n]))
+                cnt = np.diff(np.searchsorted(idx, np.append(offs, total)))
+            kp = np.repeat(np.arange(n_win), cnt)
+            r_loc, c_loc = np.divmod(idx - np.repeat(offs, cnt), np.repeat(ww, cnt))
+        if callable(keep) and not hasattr(keep, "window"):   # a rule on (window, row, column) of every pixel
             m = np.asarray(keep(kp, r_loc + wa[kp, 0], c_loc + wa[kp, 2]), bool)
             idx, kp, r_loc, c_loc = idx[m], kp[m], r_loc[m], c_loc[m]
             cnt = np.bincount(kp, minlength=n_win)
@@ -944,9 +953,10 @@ def _pixel_costs(k: np.ndarray, r: np.ndarray, c: np.ndarray, d: np.ndarray, n: 
 _NEAR_MARGIN = 1e-4
 
 
-def _cost_pixels(near: np.ndarray, rd: _RegionData):
-    """The rule ``keep(k, rows, cols)`` (:meth:`ObjectCaster.cast_pixels`) of the pixels where FittingCost can
-    depend on the depth of pose ``k`` (nearest vertex depth ``near[k]``).
+class _CostPixels:
+    """The rule (:meth:`ObjectCaster.cast_pixels`) of the pixels where FittingCost can depend on the depth
+    of pose ``k`` (nearest vertex depth ``near[k]``): ``rule(k, rows, cols)`` per pixel, ``rule.window(k, w)``
+    as a map of window ``w``.
 
     Region pixels (terms 1 and 2) and the other pixels whose observed depth
     lies beyond the model's nearest vertex depth (term 3: only there can
@@ -955,13 +965,20 @@ def _cost_pixels(near: np.ndarray, rd: _RegionData):
     rendered depth is at least ``near``; FittingCost sums only the positive
     terms, so leaving these pixels uncast changes no float.
     """
-    thr = np.asarray(near, np.float64) * (1.0 - _NEAR_MARGIN)
-    mask, depth, W = rd.mask.reshape(-1), rd.depth.reshape(-1), rd.depth.shape[1]
 
-    def keep(k, r, c):
-        g = r * W + c
-        return mask[g] | (depth[g] > thr[k])
-    return keep
+    def __init__(self, near: np.ndarray, rd: _RegionData):
+        self.thr = np.asarray(near, np.float64) * (1.0 - _NEAR_MARGIN)
+        self.mask, self.depth = rd.mask, rd.depth
+
+    def __call__(self, k, r, c):
+        return self.mask[r, c] | (self.depth[r, c] > self.thr[k])
+
+    def window(self, k: int, w) -> np.ndarray:
+        r0, r1, c0, c1 = w
+        return self.mask[r0:r1, c0:c1] | (self.depth[r0:r1, c0:c1] > self.thr[k])
+
+
+_cost_pixels = _CostPixels
 
 
 def _window_cost(d: np.ndarray | None, w, rd: _RegionData, cfg) -> float:
@@ -1010,22 +1027,32 @@ def _model_points(d: np.ndarray, win, cam, max_points: int, observed: np.ndarray
     return (rays[rr, cc] * d[rr, cc][:, None]).astype(np.float64)
 
 
-def _icp_pixels(near: np.ndarray, observed: np.ndarray, region: np.ndarray, occlusion_tol: float):
-    """The rule ``keep(k, rows, cols)`` (:meth:`ObjectCaster.cast_pixels`) of the pixels whose hits
-    :func:`_model_points` can keep for pose ``k`` (nearest vertex depth ``near[k]``).
+class _IcpPixels:
+    """The rule (:meth:`ObjectCaster.cast_pixels`; per pixel and per window, as :class:`_CostPixels`) of the
+    pixels whose hits :func:`_model_points` can keep for pose ``k`` (nearest vertex depth ``near[k]``).
 
     Outside the region, a pixel whose observed depth (times 1 + ``occlusion_tol``)
     is nearer than the posed model's nearest vertex depth only ever has
     occluded hits, which are dropped; leaving it uncast keeps the same points.
     """
-    thr = np.asarray(near, np.float64) * (1.0 - _NEAR_MARGIN)
-    reg, obs, W = region.reshape(-1), observed.reshape(-1), observed.shape[1]
 
-    def keep(k, r, c):
-        g = r * W + c
-        o = obs[g].astype(np.float64)
-        return reg[g] | (o <= 0) | (o * (1.0 + occlusion_tol) >= thr[k])
-    return keep
+    def __init__(self, near: np.ndarray, observed: np.ndarray, region: np.ndarray, occlusion_tol: float):
+        self.thr = np.asarray(near, np.float64) * (1.0 - _NEAR_MARGIN)
+        self.obs, self.reg, self.f = observed, region, 1.0 + float(occlusion_tol)
+
+    def _rule(self, o, reg, thr):
+        o = o.astype(np.float64)
+        return reg | (o <= 0) | (o * self.f >= thr)
+
+    def __call__(self, k, r, c):
+        return self._rule(self.obs[r, c], self.reg[r, c], self.thr[k])
+
+    def window(self, k: int, w) -> np.ndarray:
+        r0, r1, c0, c1 = w
+        return self._rule(self.obs[r0:r1, c0:c1], self.reg[r0:r1, c0:c1], self.thr[k])
+
+
+_icp_pixels = _IcpPixels
 
 
 def _icp_model_points(cs: ObjectCaster, poses, rd: _RegionData, cfg, depth: np.ndarray, camera: Camera,
