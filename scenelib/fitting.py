@@ -23,6 +23,10 @@ cast ~1 ms here). With camera directions of z = 1 the hit parameter is z-depth
 (as in :class:`scenelib.render.MeshSet`, whose depth maps this reproduces).
 Only the window of the model's projection is cast (a ray outside it cannot hit
 the model); FittingCost charges the region's pixels outside it as missing.
+Inside it, a pixel outside the region whose observed depth is missing or
+nearer than the pose's nearest vertex is not cast either: a hit there adds
+nothing to FittingCost (which sums the positive terms only) and is an
+occluded point ICP drops, so the costs, points and poses stay the same floats.
 Each ray is transformed as part of the window covering the region and the
 model (so its float32 direction, hence every depth, cost and fitted pose, is
 the one a cast of that whole window gives). The translation ICP of all
