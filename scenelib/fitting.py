@@ -23,6 +23,10 @@ cast ~1 ms here). With camera directions of z = 1 the hit parameter is z-depth
 (as in :class:`scenelib.render.MeshSet`, whose depth maps this reproduces).
 Only the window of the model's projection is cast (a ray outside it cannot hit
 the model); FittingCost charges the region's pixels outside it as missing.
+Inside it, a pixel outside the region whose observed depth is missing or
+nearer than the pose's nearest vertex is not cast either: a hit there adds
+nothing to FittingCost (which sums the positive terms only) and is an
+occluded point ICP drops, so the costs, points and poses stay the same floats.
 Each ray is transformed as part of the window covering the region and the
 model (so its float32 direction, hence every depth, cost and fitted pose, is
 the one a cast of that whole window gives). The translation ICP of all
@@ -186,9 +190,16 @@ class FitConfig:
 # --------------------------------------------------------------------------- geometry helpers
 def rotation_y(theta_deg: float) -> np.ndarray:
     """(3, 3) rotation by ``theta_deg`` about the y axis (room frame: up)."""
+    return _rotation_y(float(theta_deg)).copy()
+
+
+@lru_cache(maxsize=256)
+def _rotation_y(theta_deg: float) -> np.ndarray:
     t = np.deg2rad(theta_deg)
     c, s = np.cos(t), np.sin(t)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    r = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    r.flags.writeable = False
+    return r
 
 
 def pose_to_camera(room_from_camera: np.ndarray, scale: float, theta_deg: float,
@@ -254,11 +265,17 @@ class ObjectCaster:
         vertex. A mesh that straddles the camera plane (some vertex at
         z ≤ 1 mm) is clipped there first (:func:`_clipped_window`).
         """
+        return self.windows_and_near(poses, camera)[0]
+
+    def windows_and_near(self, poses: Sequence[np.ndarray], camera: Camera
+                         ) -> tuple[list[tuple[int, int, int, int] | None], np.ndarray]:
+        """:meth:`windows_of` and, per pose, the smallest z of the posed mesh (n,) (a lower bound of every
+        z-depth it renders; the extreme points of its hull attain it)."""
         n = len(poses)
         if n == 0:
-            return []
+            return [], np.zeros(0)
         if len(self.vertices) == 0:
-            return [None] * n
+            return [None] * n, np.full(n, np.inf)
         P = np.asarray(poses, np.float64).reshape(n, 4, 4)
         # the bounds of a projection (and the sign of z) are attained at extreme points of the mesh
         p = np.matmul(self._extreme[None], P[:, :3, :3].transpose(0, 2, 1)) + P[:, None, :3, 3]   # (n, V, 3)
@@ -272,16 +289,19 @@ class ObjectCaster:
         r0 = np.maximum(np.floor(v.min(1)), 0)
         r1 = np.minimum(np.ceil(v.max(1)) + 1, camera.height)
         out: list[tuple[int, int, int, int] | None] = []
+        all_behind, any_behind = behind.all(1), behind.any(1)
+        empty = (r0 >= r1) | (c0 >= c1)
+        box = np.stack([r0, r1, c0, c1], 1).astype(np.int64).tolist()
         for k in range(n):
-            if behind[k].all():
+            if all_behind[k]:
                 out.append(None)
-            elif behind[k].any():  # straddles the camera plane: the part in front of it
+            elif any_behind[k]:  # straddles the camera plane: the part in front of it
                 out.append(_clipped_window(p[k], behind[k], camera))
-            elif r0[k] >= r1[k] or c0[k] >= c1[k]:
+            elif empty[k]:
                 out.append(None)
             else:
-                out.append((int(r0[k]), int(r1[k]), int(c0[k]), int(c1[k])))
-        return out
+                out.append(tuple(box[k]))
+        return out, z.min(1)
 
     def cast(self, pose: np.ndarray, camera: Camera, window=None, *, back: bool = False) -> np.ndarray:
         """Depth of the posed mesh.
@@ -355,7 +375,7 @@ class ObjectCaster:
     def cast_flat(self, poses: Sequence[np.ndarray], camera: Camera,
                   windows: Sequence[tuple[int, int, int, int]], rays: np.ndarray | None = None,
                   sub: Sequence[tuple[int, int, int, int] | None] | None = None, *,
-                  tag: str = "other") -> np.ndarray:
+                  tag: str = "other", keep: Sequence[np.ndarray | None] | None = None) -> np.ndarray:
         """:meth:`cast_many`'s depth maps, raveled and concatenated: one (Σ h_i·w_i,) float32 array.
 
         Parameters
@@ -373,6 +393,10 @@ class ObjectCaster:
             :meth:`cast_many` would cast for that pixel of the full window,
             so the depths equal the corresponding crop of its maps.
         tag : str, the purpose :data:`RAY_COUNTS` counts these rays under
+        keep : sequence of (h_i, w_i) bool or None, optional
+            Per cast (sub-)window, the pixels to cast (None: all of them);
+            the others are returned as misses (0) without being cast. A kept
+            ray is the same ray, so its depth is the one a full cast gives.
         """
         cw = list(windows) if sub is None else list(sub)
         sizes = [0 if w is None else (int(w[1]) - int(w[0])) * (int(w[3]) - int(w[2])) for w in cw]
@@ -381,6 +405,8 @@ class ObjectCaster:
             return np.zeros(total, np.float32)
         P = np.asarray(poses, np.float64).reshape(-1, 4, 4)
         Ainv = np.linalg.inv(P[:, :3, :3])
+        if rays is None:
+            return self._cast_flat_rows(P, Ainv, camera, cw, sizes, total, keep, tag)
         ray = np.empty((total, 6), np.float32)
         start = 0
         for k, (win, n) in enumerate(zip(windows, sizes)):
@@ -388,17 +414,6 @@ class ObjectCaster:
                 continue
             blk = ray[start:start + n]
             blk[:, :3] = -(Ainv[k] @ P[k, :3, 3])
-            if rays is None:
-                s0, s1, s2, s3 = (int(x) for x in (win if sub is None else sub[k]))
-                x = (np.arange(s2, s3, dtype=np.float64) - camera.cx) / camera.fx
-                y = (np.arange(s0, s1, dtype=np.float64) - camera.cy) / camera.fy
-                A = Ainv[k]
-                col = x[:, None] * A[:, 0] + A[:, 2]            # (w, 3)
-                row = y[:, None] * A[:, 1]                      # (h, 3)
-                np.add(row[:, None, :], col[None, :, :], out=blk.reshape(s1 - s0, s3 - s2, 6)[..., 3:],
-                       casting="same_kind")
-                start += n
-                continue
             d = rays[win[0]:win[1], win[2]:win[3]]
             h, w = d.shape[:2]
             dirs = d.reshape(-1, 3) @ Ainv[k].T.astype(np.float32)
@@ -409,7 +424,97 @@ class ObjectCaster:
                 blk.reshape(s1 - s0, s3 - s2, 6)[..., 3:] = \
                     dirs.reshape(h, w, 3)[s0 - win[0]:s1 - win[0], s2 - win[2]:s3 - win[2]]
             start += n
-        return self._cast_rays(ray, tag)
+        if keep is None:
+            return self._cast_rays(ray, tag)
+        sel = np.concatenate([np.ones(n, bool) if k is None else np.asarray(k, bool).reshape(n)
+                              for k, n in zip(keep, sizes) if n])
+        out = np.zeros(total, np.float32)
+        if sel.any():
+            out[sel] = self._cast_rays(ray[sel], tag)
+        return out
+
+    def _cast_flat_rows(self, P, Ainv, camera: Camera, cw, sizes, total: int, keep, tag: str) -> np.ndarray:
+        """:meth:`cast_flat` without ``rays``: directions from the intrinsics, built for the kept pixels only."""
+        ray, _, _, _, idx = self._pixel_rays(P, Ainv, camera, cw, sizes, total, keep)
+        if idx is None:
+            return self._cast_rays(ray, tag)
+        out = np.zeros(total, np.float32)
+        if len(ray):
+            out[idx] = self._cast_rays(ray, tag)
+        return out
+
+    def cast_pixels(self, poses: Sequence[np.ndarray], camera: Camera, windows: Sequence[tuple[int, int, int, int]],
+                    keep=None, *, tag: str = "other"):
+        """The kept pixels of each pose's window, cast in ONE call: ``(k, rows, cols, depth)``.
+
+        ``keep``: per window a bool map of the pixels to cast (None: all), or one
+        function ``keep(k, rows, cols) -> bool`` of every pixel's window and
+        camera-grid coordinates. ``k`` (n,) is the pose of each cast pixel, ``rows`` / ``cols`` its
+        camera-grid coordinates, ``depth`` (n,) float32 its front z-depth (0
+        on a miss); pixels in pose order, row-major within a window. The rays
+        and depths are those of :meth:`cast_flat` (without ``rays``).
+        """
+        cw = list(windows)
+        sizes = [(int(w[1]) - int(w[0])) * (int(w[3]) - int(w[2])) for w in cw]
+        total = int(sum(sizes))
+        if self.empty or total == 0:
+            z = np.zeros(0, np.int64)
+            return z, z, z, np.zeros(0, np.float32)
+        P = np.asarray(poses, np.float64).reshape(-1, 4, 4)
+        Ainv = np.linalg.inv(P[:, :3, :3])
+        ray, kp, rr, cc, _ = self._pixel_rays(P, Ainv, camera, cw, sizes, total, keep)
+        d = self._cast_rays(ray, tag) if len(ray) else np.zeros(0, np.float32)
+        return kp, rr, cc, d
+
+    def _pixel_rays(self, P, Ainv, camera: Camera, cw, sizes, total: int, keep):
+        """Object-frame rays (n, 6) float32 of the kept pixels of windows ``cw``, their pose, row, column
+        (camera grid) and their flat indices into the concatenated windows (None: every pixel).
+
+        The direction of pixel (r, c) is ``float32(y_r · A⁻¹e₁ + (x_c · A⁻¹e₀ + A⁻¹e₂))``, each
+        component evaluated in float64 with the same operations whatever the window or the kept set.
+        """
+        n_win = len(cw)
+        wa = np.array([w if w is not None else (0, 0, 0, 0) for w in cw], np.int64).reshape(n_win, 4)
+        hh, ww = wa[:, 1] - wa[:, 0], wa[:, 3] - wa[:, 2]
+        # per window, the row terms y_r · A⁻¹e₁ and column terms x_c · A⁻¹e₀ + A⁻¹e₂ (concatenated tables)
+        kr, kc = np.repeat(np.arange(n_win), hh), np.repeat(np.arange(n_win), ww)
+        ro, co = np.concatenate([[0], np.cumsum(hh)[:-1]]), np.concatenate([[0], np.cumsum(ww)[:-1]])
+        y = ((np.arange(len(kr)) - ro[kr] + wa[kr, 0]).astype(np.float64) - camera.cy) / camera.fy
+        x = ((np.arange(len(kc)) - co[kc] + wa[kc, 2]).astype(np.float64) - camera.cx) / camera.fx
+        rt = np.ascontiguousarray((y[:, None] * Ainv[kr, :, 1]).T)                       # (3, Σh)
+        ct = np.ascontiguousarray((x[:, None] * Ainv[kc, :, 0] + Ainv[kc, :, 2]).T)      # (3, Σw)
+        # the kept pixels (flat indices into the concatenated windows), per window, then their rows / columns
+        sizes_a = hh * ww
+        offs = np.concatenate([[0], np.cumsum(sizes_a)[:-1]])
+        if hasattr(keep, "window"):      # a rule that gives each window's map: its kept pixels by np.nonzero
+            rc = [np.nonzero(keep.window(j, w)) if n else (np.zeros(0, np.int64),) * 2
+                  for j, (w, n) in enumerate(zip(cw, sizes))]
+            cnt = np.array([len(r) for r, _ in rc], np.int64)
+            r_loc = np.concatenate([r for r, _ in rc]).astype(np.int64, copy=False)
+            c_loc = np.concatenate([c for _, c in rc]).astype(np.int64, copy=False)
+            kp = np.repeat(np.arange(n_win), cnt)
+            idx = np.repeat(offs, cnt) + r_loc * np.repeat(ww, cnt) + c_loc
+        else:
+            if keep is None or callable(keep):
+                idx, cnt = np.arange(total), sizes_a
+            else:
+                idx = np.flatnonzero(np.concatenate([np.ones(n, bool) if m is None else np.asarray(m, bool).reshape(n)
+                                                     for m, n in zip(keep, sizes) if n]))
+                cnt = np.diff(np.searchsorted(idx, np.append(offs, total)))
+            kp = np.repeat(np.arange(n_win), cnt)
+            r_loc, c_loc = np.divmod(idx - np.repeat(offs, cnt), np.repeat(ww, cnt))
+        if callable(keep) and not hasattr(keep, "window"):   # a rule on (window, row, column) of every pixel
+            m = np.asarray(keep(kp, r_loc + wa[kp, 0], c_loc + wa[kp, 2]), bool)
+            idx, kp, r_loc, c_loc = idx[m], kp[m], r_loc[m], c_loc[m]
+            cnt = np.bincount(kp, minlength=n_win)
+        ri, ci = r_loc + np.repeat(ro, cnt), c_loc + np.repeat(co, cnt)
+        o = np.array([-(Ainv[i] @ P[i, :3, 3]) for i in range(len(P))]).reshape(-1, 3)    # object-frame origins
+        ray_t = np.empty((6, len(idx)), np.float32)
+        for j in range(3):      # one component at a time (long inner loops), then one transposed copy
+            ray_t[j] = np.repeat(o[:, j], cnt)
+            ray_t[3 + j] = rt[j][ri] + ct[j][ci]
+        return (np.ascontiguousarray(ray_t.T), kp, r_loc + np.repeat(wa[:, 0], cnt), c_loc + np.repeat(wa[:, 2], cnt),
+                None if keep is None else idx)   # (keep None: every pixel, in order)
 
     def _cast_rays(self, ray: np.ndarray, tag: str) -> np.ndarray:
         """Front z-depth (0 on a miss) of (n, 6) float32 object-frame rays, one Open3D call."""
@@ -522,7 +627,9 @@ def fitting_cost(observed: np.ndarray, rendered: np.ndarray, region: np.ndarray,
     ``max(I_d - d̂, 0)``: a model rendered *behind* observed surfaces outside
     its region (occluded) costs nothing, one sticking out in front of them
     does. Pixels with missing observed depth add nothing to terms 1 and 3
-    (they still count as region pixels for term 2).
+    (they still count as region pixels for term 2). Term 3 is summed over
+    its positive entries only, so pixels that add zero to it need not be
+    rendered (:func:`_cost_pixels`) for the sum to stay the same float.
     """
     I = np.asarray(observed, np.float64)
     d = np.asarray(rendered, np.float64)
@@ -531,7 +638,8 @@ def fitting_cost(observed: np.ndarray, rendered: np.ndarray, region: np.ndarray,
     obs = I > 0
     t1 = float(np.abs(I - d)[r & s & obs].sum())
     t2 = float(c_missing * np.count_nonzero(r & ~s))
-    t3 = float(np.maximum(I - d, 0)[~r & s & obs].sum())
+    diff = I - d
+    t3 = float(diff[~r & s & obs & (diff > 0)].sum())      # summed over its positive terms only
     cost = t1 + t2 + t3
     return (cost, (t1, t2, t3)) if terms else cost
 
@@ -801,28 +909,80 @@ def _model_costs(caster, poses, rd: _RegionData, cfg, *, tag: str = "cost") -> l
     A ray outside the window of the model's projection
     (:meth:`ObjectCaster.windows_of`) cannot hit it, so those pixels of
     region ∪ model are misses: region pixels there cost ``c_missing``, other
-    pixels nothing. The terms are summed over the rendered pixels in the same
-    (row-major) order as :func:`fitting_cost` sums them over the larger window.
+    pixels nothing; inside it only the pixels where a term can depend on the
+    model are cast (:func:`_cost_pixels`). The terms are summed over the
+    rendered pixels in the same (row-major) order as :func:`fitting_cost`
+    sums them over the larger window (:func:`_pixel_costs`).
     """
-    wins = caster.windows_of(poses, rd.cam)
-    cast = [(p, w) for p, w in zip(poses, wins) if w is not None]
-    flat = None
-    if cast:
-        flat = caster.cast_flat([p for p, _ in cast], rd.cam, [_union(rd.bbox, w) for _, w in cast], None,
-                                sub=[w for _, w in cast], tag=tag)
-    out, start = [], 0
-    for w in wins:
-        t1 = t3 = 0.0
-        n_rs = 0
-        if w is not None:
-            r0, r1, c0, c1 = w
-            n = (r1 - r0) * (c1 - c0)
-            d = flat[start:start + n].reshape(r1 - r0, c1 - c0)
-            start += n
-            out.append(_window_cost(d, w, rd, cfg))
-        else:
-            out.append(_window_cost(None, None, rd, cfg))
+    wins, near = caster.windows_and_near(poses, rd.cam)
+    ci = [i for i, w in enumerate(wins) if w is not None]
+    out = [_window_cost(None, None, rd, cfg)] * len(poses)
+    if ci:
+        k, r, c, d = caster.cast_pixels([poses[i] for i in ci], rd.cam, [wins[i] for i in ci],
+                                        keep=_cost_pixels(near[ci], rd), tag=tag)
+        for i, cost in zip(ci, _pixel_costs(k, r, c, d, len(ci), rd, cfg)):
+            out[i] = cost
     return out
+
+
+def _pixel_costs(k: np.ndarray, r: np.ndarray, c: np.ndarray, d: np.ndarray, n: int, rd: _RegionData,
+                 cfg) -> list[float]:
+    """:func:`_window_cost` of ``n`` poses from their cast pixels (pose ``k``, work-grid row ``r`` / column ``c``,
+    depth ``d``; pose order, row-major within a pose), the same floats: each pose's terms are summed
+    (``np.sum``) over its hits in the same order."""
+    hit = d > 0
+    k, d = k[hit], d[hit]
+    g = r[hit] * rd.depth.shape[1] + c[hit]
+    I = rd.depth.reshape(-1)[g]
+    reg = rd.mask.reshape(-1)[g]
+    diff = I - d.astype(np.float64)
+    obs = I > 0
+    m1 = reg & obs
+    m3 = ~reg & obs & (diff > 0)
+    a1, a3 = np.abs(diff[m1]), diff[m3]
+    poses = np.arange(n + 1)
+    b1, b3 = np.searchsorted(k[m1], poses), np.searchsorted(k[m3], poses)
+    n_rs = np.bincount(k[reg], minlength=n)
+    out = []
+    for j in range(n):
+        t1 = float(a1[b1[j]:b1[j + 1]].sum())
+        t3 = float(a3[b3[j]:b3[j + 1]].sum())
+        t2 = float(cfg.c_missing * (rd.n_mask - int(n_rs[j])))
+        out.append((t1 + t2 + t3) * rd.unit)
+    return out
+
+
+#: Relative margin by which an observed depth must exceed a pose's nearest vertex depth for a pixel
+#: outside the region to be cast (far above the float32 error of a rendered depth)
+_NEAR_MARGIN = 1e-4
+
+
+class _CostPixels:
+    """The rule (:meth:`ObjectCaster.cast_pixels`) of the pixels where FittingCost can depend on the depth
+    of pose ``k`` (nearest vertex depth ``near[k]``): ``rule(k, rows, cols)`` per pixel, ``rule.window(k, w)``
+    as a map of window ``w``.
+
+    Region pixels (terms 1 and 2) and the other pixels whose observed depth
+    lies beyond the model's nearest vertex depth (term 3: only there can
+    the model stick out in front of an observed surface). Elsewhere a hit
+    adds nothing: no observed depth, or ``max(I_d − d̂, 0)`` = 0 since every
+    rendered depth is at least ``near``; FittingCost sums only the positive
+    terms, so leaving these pixels uncast changes no float.
+    """
+
+    def __init__(self, near: np.ndarray, rd: _RegionData):
+        self.thr = np.asarray(near, np.float64) * (1.0 - _NEAR_MARGIN)
+        self.mask, self.depth = rd.mask, rd.depth
+
+    def __call__(self, k, r, c):
+        return self.mask[r, c] | (self.depth[r, c] > self.thr[k])
+
+    def window(self, k: int, w) -> np.ndarray:
+        r0, r1, c0, c1 = w
+        return self.mask[r0:r1, c0:c1] | (self.depth[r0:r1, c0:c1] > self.thr[k])
+
+
+_cost_pixels = _CostPixels
 
 
 def _window_cost(d: np.ndarray | None, w, rd: _RegionData, cfg) -> float:
@@ -842,7 +1002,7 @@ def _window_cost(d: np.ndarray | None, w, rd: _RegionData, cfg) -> float:
         diff = I - d[s].astype(np.float64)
         obs = I > 0
         t1 = float(np.abs(diff)[r & obs].sum())
-        t3 = float(np.maximum(diff, 0)[~r & obs].sum())
+        t3 = float(diff[~r & obs & (diff > 0)].sum())       # the positive terms (as fitting_cost)
         n_rs = int(np.count_nonzero(r))
     t2 = float(cfg.c_missing * (rd.n_mask - n_rs))
     return (t1 + t2 + t3) * rd.unit
@@ -871,6 +1031,34 @@ def _model_points(d: np.ndarray, win, cam, max_points: int, observed: np.ndarray
     return (rays[rr, cc] * d[rr, cc][:, None]).astype(np.float64)
 
 
+class _IcpPixels:
+    """The rule (:meth:`ObjectCaster.cast_pixels`; per pixel and per window, as :class:`_CostPixels`) of the
+    pixels whose hits :func:`_model_points` can keep for pose ``k`` (nearest vertex depth ``near[k]``).
+
+    Outside the region, a pixel whose observed depth (times 1 + ``occlusion_tol``)
+    is nearer than the posed model's nearest vertex depth only ever has
+    occluded hits, which are dropped; leaving it uncast keeps the same points.
+    """
+
+    def __init__(self, near: np.ndarray, observed: np.ndarray, region: np.ndarray, occlusion_tol: float):
+        self.thr = np.asarray(near, np.float64) * (1.0 - _NEAR_MARGIN)
+        self.obs, self.reg, self.f = observed, region, 1.0 + float(occlusion_tol)
+
+    def _rule(self, o, reg, thr):
+        o = o.astype(np.float64)
+        return reg | (o <= 0) | (o * self.f >= thr)
+
+    def __call__(self, k, r, c):
+        return self._rule(self.obs[r, c], self.reg[r, c], self.thr[k])
+
+    def window(self, k: int, w) -> np.ndarray:
+        r0, r1, c0, c1 = w
+        return self._rule(self.obs[r0:r1, c0:c1], self.reg[r0:r1, c0:c1], self.thr[k])
+
+
+_icp_pixels = _IcpPixels
+
+
 def _icp_model_points(cs: ObjectCaster, poses, rd: _RegionData, cfg, depth: np.ndarray, camera: Camera,
                       mask: np.ndarray) -> list[np.ndarray]:
     """The model points (≤ ``cfg.max_points`` each, camera frame) ICP aligns, one array per pose.
@@ -882,7 +1070,7 @@ def _icp_model_points(cs: ObjectCaster, poses, rd: _RegionData, cfg, depth: np.n
     s · ⌈√(window / that)⌉ instead, so no pose casts much more than that
     many rays. One cast per grid.
     """
-    wins = cs.windows_of(poses, rd.icp_cam)
+    wins, near = cs.windows_and_near(poses, rd.icp_cam)
     cap = max(float(cfg.icp_max_window) * cfg.max_points, 1.0)
     groups: dict[int, list[int]] = {}
     for h, w in enumerate(wins):
@@ -900,14 +1088,41 @@ def _icp_model_points(cs: ObjectCaster, poses, rd: _RegionData, cfg, depth: np.n
             rays, obs, reg = _grid_rays(cam), subsample(depth, k).astype(np.float32), subsample(mask, k).astype(bool)
             ws = cs.windows_of([poses[h] for h in hs], cam)
         keep = [(h, w) for h, w in zip(hs, ws) if w is not None]
-        flat = cs.cast_flat([poses[h] for h, _ in keep], cam, [w for _, w in keep], tag="icp")
-        start = 0
-        for h, w in keep:
-            n = (w[1] - w[0]) * (w[3] - w[2])
-            d = flat[start:start + n].reshape(w[1] - w[0], w[3] - w[2])
-            start += n
-            pts[h] = _model_points(d, w, rays, cfg.max_points, obs, reg, cfg.occlusion_tol)
+        if not keep:
+            continue
+        kk, rr, cc, d = cs.cast_pixels([poses[h] for h, _ in keep], cam, [w for _, w in keep], tag="icp",
+                                       keep=_icp_pixels(near[[h for h, _ in keep]], obs, reg, cfg.occlusion_tol))
+        for j, p in enumerate(_pixel_model_points(kk, rr, cc, d, len(keep), rays, cfg.max_points, obs, reg,
+                                                  cfg.occlusion_tol)):
+            pts[keep[j][0]] = p
     return pts
+
+
+@lru_cache(maxsize=4096)
+def _even_picks(n: int, m: int) -> np.ndarray:
+    """``np.linspace(0, n - 1, m).astype(int)``: the evenly spaced positions :func:`_model_points` keeps."""
+    a = np.linspace(0, n - 1, m).astype(int)
+    a.flags.writeable = False
+    return a
+
+
+def _pixel_model_points(k, r, c, d, n: int, rays: np.ndarray, max_points: int, observed: np.ndarray,
+                        region: np.ndarray, occlusion_tol: float) -> list[np.ndarray]:
+    """:func:`_model_points` of ``n`` poses from their cast pixels (as :meth:`ObjectCaster.cast_pixels` gives
+    them, on the grid of ``rays`` / ``observed`` / ``region``): the same points, one array per pose."""
+    g = r * observed.shape[1] + c
+    o = observed.reshape(-1)[g]
+    hit = (d > 0) & (region.reshape(-1)[g] | (o <= 0) | (d <= o * (1 + occlusion_tol)))
+    k, g, d = k[hit], g[hit], d[hit]
+    b = np.searchsorted(k, np.arange(n + 1))
+    pick = []
+    for j in range(n):
+        m = int(b[j + 1] - b[j])
+        pick.append(np.arange(b[j], b[j + 1]) if m <= max_points else b[j] + _even_picks(m, max_points))
+    sel = np.concatenate(pick) if pick else np.zeros(0, np.int64)
+    P = (rays.reshape(-1, 3)[g[sel]] * d[sel][:, None]).astype(np.float64)
+    cnt = np.minimum(np.diff(b), max_points)
+    return np.split(P, np.cumsum(cnt)[:-1]) if n else []
 
 
 def _icp_translation(model_pts: np.ndarray, rd: _RegionData, cfg) -> np.ndarray:
@@ -1012,8 +1227,8 @@ def _icp_block(P: np.ndarray, valid: np.ndarray, active: np.ndarray, R: np.ndarr
         a = len(idx)
         rows = np.arange(a)[:, None]
         ti = t[idx]
-        Q = P32[idx] + ti[:, None, :].astype(np.float32)      # (a, N, 3)
-        V = valid[idx]
+        Pi, P32i, V = (P, P32, valid) if a == A else (P[idx], P32[idx], valid[idx])
+        Q = P32i + ti[:, None, :].astype(np.float32)          # (a, N, 3)
         # squared distances (a, N, M) = max(|q|² + |r|² − 2 q·r, 0), evaluated as written with fewer passes:
         # (2q)·r is exactly 2(q·r); |q|² summed left to right as np.sum does over 3 terms; the clip
         # to 0 is applied where a minimum is negative (it changes the arg-min only there)
@@ -1039,13 +1254,15 @@ def _icp_block(P: np.ndarray, valid: np.ndarray, active: np.ndarray, R: np.ndarr
         ok1 = V & (d1 < md)                                    # strict, as cKDTree's distance_upper_bound
         ok2 = np.isfinite(d2) & (d2 < md)
         n_ok = ok1.sum(1) + ok2.sum(1)
-        Qd = P[idx] + ti[:, None, :]
+        Qd = Pi + ti[:, None, :]
         res1 = R[j1] - Qd                                      # (a, N, 3)
         res2 = R[None, :, :] - Qd[rows, i2]                    # (a, M, 3)
         k1 = ok1 & (d1 <= np.maximum(2.5 * _masked_median(d1, ok1), 0.02)[:, None])
         k2 = ok2 & (d2 <= np.maximum(2.5 * _masked_median(d2, ok2), 0.02)[:, None])
         cnt = k1.sum(1) + k2.sum(1)
-        step = ((res1 * k1[..., None]).sum(1) + (res2 * k2[..., None]).sum(1)) / np.maximum(cnt, 1)[:, None]
+        # the kept residuals summed over the points in order (as (res * k).sum(1)), without the products array
+        step = (np.einsum("anc,an->ac", res1, k1.astype(np.float64))
+                + np.einsum("amc,am->ac", res2, k2.astype(np.float64))) / np.maximum(cnt, 1)[:, None]
         stop = n_ok < 3
         step[stop] = 0
         if fix is not None and fix[idx].any():
@@ -1087,8 +1304,9 @@ def _masked_median(d: np.ndarray, ok: np.ndarray) -> np.ndarray:
     """Median of each row of ``d`` over its ``ok`` entries (as ``np.median``); inf for a row without any."""
     x = np.sort(np.where(ok, d, np.inf), axis=1)
     n = ok.sum(1)
-    lo = np.take_along_axis(x, np.maximum((n - 1) // 2, 0)[:, None], 1)[:, 0]
-    hi = np.take_along_axis(x, np.minimum(n // 2, x.shape[1] - 1)[:, None], 1)[:, 0]
+    rows = np.arange(len(x))
+    lo = x[rows, np.maximum((n - 1) // 2, 0)]
+    hi = x[rows, np.minimum(n // 2, x.shape[1] - 1)]
     return np.where(n > 0, (lo + hi) / 2, np.inf)
 
 
@@ -1195,12 +1413,14 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         init.append((costs[j], k, sup if cfg.support_both else (sup[j],)))
     init.sort(key=lambda x: (x[0], x[1]))
     out: list[FitCandidate] = []
+    # the scale × rotation (× support) hypotheses of the kept exemplars: their model points (one cast per
+    # exemplar), one batched ICP for all of them (row-wise: each translation is that of its own ICP), then
+    # one FittingCost cast per exemplar
+    kept = []
     for init_cost, k, supports in init[: cfg.keep]:
         ex, cs = candidates[k], casters[k]
         hyps = [(rel, theta, fl) for fl in supports for rel in cfg.scales for theta in cfg.rotations_deg]
-        fixed = np.array([h[2] for h in hyps], bool)
         s0 = {fl: _base_scale(ex.extents, rd, cfg, fl) for fl in supports}
-        # all scale × rotation (× support) hypotheses at once: one cast, one batched ICP, one cast
         poses, scales = [], []
         for rel, theta, fl in hyps:
             s, c = _initial_pose(ex.extents, rd, rel, theta, cfg, s0[fl], fl)
@@ -1209,7 +1429,14 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         # the model points ICP needs (≤ max_points) are rendered on the region's ICP grid (icp_stride),
         # a pose whose window there is much larger than the region on a coarser one
         pts = _icp_model_points(cs, poses, rd, cfg, depth, camera, mask)
-        T = _icp_translation_batch(pts, rd, cfg, fixed)
+        kept.append((init_cost, k, hyps, poses, scales, pts))
+    T_all = _icp_translation_batch([p for *_, pts in kept for p in pts], rd, cfg,
+                                   np.array([h[2] for _, _, hyps, *_ in kept for h in hyps], bool))
+    start = 0
+    for init_cost, k, hyps, poses, scales, pts in kept:
+        ex, cs = candidates[k], casters[k]
+        T = T_all[start:start + len(poses)]
+        start += len(poses)
         aligned = []
         for p, t in zip(poses, T):
             p = p.copy()
