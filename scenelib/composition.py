@@ -88,10 +88,9 @@ class CompositionConfig:
         around the furniture in front of it, is then the likelier error. 0 = walls
         always confine (compress, else move the object).
     wall_seen : float
-        A wall the observed depth matches (within ``noise_ratio``, on pixels with
-        P_object < 0.5) on more than this share of the pixels where it is the
-        front-most selected model is where the depth puts it and confines every
-        object as the floor does.
+        A wall the observed depth matches (within ``noise_ratio``) on more than this
+        share of the pixels where it is the front-most selected model is where the
+        depth puts it and confines every object as the floor does.
     snap_walls : float, metres
         After confinement, an object whose hidden back stops at most this far
         short of a wall is extended to it
@@ -728,8 +727,8 @@ class Composition:
 def _wall_hidden(st: _State, c: int, cfg: CompositionConfig) -> bool:
     """Whether the sensor leaves layout model ``c``'s position open: of the working pixels where
     it is the front-most selected model (and depth was observed), at most ``wall_seen`` observe
-    it within ``noise_ratio`` and look like layout (P_object < 0.5): a wall placed at the fronts
-    of a furniture run matches the depth there too, but those pixels look like objects."""
+    it within ``noise_ratio``. (P_object cannot tell a wall placed at furniture fronts from a
+    real wall: the SynthRooms-trained classifier gives real walls 0.6-0.8.)"""
     m = st.prep.models[c]
     if m.win is None:
         return True
@@ -738,9 +737,8 @@ def _wall_hidden(st: _State, c: int, cfg: CompositionConfig) -> bool:
     obs = st.prep.depth[r0:r1, c0:c1]
     f = m.front
     own = (st.O.reshape(h, w)[r0:r1, c0:c1] == c) & (f > 0) & (obs > 0)
-    match = np.maximum(obs, f) <= cfg.noise_ratio * np.minimum(obs, f)
-    layout_like = st.prep.p_object[r0:r1, c0:c1] < 0.5      # not the front of a piece of furniture
-    return int((own & match & layout_like).sum()) <= cfg.wall_seen * int(own.sum())
+    seen = own & (np.maximum(obs, f) <= cfg.noise_ratio * np.minimum(obs, f))
+    return int(seen.sum()) <= cfg.wall_seen * int(own.sum())
 
 
 def _see_through_share(o: SceneObject, prep: Prepared, cfg: CompositionConfig) -> float:
