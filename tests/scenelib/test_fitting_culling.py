@@ -82,19 +82,26 @@ def _occluded_region():
     return scene, depth, mask, (v, f)
 
 
+def _perturbed(pose, moves):
+    """Copies of ``pose`` moved by (dx, dz) metres in the camera frame and scaled by s."""
+    out = []
+    for dx, dz, s in moves:
+        p = pose.copy()
+        p[:3, :3] *= s
+        p[0, 3] += dx
+        p[2, 3] += dz
+        out.append(p)
+    return out
+
+
 def test_culled_fitting_costs_equal_full_window_costs_with_occluders_and_holes():
     scene, depth, mask, (v, f) = _occluded_region()
     cfg = FitConfig()
     rd = _prepare_region(depth, CAM, mask, scene.room_from_camera, cfg)
     oc = ObjectCaster(v, f)
     truth = scene.objects[0].object_to_camera
-    poses = [truth]
-    for dx, dz, s in ((0.15, 0.0, 1.0), (-0.3, 0.2, 1.2), (0.0, -0.4, 0.7), (0.0, 1.2, 1.35), (40.0, 0.0, 1.0)):
-        p = truth.copy()
-        p[:3, :3] *= s
-        p[0, 3] += dx
-        p[2, 3] += dz
-        poses.append(p)
+    poses = [truth] + _perturbed(truth, ((0.15, 0.0, 1.0), (-0.3, 0.2, 1.2), (0.0, -0.4, 0.7), (0.0, 1.2, 1.35),
+                                          (40.0, 0.0, 1.0)))
     fitting.RAY_COUNTS.clear()
     got = _model_costs(oc, poses, rd, cfg)
     cast = fitting.RAY_COUNTS["cost"]
@@ -111,13 +118,7 @@ def test_culled_icp_points_equal_points_of_full_window_renders():
     rd = _prepare_region(depth, CAM, mask, scene.room_from_camera, cfg)
     oc = ObjectCaster(v, f)
     truth = scene.objects[0].object_to_camera
-    poses = []
-    for dx, dz, s in ((0.0, 0.0, 1.0), (0.2, -0.3, 1.1), (-0.2, 0.5, 0.8)):
-        p = truth.copy()
-        p[:3, :3] *= s
-        p[0, 3] += dx
-        p[2, 3] += dz
-        poses.append(p)
+    poses = _perturbed(truth, ((0.0, 0.0, 1.0), (0.2, -0.3, 1.1), (-0.2, 0.5, 0.8)))
     fitting.RAY_COUNTS.clear()
     got = _icp_model_points(oc, poses, rd, cfg, depth.astype(np.float32), CAM, mask)
     cast = fitting.RAY_COUNTS["icp"]
