@@ -375,7 +375,7 @@ class ObjectCaster:
     def cast_flat(self, poses: Sequence[np.ndarray], camera: Camera,
                   windows: Sequence[tuple[int, int, int, int]], rays: np.ndarray | None = None,
                   sub: Sequence[tuple[int, int, int, int] | None] | None = None, *,
-                  tag: str = "other", keep: Sequence[np.ndarray | None] | None = None) -> np.ndarray:
+                  tag: str = "other") -> np.ndarray:
         """:meth:`cast_many`'s depth maps, raveled and concatenated: one (Σ h_i·w_i,) float32 array.
 
         Parameters
@@ -393,10 +393,6 @@ class ObjectCaster:
             :meth:`cast_many` would cast for that pixel of the full window,
             so the depths equal the corresponding crop of its maps.
         tag : str, the purpose :data:`RAY_COUNTS` counts these rays under
-        keep : sequence of (h_i, w_i) bool or None, optional
-            Per cast (sub-)window, the pixels to cast (None: all of them);
-            the others are returned as misses (0) without being cast. A kept
-            ray is the same ray, so its depth is the one a full cast gives.
         """
         cw = list(windows) if sub is None else list(sub)
         sizes = [0 if w is None else (int(w[1]) - int(w[0])) * (int(w[3]) - int(w[2])) for w in cw]
@@ -406,7 +402,7 @@ class ObjectCaster:
         P = np.asarray(poses, np.float64).reshape(-1, 4, 4)
         Ainv = np.linalg.inv(P[:, :3, :3])
         if rays is None:
-            return self._cast_flat_rows(P, Ainv, camera, cw, sizes, total, keep, tag)
+            return self._cast_rays(self._pixel_rays(P, Ainv, camera, cw, sizes, total, None)[0], tag)
         ray = np.empty((total, 6), np.float32)
         start = 0
         for k, (win, n) in enumerate(zip(windows, sizes)):
@@ -424,32 +420,14 @@ class ObjectCaster:
                 blk.reshape(s1 - s0, s3 - s2, 6)[..., 3:] = \
                     dirs.reshape(h, w, 3)[s0 - win[0]:s1 - win[0], s2 - win[2]:s3 - win[2]]
             start += n
-        if keep is None:
-            return self._cast_rays(ray, tag)
-        sel = np.concatenate([np.ones(n, bool) if k is None else np.asarray(k, bool).reshape(n)
-                              for k, n in zip(keep, sizes) if n])
-        out = np.zeros(total, np.float32)
-        if sel.any():
-            out[sel] = self._cast_rays(ray[sel], tag)
-        return out
-
-    def _cast_flat_rows(self, P, Ainv, camera: Camera, cw, sizes, total: int, keep, tag: str) -> np.ndarray:
-        """:meth:`cast_flat` without ``rays``: directions from the intrinsics, built for the kept pixels only."""
-        ray, _, _, _, idx = self._pixel_rays(P, Ainv, camera, cw, sizes, total, keep)
-        if idx is None:
-            return self._cast_rays(ray, tag)
-        out = np.zeros(total, np.float32)
-        if len(ray):
-            out[idx] = self._cast_rays(ray, tag)
-        return out
+        return self._cast_rays(ray, tag)
 
     def cast_pixels(self, poses: Sequence[np.ndarray], camera: Camera, windows: Sequence[tuple[int, int, int, int]],
                     keep=None, *, tag: str = "other"):
         """The kept pixels of each pose's window, cast in ONE call: ``(k, rows, cols, depth)``.
 
-        ``keep``: per window a bool map of the pixels to cast (None: all), or one
-        function ``keep(k, rows, cols) -> bool`` of every pixel's window and
-        camera-grid coordinates. ``k`` (n,) is the pose of each cast pixel, ``rows`` / ``cols`` its
+        ``keep``: None (every pixel) or a rule whose ``keep.window(k, window)`` gives
+        the bool map of window k's pixels to cast (:class:`_CostPixels`, :class:`_IcpPixels`). ``k`` (n,) is the pose of each cast pixel, ``rows`` / ``cols`` its
         camera-grid coordinates, ``depth`` (n,) float32 its front z-depth (0
         on a miss); pixels in pose order, row-major within a window. The rays
         and depths are those of :meth:`cast_flat` (without ``rays``).
@@ -486,7 +464,7 @@ class ObjectCaster:
         # the kept pixels (flat indices into the concatenated windows), per window, then their rows / columns
         sizes_a = hh * ww
         offs = np.concatenate([[0], np.cumsum(sizes_a)[:-1]])
-        if hasattr(keep, "window"):      # a rule that gives each window's map: its kept pixels by np.nonzero
+        if keep is not None:             # a rule that gives each window's map: its kept pixels by np.nonzero
             rc = [np.nonzero(keep.window(j, w)) if n else (np.zeros(0, np.int64),) * 2
                   for j, (w, n) in enumerate(zip(cw, sizes))]
             cnt = np.array([len(r) for r, _ in rc], np.int64)
@@ -495,18 +473,9 @@ class ObjectCaster:
             kp = np.repeat(np.arange(n_win), cnt)
             idx = np.repeat(offs, cnt) + r_loc * np.repeat(ww, cnt) + c_loc
         else:
-            if keep is None or callable(keep):
-                idx, cnt = np.arange(total), sizes_a
-            else:
-                idx = np.flatnonzero(np.concatenate([np.ones(n, bool) if m is None else np.asarray(m, bool).reshape(n)
-                                                     for m, n in zip(keep, sizes) if n]))
-                cnt = np.diff(np.searchsorted(idx, np.append(offs, total)))
+            idx, cnt = np.arange(total), sizes_a
             kp = np.repeat(np.arange(n_win), cnt)
             r_loc, c_loc = np.divmod(idx - np.repeat(offs, cnt), np.repeat(ww, cnt))
-        if callable(keep) and not hasattr(keep, "window"):   # a rule on (window, row, column) of every pixel
-            m = np.asarray(keep(kp, r_loc + wa[kp, 0], c_loc + wa[kp, 2]), bool)
-            idx, kp, r_loc, c_loc = idx[m], kp[m], r_loc[m], c_loc[m]
-            cnt = np.bincount(kp, minlength=n_win)
         ri, ci = r_loc + np.repeat(ro, cnt), c_loc + np.repeat(co, cnt)
         o = np.array([-(Ainv[i] @ P[i, :3, 3]) for i in range(len(P))]).reshape(-1, 3)    # object-frame origins
         ray_t = np.empty((6, len(idx)), np.float32)
@@ -629,7 +598,7 @@ def fitting_cost(observed: np.ndarray, rendered: np.ndarray, region: np.ndarray,
     does. Pixels with missing observed depth add nothing to terms 1 and 3
     (they still count as region pixels for term 2). Term 3 is summed over
     its positive entries only, so pixels that add zero to it need not be
-    rendered (:func:`_cost_pixels`) for the sum to stay the same float.
+    rendered (:class:`_CostPixels`) for the sum to stay the same float.
     """
     I = np.asarray(observed, np.float64)
     d = np.asarray(rendered, np.float64)
@@ -910,7 +879,7 @@ def _model_costs(caster, poses, rd: _RegionData, cfg, *, tag: str = "cost") -> l
     (:meth:`ObjectCaster.windows_of`) cannot hit it, so those pixels of
     region ∪ model are misses: region pixels there cost ``c_missing``, other
     pixels nothing; inside it only the pixels where a term can depend on the
-    model are cast (:func:`_cost_pixels`). The terms are summed over the
+    model are cast (:class:`_CostPixels`). The terms are summed over the
     rendered pixels in the same (row-major) order as :func:`fitting_cost`
     sums them over the larger window (:func:`_pixel_costs`).
     """
@@ -919,7 +888,7 @@ def _model_costs(caster, poses, rd: _RegionData, cfg, *, tag: str = "cost") -> l
     out = [_window_cost(None, None, rd, cfg)] * len(poses)
     if ci:
         k, r, c, d = caster.cast_pixels([poses[i] for i in ci], rd.cam, [wins[i] for i in ci],
-                                        keep=_cost_pixels(near[ci], rd), tag=tag)
+                                        keep=_CostPixels(near[ci], rd), tag=tag)
         for i, cost in zip(ci, _pixel_costs(k, r, c, d, len(ci), rd, cfg)):
             out[i] = cost
     return out
@@ -959,8 +928,7 @@ _NEAR_MARGIN = 1e-4
 
 class _CostPixels:
     """The rule (:meth:`ObjectCaster.cast_pixels`) of the pixels where FittingCost can depend on the depth
-    of pose ``k`` (nearest vertex depth ``near[k]``): ``rule(k, rows, cols)`` per pixel, ``rule.window(k, w)``
-    as a map of window ``w``.
+    of pose ``k`` (nearest vertex depth ``near[k]``): ``rule.window(k, w)``, a map of window ``w``.
 
     Region pixels (terms 1 and 2) and the other pixels whose observed depth
     lies beyond the model's nearest vertex depth (term 3: only there can
@@ -974,15 +942,9 @@ class _CostPixels:
         self.thr = np.asarray(near, np.float64) * (1.0 - _NEAR_MARGIN)
         self.mask, self.depth = rd.mask, rd.depth
 
-    def __call__(self, k, r, c):
-        return self.mask[r, c] | (self.depth[r, c] > self.thr[k])
-
     def window(self, k: int, w) -> np.ndarray:
         r0, r1, c0, c1 = w
         return self.mask[r0:r1, c0:c1] | (self.depth[r0:r1, c0:c1] > self.thr[k])
-
-
-_cost_pixels = _CostPixels
 
 
 def _window_cost(d: np.ndarray | None, w, rd: _RegionData, cfg) -> float:
@@ -1032,8 +994,8 @@ def _model_points(d: np.ndarray, win, cam, max_points: int, observed: np.ndarray
 
 
 class _IcpPixels:
-    """The rule (:meth:`ObjectCaster.cast_pixels`; per pixel and per window, as :class:`_CostPixels`) of the
-    pixels whose hits :func:`_model_points` can keep for pose ``k`` (nearest vertex depth ``near[k]``).
+    """The rule (:meth:`ObjectCaster.cast_pixels`, per window as :class:`_CostPixels`) of the pixels whose
+    hits :func:`_model_points` can keep for pose ``k`` (nearest vertex depth ``near[k]``).
 
     Outside the region, a pixel whose observed depth (times 1 + ``occlusion_tol``)
     is nearer than the posed model's nearest vertex depth only ever has
@@ -1044,19 +1006,10 @@ class _IcpPixels:
         self.thr = np.asarray(near, np.float64) * (1.0 - _NEAR_MARGIN)
         self.obs, self.reg, self.f = observed, region, 1.0 + float(occlusion_tol)
 
-    def _rule(self, o, reg, thr):
-        o = o.astype(np.float64)
-        return reg | (o <= 0) | (o * self.f >= thr)
-
-    def __call__(self, k, r, c):
-        return self._rule(self.obs[r, c], self.reg[r, c], self.thr[k])
-
     def window(self, k: int, w) -> np.ndarray:
         r0, r1, c0, c1 = w
-        return self._rule(self.obs[r0:r1, c0:c1], self.reg[r0:r1, c0:c1], self.thr[k])
-
-
-_icp_pixels = _IcpPixels
+        o = self.obs[r0:r1, c0:c1].astype(np.float64)
+        return self.reg[r0:r1, c0:c1] | (o <= 0) | (o * self.f >= self.thr[k])
 
 
 def _icp_model_points(cs: ObjectCaster, poses, rd: _RegionData, cfg, depth: np.ndarray, camera: Camera,
@@ -1091,7 +1044,7 @@ def _icp_model_points(cs: ObjectCaster, poses, rd: _RegionData, cfg, depth: np.n
         if not keep:
             continue
         kk, rr, cc, d = cs.cast_pixels([poses[h] for h, _ in keep], cam, [w for _, w in keep], tag="icp",
-                                       keep=_icp_pixels(near[[h for h, _ in keep]], obs, reg, cfg.occlusion_tol))
+                                       keep=_IcpPixels(near[[h for h, _ in keep]], obs, reg, cfg.occlusion_tol))
         for j, p in enumerate(_pixel_model_points(kk, rr, cc, d, len(keep), rays, cfg.max_points, obs, reg,
                                                   cfg.occlusion_tol)):
             pts[keep[j][0]] = p

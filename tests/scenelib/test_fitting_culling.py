@@ -25,6 +25,16 @@ def _plain_rays(P, cam, win):
     return ray.reshape(-1, 6)
 
 
+class _Maps:
+    """A keep rule of fixed per-window maps."""
+
+    def __init__(self, masks):
+        self.masks = masks
+
+    def window(self, k, w):
+        return self.masks[k]
+
+
 def test_pixel_rays_equal_the_plain_formula_for_kept_pixels_and_rules():
     box = trimesh.creation.box([0.6, 0.4, 0.5])
     oc = ObjectCaster(box.vertices, box.faces)
@@ -45,24 +55,21 @@ def test_pixel_rays_equal_the_plain_formula_for_kept_pixels_and_rules():
     cols = np.concatenate([np.tile(np.arange(w[2], w[3]), w[1] - w[0]) for w in wins])
     np.testing.assert_array_equal(r, rows)
     np.testing.assert_array_equal(c, cols)
-    # kept pixels given as maps, and as one rule on (window, row, column)
+    # kept pixels given by a rule of per-window maps (as the cost and ICP rules give them)
+    rule = _Maps(masks)
     sel = np.concatenate([m.ravel() for m in masks])
-    ray_m, k_m, r_m, c_m, idx_m = oc._pixel_rays(P, Ainv, CAM, wins, sizes, sum(sizes), masks)
+    ray_m, k_m, r_m, c_m, idx_m = oc._pixel_rays(P, Ainv, CAM, wins, sizes, sum(sizes), rule)
     np.testing.assert_array_equal(ray_m, np.concatenate(want)[sel])
     np.testing.assert_array_equal(idx_m, np.flatnonzero(sel))
-    lookup = {(kk, rr, cc) for kk, rr, cc in zip(k_m, r_m, c_m)}
-    rule = lambda kk, rr, cc: np.array([(a, b, d) in lookup for a, b, d in zip(kk, rr, cc)], bool)  # noqa: E731
-    got = oc._pixel_rays(P, Ainv, CAM, wins, sizes, sum(sizes), rule)
-    for a, b in zip(got, (ray_m, k_m, r_m, c_m, idx_m)):
-        np.testing.assert_array_equal(a, b)
-    # cast: kept pixels have the depth of the full cast, the others are misses
+    np.testing.assert_array_equal(k_m, np.repeat(np.arange(len(wins)), [m.sum() for m in masks]))
+    np.testing.assert_array_equal(r_m, rows[sel])
+    np.testing.assert_array_equal(c_m, cols[sel])
+    # cast: the kept pixels have the depth of the full cast
     full = oc.cast_flat(poses, CAM, wins)
-    part = oc.cast_flat(poses, CAM, wins, keep=masks)
-    np.testing.assert_array_equal(part[sel], full[sel])
-    assert not part[~sel].any() and (full[sel] > 0).sum() > 150
-    kk, rr, cc, d = oc.cast_pixels(poses, CAM, wins, masks)
+    assert (full[sel] > 0).sum() > 150
+    kk, rr, cc, d = oc.cast_pixels(poses, CAM, wins, rule)
     np.testing.assert_array_equal(d, full[sel])
-
+    np.testing.assert_array_equal(rr, rows[sel])
 
 def _occluded_region():
     """The planted chair's region, with observed depth in front of the model (an occluder) on part of the
