@@ -398,14 +398,25 @@ def manhattan_frame(normals: np.ndarray, *, gravity: np.ndarray | None = None,
             if score > best_score:
                 best, best_score = axes, score
     if best is None:
-        # one dominant direction only: take it as up if it is plausibly vertical
+        # one dominant direction only: up if it is plausibly vertical; otherwise a wall (or a
+        # storage front filling the view) whose normal fixes the yaw, with up from the camera
+        # (or the prior) made orthogonal to it
         a = modes[0][0]
-        if abs(a @ up_hint) < np.cos(np.radians(45.0)):
-            return ManhattanFrame(fallback, False,
-                                  "no Manhattan frame found: no pair of orthogonal plane directions")
-        R = _frame_from_up(a * np.sign(a @ up_hint))
+        if abs(a @ up_hint) >= np.cos(np.radians(45.0)):
+            R = _frame_from_up(a * np.sign(a @ up_hint))
+            sup = _axis_support(n, R, cos_t)
+            return ManhattanFrame(R, True, "ok: wall directions not observed, yaw from the camera", sup)
+        for deg in (cfg.mf_inlier_deg, 0.6 * cfg.mf_inlier_deg, 0.4 * cfg.mf_inlier_deg):
+            m = np.abs(n @ a) > np.cos(np.radians(deg))
+            if m.sum() >= 3:
+                s = (n[m] * np.sign(n[m] @ a)[:, None]).sum(0)
+                a = s / np.linalg.norm(s)
+        up = up_hint - (up_hint @ a) * a
+        up /= np.linalg.norm(up)
+        R, _ = _name_axes(np.stack([a, up, np.cross(a, up)]), up_hint)
         sup = _axis_support(n, R, cos_t)
-        return ManhattanFrame(R, True, "ok: wall directions not observed, yaw from the camera", sup)
+        return ManhattanFrame(R, True, "ok: one wall direction observed, up from the "
+                              + ("gravity prior" if gravity is not None else "camera"), sup)
     axes = best
     for deg in (cfg.mf_inlier_deg, 0.6 * cfg.mf_inlier_deg, 0.4 * cfg.mf_inlier_deg):
         axes = _refine_axes(n, axes, np.cos(np.radians(deg)), cfg.mf_refine_iters)

@@ -68,6 +68,24 @@ def test_no_planes_gives_typed_not_found_result():
     assert not pre.frame.found and pre.n_superpixels > 0
 
 
+@pytest.mark.parametrize("yaw,pitch", [(20, 0), (-35, 6)])
+def test_one_wall_filling_the_view_fixes_the_yaw(yaw, pitch):
+    # a storage front or a wall covers the whole view: one dominant direction, horizontal;
+    # the frame takes its yaw from that normal and up from the camera (no frame was found before)
+    from scenelib.evaluation.frame import frame_error_deg
+
+    R = rotation(yaw, pitch, 0)
+    rng = np.random.default_rng(1)
+    wall = R.T @ np.array([0.0, 0.0, 1.0])              # room +z (towards the camera), camera frame
+    n = wall + rng.normal(0, 0.03, (4000, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    mf = manhattan_frame(n, rng=0)
+    assert mf.found and mf.message.startswith("ok: one wall direction"), mf.message
+    # yaw exact, up only as good as the camera's −y (off by the pitch)
+    assert frame_error_deg(mf.R_room, R, symmetries="vertical") < pitch + 1.0
+    assert np.degrees(np.arccos(abs(mf.R_room[2] @ wall))) < 1.0
+
+
 def test_manhattan_frame_rejects_bad_gravity():
     with pytest.raises(ValueError, match="gravity"):
         manhattan_frame(np.zeros((10, 3)), gravity=np.zeros(3))
