@@ -91,6 +91,11 @@ class CompositionConfig:
         A wall the observed depth matches (within ``noise_ratio``) on more than this
         share of the pixels where it is the front-most selected model is where the
         depth puts it and confines every object as the floor does.
+    wall_touch : float
+        With ``confine``, a wall or the ceiling that more than this share of an object's
+        observed region points lie on (within 6 cm) or behind does not confine that object
+        (``confine_objects``' ``touch``): it was placed at the object's front, the real
+        wall is behind. 1 = off.
     snap_walls : float, metres
         After confinement, an object whose hidden back stops at most this far
         short of a wall is extended to it
@@ -137,6 +142,7 @@ class CompositionConfig:
     confine: bool = True
     confine_wall_keep: float = 0.6
     wall_seen: float = 0.2
+    wall_touch: float = 0.5
     snap_walls: float = 0.25
     see_through: float = 0.5
     see_through_ratio: float = 1.15
@@ -150,6 +156,8 @@ class CompositionConfig:
             raise ValueError(f"see_through_ratio must be a depth ratio ≥ 1, got {self.see_through_ratio!r}")
         if not 0.0 <= float(self.wall_seen) <= 1.0:
             raise ValueError(f"wall_seen must be a share in [0, 1], got {self.wall_seen!r}")
+        if not 0.0 <= float(self.wall_touch) <= 1.0:
+            raise ValueError(f"wall_touch must be a share in [0, 1], got {self.wall_touch!r}")
         if not 0.0 <= float(self.confine_wall_keep) <= 1.0:
             raise ValueError(f"confine_wall_keep must be a share in [0, 1], got {self.confine_wall_keep!r}")
         w = tuple(float(x) for x in self.term_weights)
@@ -866,7 +874,8 @@ def compose(depth: np.ndarray, camera: Camera, p_object: np.ndarray, layouts: Se
     notes = []
     if cfg.confine:
         placed = [not _wall_hidden(st, int(c), cfg) for c in lay_idx]
-        notes = scene.confine_objects(evidence=evidence, wall_min_factor=cfg.confine_wall_keep, placed=placed)
+        notes = scene.confine_objects(evidence=evidence, wall_min_factor=cfg.confine_wall_keep, placed=placed,
+                                      touch=cfg.wall_touch)
     if cfg.snap_walls > 0:
         notes += scene.snap_to_walls(cfg.snap_walls, evidence=evidence)
     if mode == "auto" and cfg.see_through < 1 and scene.objects:

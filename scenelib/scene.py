@@ -316,10 +316,13 @@ def triangulate_surface(surface: LayoutSurface) -> tuple[np.ndarray, np.ndarray]
 
 def _confine_pass(o: SceneObject, V: np.ndarray, bounds: list, tol: float, min_factor: float,
                   notes: list[str], E: np.ndarray | None = None, wall_min_factor: float = 0.0,
-                  left: set | None = None, soft: set | None = None) -> bool:
+                  left: set | None = None, soft: set | None = None, touch: float = 1.0,
+                  touch_tol: float = 0.06) -> bool:
     """One pass of :meth:`SceneModel.confine_objects` over the surfaces; edits room-frame ``V`` in place.
 
-    ``E``: room-frame points observed on the object (or None); a surface is pushed back behind them.
+    ``E``: room-frame points observed on the object (or None); a surface is pushed back behind them,
+    and a wall or ceiling that more than ``touch`` of them lie on (within ``touch_tol``) or behind
+    is left.
     ``left``: indices into ``bounds`` of the walls this object was already left through (noted once);
     ``soft``: ids of the surfaces ``wall_min_factor`` applies to (None = every wall and the ceiling)."""
     changed = False
@@ -327,11 +330,14 @@ def _confine_pass(o: SceneObject, V: np.ndarray, bounds: list, tol: float, min_f
         inside = np.all((V[:, others] >= lo - 1e-9) & (V[:, others] <= hi + 1e-9), axis=1)
         if not inside.any():
             continue
+        on, n_seen = 0, 0 if E is None else len(E)
         if E is not None and len(E) and srf.name != "floor":
             # (the floor is measured from the same depth: points below it are sensor noise)
             e_in = np.all((E[:, others] >= lo - 1e-9) & (E[:, others] <= hi + 1e-9), axis=1)
             if e_in.any():
-                # observed points of the object beyond the surface: the surface is misplaced there
+                # observed points of the object on or beyond the surface
+                on = int(np.count_nonzero(sgn * (E[e_in, axis] - c) <= touch_tol))
+                # beyond it, the surface is misplaced there
                 c = c + sgn * min(0.0, float((sgn * (E[e_in, axis] - c)).min()))
         u = sgn * (V[:, axis] - c)                                # distance on the room side of the surface
         u_min, u_max, lo_all = float(u[inside].min()), float(u.max()), float(u.min())
@@ -344,6 +350,14 @@ def _confine_pass(o: SceneObject, V: np.ndarray, bounds: list, tol: float, min_f
             factor = 0.0                                          # under the floor: lifted onto it
         else:
             factor = u_max / (u_max - lo_all)
+        if on > touch * n_seen:
+            # the object's observed surface lies on the surface: the wall was placed at the
+            # object's front (a run of furniture hides the real one), it bounds nothing behind
+            if left is not None and k not in left:
+                left.add(k)
+                notes.append(f"object {o.id} ({o.category}) reaches {-u_min:.2f} m through the {srf.name}: left "
+                             f"({on / n_seen:.0%} of its observed points lie on or behind it: the {srf.name} is at its front)")
+            continue
         if srf.name != "floor" and factor < wall_min_factor and (soft is None or id(srf) in soft):
             # a wall / ceiling that would crush the object is more likely misplaced than the fit
             if left is not None and k not in left:
@@ -536,7 +550,8 @@ class SceneModel:
 
     def confine_objects(self, tol: float = 0.02, min_factor: float = 0.3,
                         evidence: Sequence[np.ndarray | None] | None = None,
-                        wall_min_factor: float = 0.6, placed: Sequence[bool] | None = None) -> list[str]:
+                        wall_min_factor: float = 0.6, placed: Sequence[bool] | None = None,
+                        touch: float = 1.0, touch_tol: float = 0.06) -> list[str]:
         """Keep every object inside the room its layout bounds (floor, walls, ceiling).
 
         A fitted exemplar's hidden parts are not constrained by the depth: its
@@ -573,6 +588,13 @@ class SceneModel:
         observed: a surface that these points lie behind is misplaced there,
         so for that object the surface is moved back to the farthest of them
         before confining (only the parts beyond what was observed are cut).
+        ``touch``: a wall or the ceiling that more than this share of an
+        object's observed points lie on (within ``touch_tol`` metres) or behind
+        does not confine the object, with a note: the surface runs through the
+        object's visible front, so it was placed from the object (a run of
+        furniture in front of the real wall) and bounds nothing behind it. An
+        object seen in front of a wall (a side face's edge or a few wall pixels
+        of its region reaching it) keeps being confined. 1 = off (the default).
 
         Returns
         -------
@@ -595,7 +617,8 @@ class SceneModel:
             changed = False
             left: set = set()
             for _ in range(3):
-                moved = _confine_pass(o, V, bounds, tol, min_factor, notes, E, wall_min_factor, left, soft)
+                moved = _confine_pass(o, V, bounds, tol, min_factor, notes, E, wall_min_factor, left, soft,
+                                      touch, touch_tol)
                 changed |= moved
                 if not moved:
                     break

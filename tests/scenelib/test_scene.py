@@ -199,6 +199,39 @@ def test_confine_objects_leaves_an_object_a_wall_would_crush():
         s2.confine_objects(placed=[True])
 
 
+def test_confine_objects_leaves_an_object_whose_observed_surface_lies_on_the_wall():
+    """A wall on which a large share of an object's observed points lie was placed at the
+    object's front (a run of furniture hides the real wall): it does not bound the object's
+    hidden back. An object seen in front of the wall is still confined by it."""
+    s = _tilted_scene()
+    R = s.room_from_camera
+    box = trimesh.creation.box([0.6, 0.6, 0.6])
+    T = np.eye(4)
+    T[:3, :3] = R.T
+    T[:3, 3] = R.T @ np.array([0.0, -1.4 + 0.3, -4.0 + 0.2])         # on the floor, back 0.1 m through the wall
+    s.objects.append(SceneObject(box.vertices, box.faces, T, "cabinet", id=7))
+    V0 = s.objects[-1].camera_vertices().copy()
+    rng = np.random.default_rng(0)
+    front = np.c_[rng.uniform(-0.3, 0.3, 40), rng.uniform(-1.4, -0.8, 40), rng.normal(-4.0, 0.01, 40)]
+    side = np.c_[np.full(20, 0.3), rng.uniform(-1.4, -0.8, 20), rng.uniform(-3.9, -3.6, 20)]
+    ev = [None] * (len(s.objects) - 1) + [np.vstack([front, side]) @ R]     # room -> camera
+    notes = s.confine_objects(evidence=ev, touch=0.5)
+    assert len(notes) == 1 and "through the front_wall: left (67% of its observed points lie on or behind it" in notes[0]
+    assert np.allclose(s.objects[-1].camera_vertices(), V0)
+    # the same points with the rule off (the default): compressed onto the wall
+    notes = s.confine_objects(evidence=ev)
+    assert len(notes) == 1 and "compressed" in notes[0]
+    z = (s.objects[-1].camera_vertices() @ R.T)[:, 2]
+    assert z.min() == pytest.approx(-4.0 - 0.03, abs=0.02)           # cut at the farthest observed point
+    # an object seen in front of the wall (a side face reaching it) is confined with the rule on
+    s2 = _tilted_scene()
+    s2.objects.append(SceneObject(box.vertices, box.faces, T, "cabinet", id=7))
+    seen = np.vstack([front[:5], side, np.c_[rng.uniform(-0.3, 0.3, 40), rng.uniform(-1.4, -0.8, 40),
+                                                np.full(40, -3.6)]]) @ R
+    notes = s2.confine_objects(evidence=[None] * (len(s2.objects) - 1) + [seen], touch=0.5)
+    assert len(notes) == 1 and "compressed" in notes[0]
+
+
 def test_confine_objects_lifts_an_object_under_the_floor():
     s = _tilted_scene()
     R = s.room_from_camera
