@@ -142,7 +142,7 @@ class CompositionConfig:
     confine: bool = True
     confine_wall_keep: float = 0.6
     wall_seen: float = 0.2
-    wall_touch: float = 0.5
+    wall_touch: float = 0.75
     snap_walls: float = 0.25
     see_through: float = 0.5
     see_through_ratio: float = 1.15
