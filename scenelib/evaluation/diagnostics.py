@@ -258,7 +258,8 @@ def summarize_diagnoses(diags: list[ObjectDiagnosis]) -> dict:
     dict with ``objects``, ``gt_voxels``, per-oracle pooled ``recall`` /
     ``precision``, and over the fitted objects: ``category_acc``, ``dropped``
     (voxel-weighted share of GT voxels in objects composition dropped), medians of
-    the extent ratios, |along|, |across|, bottom errors and yaw error, and the
+    the extent ratios, |along|, |across|, bottom errors and yaw error (and the shares, by count
+    and by GT voxels, of yaw errors above 30° modulo 180°), and the
     recall of objects split by visibility (< 0.5 / ≥ 0.5) and truncation (> 0.2).
     """
     n = sum(d.n_gt for d in diags)
@@ -282,6 +283,14 @@ def summarize_diagnoses(diags: list[ObjectDiagnosis]) -> dict:
         yaw = [d.yaw_error for d in fitted if np.isfinite(d.yaw_error)]
         s["median_yaw_error"] = float(np.median(yaw)) if yaw else float("nan")
         s["yaw_error_gt_30"] = float(np.mean(np.array(yaw) > 30)) if yaw else float("nan")
+        # modulo 180°: a box, a table or a bottle turned half way round has the same shape
+        # (most of the raw errors near 90°-180° are of small, symmetric objects)
+        half = [(d.n_gt, min(d.yaw_error % 180.0, 180.0 - d.yaw_error % 180.0)) for d in fitted
+                if np.isfinite(d.yaw_error)]
+        if half:
+            w, e = np.array(half, float).T
+            s["yaw_error_mod180_gt_30"] = float(np.mean(e > 30))
+            s["yaw_error_mod180_gt_30_voxels"] = float(w[e > 30].sum() / w.sum())
     s["unfitted_voxels"] = sum(d.n_gt for d in diags if not d.fitted) / n if n else float("nan")
     s["dropped_voxels"] = sum(d.n_gt for d in diags if d.dropped and d.fitted) / n if n else float("nan")
     for name, sub in (("visible<0.5", [d for d in diags if d.visible_fraction < 0.5]),

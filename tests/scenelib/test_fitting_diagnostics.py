@@ -63,3 +63,15 @@ def test_unselected_fit_counts_as_dropped_and_best_of_k_sees_the_other_candidate
     assert d.recall("lowest_cost") == pytest.approx(d.recall("fit"))
     s = summarize_diagnoses([d])
     assert s["dropped_voxels"] == pytest.approx(1.0)
+
+
+def test_yaw_error_shares_count_a_half_turn_as_right():
+    from dataclasses import replace
+
+    scene, inst, scope, box, R = _scene()
+    d = diagnose_fits("a", scene, inst, scope, np.array([1]), [_fit(box, R)], {0})[0]
+    rows = [replace(d, yaw_error=e, n_gt=n) for e, n in ((178.0, 100), (90.0, 300), (10.0, 100))]
+    s = summarize_diagnoses(rows)
+    assert s["yaw_error_gt_30"] == pytest.approx(2 / 3)
+    assert s["yaw_error_mod180_gt_30"] == pytest.approx(1 / 3)
+    assert s["yaw_error_mod180_gt_30_voxels"] == pytest.approx(300 / 500)
