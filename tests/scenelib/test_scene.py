@@ -199,17 +199,24 @@ def test_confine_objects_leaves_an_object_a_wall_would_crush():
         s2.confine_objects(placed=[True])
 
 
+def _room_box(s: SceneModel, centre, category: str, size: float = 0.6, id: int = 7) -> SceneObject:
+    """A cube of side ``size`` at room-frame ``centre`` in scene ``s``, axis-aligned with the room."""
+    R = s.room_from_camera
+    box = trimesh.creation.box([size] * 3)
+    T = np.eye(4)
+    T[:3, :3] = R.T
+    T[:3, 3] = R.T @ np.asarray(centre, float)
+    return SceneObject(box.vertices, box.faces, T, category, id=id)
+
+
 def test_confine_objects_leaves_an_object_whose_observed_surface_lies_on_the_wall():
     """A wall on which a large share of an object's observed points lie was placed at the
     object's front (a run of furniture hides the real wall): it does not bound the object's
     hidden back. An object seen in front of the wall is still confined by it."""
     s = _tilted_scene()
     R = s.room_from_camera
-    box = trimesh.creation.box([0.6, 0.6, 0.6])
-    T = np.eye(4)
-    T[:3, :3] = R.T
-    T[:3, 3] = R.T @ np.array([0.0, -1.4 + 0.3, -4.0 + 0.2])         # on the floor, back 0.1 m through the wall
-    s.objects.append(SceneObject(box.vertices, box.faces, T, "cabinet", id=7))
+    centre = [0.0, -1.4 + 0.3, -4.0 + 0.2]                           # on the floor, back 0.1 m through the wall
+    s.objects.append(_room_box(s, centre, "cabinet"))
     V0 = s.objects[-1].camera_vertices().copy()
     rng = np.random.default_rng(0)
     front = np.c_[rng.uniform(-0.3, 0.3, 40), rng.uniform(-1.4, -0.8, 40), rng.normal(-4.0, 0.01, 40)]
@@ -225,7 +232,7 @@ def test_confine_objects_leaves_an_object_whose_observed_surface_lies_on_the_wal
     assert z.min() == pytest.approx(-4.0 - 0.03, abs=0.02)           # cut at the farthest observed point
     # an object seen in front of the wall (a side face reaching it) is confined with the rule on
     s2 = _tilted_scene()
-    s2.objects.append(SceneObject(box.vertices, box.faces, T, "cabinet", id=7))
+    s2.objects.append(_room_box(s2, centre, "cabinet"))
     seen = np.vstack([front[:5], side, np.c_[rng.uniform(-0.3, 0.3, 40), rng.uniform(-1.4, -0.8, 40),
                                                 np.full(40, -3.6)]]) @ R
     notes = s2.confine_objects(evidence=[None] * (len(s2.objects) - 1) + [seen], touch=0.5)
@@ -273,11 +280,7 @@ def test_confine_objects_evidence_behind_a_wall_moves_the_wall_back():
     is cut at the farthest observed point, not at the wall."""
     s = _tilted_scene()
     R = s.room_from_camera
-    box = trimesh.creation.box([0.6, 0.6, 0.6])
-    T = np.eye(4)
-    T[:3, :3] = R.T
-    T[:3, 3] = R.T @ np.array([0.0, -1.4 + 0.3, -4.0 + 0.15])        # on the floor, back 0.15 m through the wall
-    s.objects.append(SceneObject(box.vertices, box.faces, T, "box", id=7))
+    s.objects.append(_room_box(s, [0.0, -1.4 + 0.3, -4.0 + 0.15], "box"))   # on the floor, back 0.15 m through the wall
     seen = np.array([[0.0, -1.0, -4.05], [0.1, -0.9, -3.8]]) @ R     # one observed 5 cm behind the wall
     notes = s.confine_objects(evidence=[None] * (len(s.objects) - 1) + [seen])
     assert len(notes) == 1 and "front_wall" in notes[0]
