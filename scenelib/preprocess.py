@@ -316,7 +316,11 @@ def manhattan_frame(normals: np.ndarray, *, gravity: np.ndarray | None = None,
     scored by how many normals lie within ``mf_inlier_deg`` of any of the
     three axes it spans, is refined by least squares (orthogonal Procrustes
     on the inlier normals snapped to their nearest axis). Gravity is the axis
-    closest to the camera's up (−y) or to the accelerometer prior.
+    closest to the camera's up (−y) or to the accelerometer prior. With one
+    dominant direction only: if it is near the up hint it is up (the yaw from
+    the camera); otherwise it is a wall's normal (e.g. a storage front filling
+    the view), refined on its inliers, and fixes the yaw, up being the hint made
+    orthogonal to it.
 
     Parameters
     ----------
