@@ -411,10 +411,7 @@ def manhattan_frame(normals: np.ndarray, *, gravity: np.ndarray | None = None,
             sup = _axis_support(n, R, cos_t)
             return ManhattanFrame(R, True, "ok: wall directions not observed, yaw from the camera", sup)
         for deg in (cfg.mf_inlier_deg, 0.6 * cfg.mf_inlier_deg, 0.4 * cfg.mf_inlier_deg):
-            m = np.abs(n @ a) > np.cos(np.radians(deg))
-            if m.sum() >= 3:
-                s = (n[m] * np.sign(n[m] @ a)[:, None]).sum(0)
-                a = s / np.linalg.norm(s)
+            a, _ = _mode_seek(n, a, np.cos(np.radians(deg)), iters=1)
         up = up_hint - (up_hint @ a) * a
         up /= np.linalg.norm(up)
         R, _ = _name_axes(np.stack([a, up, np.cross(a, up)]), up_hint)
