@@ -223,6 +223,8 @@ def test_object_the_sensor_sees_through_is_never_selected():
         CompositionConfig(see_through=0.0)
     with pytest.raises(ValueError, match="see_through_ratio"):
         CompositionConfig(see_through_ratio=0.9)
+    with pytest.raises(ValueError, match="wall_touch"):
+        CompositionConfig(wall_touch=1.5)
 
 
 def test_object_buried_in_the_floor_is_never_selected():
