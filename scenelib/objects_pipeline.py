@@ -155,7 +155,7 @@ def retrieval_stage(frame: Frame, pre: Preprocessed, regions: RegionProposals, m
     if len(regions) == 0:
         return Retrievals(np.zeros((0, D)), np.zeros((0, 0), np.int64), np.zeros((0, 0)), [], cfg.method)
     ctx = image_context(frame, pre, models.codebook)
-    feats = region_features_batch(ctx, regions.masks())
+    feats = region_features_batch(ctx, regions.masks(), regions.boxes())
     fs = cfg.method.partition(":")[2]
     rows, dist = retrieve(feats, models.library.features, models.metric(cfg.method), k=cfg.k,
                           columns=models.columns(fs))

@@ -173,6 +173,25 @@ class RegionProposals:
             return np.zeros((0,) + self.shape, bool)
         return self.membership[:, self.superpixels]
 
+    def boxes(self) -> np.ndarray:
+        """(R, 4) int64 tight bounding box (r0, r1, c0, c1) of each region; (0, 0, 0, 0) for an empty one.
+
+        The union of its superpixels' boxes (the box of a union of pixel sets is the union of their boxes).
+        """
+        from scipy.ndimage import find_objects
+
+        S = self.membership.shape[1]
+        sl = find_objects(self.superpixels + 1, max_label=S)
+        sp = np.array([(s[0].start, s[0].stop, s[1].start, s[1].stop) if s is not None else (-1, -1, -1, -1)
+                       for s in sl], np.int64).reshape(S, 4)
+        out = np.zeros((len(self), 4), np.int64)
+        present = sp[:, 0] >= 0
+        for r in range(len(self)):
+            b = sp[self.membership[r] & present]
+            if len(b):
+                out[r] = (b[:, 0].min(), b[:, 1].max(), b[:, 2].min(), b[:, 3].max())
+        return out
+
     def pixel_counts(self) -> np.ndarray:
         """(R,) int64 pixels per region."""
         sizes = np.bincount(self.superpixels.ravel(), minlength=self.membership.shape[1])

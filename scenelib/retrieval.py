@@ -329,18 +329,26 @@ def _hist(x: np.ndarray, bins: int, lo: float, hi: float) -> np.ndarray:
     return h / max(h.sum(), 1.0)
 
 
-def _one_region(ctx: ImageContext, mask: np.ndarray) -> np.ndarray:
+def _one_region(ctx: ImageContext, mask: np.ndarray, bbox=None) -> np.ndarray:
     H, W = ctx.depth.shape
     k = ctx.codebook_size
     g = feature_groups(k)
     feats = np.zeros(g["sift"].stop)
-    flat = np.flatnonzero(mask)
-    if len(flat) == 0:
-        return feats
+    if bbox is None:
+        flat = np.flatnonzero(mask)
+        if len(flat) == 0:
+            return feats
+        rows, cols = np.divmod(flat, W)
+        r0, r1 = int(rows[0]), int(rows[-1]) + 1
+        c0, c1 = int(cols.min()), int(cols.max()) + 1
+    else:                 # a box holding the region: its pixels (row-major) are the same in the same order
+        r0, r1, c0, c1 = (int(x) for x in bbox)
+        rr, cc = np.nonzero(mask[r0:r1, c0:c1])
+        if len(rr) == 0:
+            return feats
+        rows, cols = rr + r0, cc + c0
+        r0, r1, c0, c1 = r0 + int(rr[0]), r0 + int(rr[-1]) + 1, c0 + int(cc.min()), c0 + int(cc.max()) + 1
     # everything below reads the region's bounding box only (the same pixels in the same order)
-    rows, cols = np.divmod(flat, W)
-    r0, r1 = int(rows[0]), int(rows[-1]) + 1
-    c0, c1 = int(cols.min()), int(cols.max()) + 1
     box = (slice(r0, r1), slice(c0, c1))
     m = mask[box]
     depth = ctx.depth[box]
@@ -386,15 +394,22 @@ def _one_region(ctx: ImageContext, mask: np.ndarray) -> np.ndarray:
     return feats
 
 
-def region_features_batch(ctx: ImageContext, masks: np.ndarray) -> np.ndarray:
-    """(R, D) float64 features of R region masks ((R, H, W) bool) of one image."""
+def region_features_batch(ctx: ImageContext, masks: np.ndarray, boxes: np.ndarray | None = None) -> np.ndarray:
+    """(R, D) float64 features of R region masks ((R, H, W) bool) of one image.
+
+    ``boxes`` (R, 4) (r0, r1, c0, c1), optional: a window holding each region
+    (:meth:`scenelib.regions.RegionProposals.boxes`); only it is searched for the
+    region's pixels (the same features, without a pass over the whole image).
+    """
     masks = np.asarray(masks, bool)
     if masks.ndim != 3 or masks.shape[1:] != ctx.depth.shape:
         raise ValueError(f"masks must be (R, {ctx.depth.shape[0]}, {ctx.depth.shape[1]}) bool, got {masks.shape}")
+    if boxes is not None and np.shape(boxes) != (len(masks), 4):
+        raise ValueError(f"boxes must be ({len(masks)}, 4) (r0, r1, c0, c1), got {np.shape(boxes)}")
     D = feature_groups(ctx.codebook_size)["sift"].stop
     out = np.zeros((len(masks), D))
     for i, m in enumerate(masks):
-        out[i] = _one_region(ctx, m)
+        out[i] = _one_region(ctx, m, None if boxes is None else boxes[i])
     return out
 
 

@@ -51,6 +51,9 @@ def test_prim_recovers_planted_object_and_seeds_avoid_layout():
     assert (objectness[props.seeds] > 0).all()      # never a layout (objectness 0) seed
     # the masks agree with membership and pixel counts
     np.testing.assert_array_equal(masks.sum((1, 2)), props.pixel_counts())
+    for m, (r0, r1, c0, c1) in zip(masks, props.boxes()):      # each region's tight bounding box
+        rr, cc = np.nonzero(m)
+        assert (r0, r1, c0, c1) == (rr.min(), rr.max() + 1, cc.min(), cc.max() + 1)
     # no two kept regions are near-duplicates
     for a in range(len(props)):
         for b in range(a):
@@ -136,6 +139,7 @@ def test_store_round_trip_and_annotated_mode():
     m = props.masks()
     np.testing.assert_array_equal(m[0], inst == 2)
     np.testing.assert_array_equal(m[1], inst == 5)
+    np.testing.assert_array_equal(props.boxes(), [[4, 6, 5, 8], [1, 3, 1, 4]])   # tight (r0, r1, c0, c1)
     arrays, attrs = props.to_store()
     assert all(isinstance(v, np.ndarray) for v in arrays.values())
     back = RegionProposals.from_store(arrays, attrs)

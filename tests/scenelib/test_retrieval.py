@@ -233,6 +233,11 @@ def test_region_features_of_irregular_and_border_regions_equal_full_image_formul
     stop = feature_groups(8)["color"].stop
     for m, f in zip(masks, got):
         np.testing.assert_array_equal(f[:stop], _features_reference(ctx, m, 8))
+    # regions given with a window that holds them (a loose one, the whole image): the same features
+    boxes = [(10, 45, 10, 50), (0, H, 0, W), (0, H, 0, W), (5, H, W - 3, W)]
+    np.testing.assert_array_equal(region_features_batch(ctx, np.stack(masks), np.array(boxes)), got)
+    with pytest.raises(ValueError, match="boxes"):
+        region_features_batch(ctx, np.stack(masks), np.zeros((2, 4), np.int64))
 
 
 def test_region_histograms_equal_numpy_histogram_on_edges_nans_and_integers():
