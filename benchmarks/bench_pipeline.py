@@ -18,7 +18,7 @@ Figures, per image and as median / max over the images:
 
 - ``stage_<name>_cpu_s`` (process CPU seconds) and ``stage_<name>_s`` (wall);
   ``pipeline_cpu_s`` / ``pipeline_s``, their sums;
-- ``fitting_rays`` (rays cast by fitting, also by purpose: ``fitting_rays_screening``,
+- ``fitting_rays`` (rays cast by fitting, also by purpose: ``fitting_rays_screening``, ``_coarse``,
   ``_icp``, ``_cost``; ``composition_rays`` those of composition's renders), ``fitting_cast_s``
   (seconds inside Open3D's ``cast_rays``, one thread) and ``rays_per_s`` (their ratio: the ray
   rate here); ``fitting_cast_share`` = cast seconds / fitting CPU seconds — how close
@@ -102,7 +102,7 @@ def bench_pipeline(workspace: str, dataset: str = "synthrooms", images: int = 20
             t[st.name] = (time.perf_counter() - w0, time.process_time() - c0)
         r = [(f"stage_{n}_cpu_s", c) for n, (_, c) in t.items()] + [(f"stage_{n}_s", w) for n, (w, _) in t.items()]
         r += [("pipeline_cpu_s", sum(c for _, c in t.values())), ("pipeline_s", sum(w for w, _ in t.values()))]
-        tags = ("screening", "icp", "cost")      # fitting's casts ("other": composition's renders)
+        tags = ("screening", "icp", "coarse", "cost")      # fitting's casts ("other": composition's renders)
         rays = int(sum(counts[k] for k in tags))
         cast_cpu = float(sum(secs[k] for k in tags))
         r += [("fitting_rays", rays)] + [(f"fitting_rays_{k}", counts[k]) for k in tags]

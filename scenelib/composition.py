@@ -40,6 +40,7 @@ from typing import Sequence
 
 import numpy as np
 
+from . import kernels
 from .camera import Camera
 from .fitting import ObjectCaster, subsample, subsample_camera
 from .scene import LayoutSurface, SceneModel, SceneObject, triangulate_surface
@@ -429,6 +430,17 @@ class _State:
                       & (np.maximum(B[:, None, 2], B[None, :, 2]) < np.minimum(B[:, None, 3], B[None, :, 3])))
         self._pairs: dict = {}
         self._ovrow: dict = {}                   # model -> (objects it touches, their pair overlaps)
+        # every model's rendered pixels (and its region's) concatenated, for the compiled add deltas
+        ms = prep.models
+        pm = [m for m in ms if m.pix is not None]
+        rp = [m.rpix for m in ms if m.kind == 1 and m.rpix is not None]
+        self._poff = np.cumsum([0] + [0 if m.pix is None else len(m.pix) for m in ms]).astype(np.int64)
+        self._roff = np.cumsum([0] + [len(m.rpix) if m.kind == 1 and m.rpix is not None else 0
+                                      for m in ms]).astype(np.int64)
+        cat = lambda xs, dt: np.concatenate([np.zeros(0, dt)] + [np.asarray(x, dt) for x in xs])  # noqa: E731
+        self._pix, self._pkey = cat([m.pix for m in pm], np.int64), cat([m.pkey for m in pm], np.float64)
+        self._pdt, self._pot = cat([m.pdt for m in pm], np.float64), cat([m.pot for m in pm], np.float64)
+        self._rpix = cat(rp, np.int64)
 
     def copy(self) -> "_State":
         s = object.__new__(_State)
@@ -508,18 +520,29 @@ class _State:
                     self.C[m.rpix] -= 1
         return delta
 
+    def _fill(self, todo: np.ndarray) -> None:
+        """Cache the toggle deltas of models ``todo``: additions in one compiled pass
+        (:func:`scenelib.kernels.add_deltas`, the same terms as :meth:`_toggle`), removals one by one."""
+        adds = todo[~self.sel[todo]]
+        if len(adds):
+            out = np.empty((len(adds), 4))
+            kernels.add_deltas(adds.astype(np.int64), self._poff, self._pix, self._pkey, self._pdt, self._pot,
+                               self._roff, self._rpix, self.Z, self.DT, self.OT, self.C, out)
+            self.cache[adds] = out
+        for c in todo[self.sel[todo]]:
+            self.cache[c] = self._toggle(int(c), apply=False)
+
     def delta(self, c: int) -> np.ndarray:
         """Terms change of toggling model c (adding if unselected, else removing)."""
         if np.isnan(self.cache[c, 0]):
-            self.cache[c] = self._toggle(c, apply=False)
+            self._fill(np.array([c], np.int64))
         d = self.cache[c].copy()
         d[3] = self.ov[c] if not self.sel[c] else -self.ov[c]
         return d
 
     def gains(self, cand: np.ndarray, weights) -> np.ndarray:
         """Weighted cost change of toggling each of ``cand`` (``delta(c) @ weights`` for all)."""
-        for c in cand[np.isnan(self.cache[cand, 0])]:
-            self.cache[c] = self._toggle(int(c), apply=False)
+        self._fill(cand[np.isnan(self.cache[cand, 0])])
         D = self.cache[cand].copy()
         D[:, 3] = np.where(self.sel[cand], -self.ov[cand], self.ov[cand])
         return D @ np.asarray(weights, np.float64)

@@ -39,13 +39,14 @@ from __future__ import annotations
 
 import time
 from collections import Counter, OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from . import kernels
 from .camera import Camera
 from .scene import SceneObject
 from .threads import native_threads, raycasting_scene
@@ -152,6 +153,17 @@ class FitConfig:
         Flat models (smallest extent below this fraction of the largest:
         pictures, boards, screens) are not stretched: stretched over a
         large region they explain its visible surface as a billboard.
+    coarse_factor : int
+        The aligned scale × rotation (× support) hypotheses of an exemplar
+        are first ranked by their FittingCost on a grid ``coarse_factor``
+        times coarser than the cost grid; only the ``coarse_keep`` best of
+        them are scored on the cost grid, and the lowest of those costs is
+        the fit's. 1 = every hypothesis on the cost grid (exhaustive).
+    coarse_keep : int
+        Hypotheses per exemplar re-scored on the cost grid.
+    coarse_min_pixels : int
+        Regions with fewer pixels than this on the coarse grid are scored
+        exhaustively (too few pixels to rank by).
     """
 
     c_missing: float = 0.3
@@ -177,8 +189,15 @@ class FitConfig:
     stretch: str = "cost"
     stretch_max: float = 1.5
     stretch_min_thickness: float = 0.15
+    coarse_factor: int = 2
+    coarse_keep: int = 5
+    coarse_min_pixels: int = 150
 
     def __post_init__(self) -> None:
+        if not (int(self.coarse_factor) == self.coarse_factor and self.coarse_factor >= 1):
+            raise ValueError(f"FitConfig.coarse_factor must be a positive integer, got {self.coarse_factor!r}")
+        if not (int(self.coarse_keep) == self.coarse_keep and self.coarse_keep >= 1):
+            raise ValueError(f"FitConfig.coarse_keep must be a positive integer, got {self.coarse_keep!r}")
         if self.stretch not in ("off", "cost", "always"):
             raise ValueError(f"FitConfig.stretch must be 'off', 'cost' or 'always', got {self.stretch!r}")
         if not self.stretch_max >= 1.0:
@@ -449,41 +468,32 @@ class ObjectCaster:
         (camera grid) and their flat indices into the concatenated windows (None: every pixel).
 
         The direction of pixel (r, c) is ``float32(y_r · A⁻¹e₁ + (x_c · A⁻¹e₀ + A⁻¹e₂))``, each
-        component evaluated in float64 with the same operations whatever the window or the kept set.
+        component evaluated in float64 with the same operations whatever the window or the kept set
+        (one compiled pass, :func:`scenelib.kernels.pixel_rays`).
         """
         n_win = len(cw)
         wa = np.array([w if w is not None else (0, 0, 0, 0) for w in cw], np.int64).reshape(n_win, 4)
-        hh, ww = wa[:, 1] - wa[:, 0], wa[:, 3] - wa[:, 2]
-        # per window, the row terms y_r · A⁻¹e₁ and column terms x_c · A⁻¹e₀ + A⁻¹e₂ (concatenated tables)
-        kr, kc = np.repeat(np.arange(n_win), hh), np.repeat(np.arange(n_win), ww)
-        ro, co = np.concatenate([[0], np.cumsum(hh)[:-1]]), np.concatenate([[0], np.cumsum(ww)[:-1]])
-        y = ((np.arange(len(kr)) - ro[kr] + wa[kr, 0]).astype(np.float64) - camera.cy) / camera.fy
-        x = ((np.arange(len(kc)) - co[kc] + wa[kc, 2]).astype(np.float64) - camera.cx) / camera.fx
-        rt = np.ascontiguousarray((y[:, None] * Ainv[kr, :, 1]).T)                       # (3, Σh)
-        ct = np.ascontiguousarray((x[:, None] * Ainv[kc, :, 0] + Ainv[kc, :, 2]).T)      # (3, Σw)
-        # the kept pixels (flat indices into the concatenated windows), per window, then their rows / columns
-        sizes_a = hh * ww
-        offs = np.concatenate([[0], np.cumsum(sizes_a)[:-1]])
+        ww = wa[:, 3] - wa[:, 2]
         if keep is not None:             # a rule that gives each window's map: its kept pixels by np.nonzero
             rc = [np.nonzero(keep.window(j, w)) if n else (np.zeros(0, np.int64),) * 2
                   for j, (w, n) in enumerate(zip(cw, sizes))]
             cnt = np.array([len(r) for r, _ in rc], np.int64)
             r_loc = np.concatenate([r for r, _ in rc]).astype(np.int64, copy=False)
             c_loc = np.concatenate([c for _, c in rc]).astype(np.int64, copy=False)
-            kp = np.repeat(np.arange(n_win), cnt)
+            offs = np.concatenate([[0], np.cumsum((wa[:, 1] - wa[:, 0]) * ww)[:-1]])
             idx = np.repeat(offs, cnt) + r_loc * np.repeat(ww, cnt) + c_loc
         else:
-            idx, cnt = np.arange(total), sizes_a
-            kp = np.repeat(np.arange(n_win), cnt)
-            r_loc, c_loc = np.divmod(idx - np.repeat(offs, cnt), np.repeat(ww, cnt))
-        ri, ci = r_loc + np.repeat(ro, cnt), c_loc + np.repeat(co, cnt)
-        o = np.array([-(Ainv[i] @ P[i, :3, 3]) for i in range(len(P))]).reshape(-1, 3)    # object-frame origins
-        ray_t = np.empty((6, len(idx)), np.float32)
-        for j in range(3):      # one component at a time (long inner loops), then one transposed copy
-            ray_t[j] = np.repeat(o[:, j], cnt)
-            ray_t[3 + j] = rt[j][ri] + ct[j][ci]
-        return (np.ascontiguousarray(ray_t.T), kp, r_loc + np.repeat(wa[:, 0], cnt), c_loc + np.repeat(wa[:, 2], cnt),
-                None if keep is None else idx)   # (keep None: every pixel, in order)
+            cnt = np.asarray(sizes, np.int64).reshape(n_win)
+            r_loc = c_loc = np.zeros(0, np.int64)
+            idx = None
+        n = int(cnt.sum())
+        o = np.array([-(Ainv[i] @ P[i, :3, 3]) for i in range(len(P))]).reshape(-1, 3)
+        ray = np.empty((n, 6), np.float32)
+        kp, rows, cols = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
+        kernels.pixel_rays(cnt, r_loc, c_loc, wa, keep is None, np.ascontiguousarray(Ainv, np.float64), o,
+                           float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy),
+                           ray, rows, cols, kp)
+        return ray, kp, rows, cols, idx   # (keep None: every pixel, in order)
 
     def _cast_rays(self, ray: np.ndarray, tag: str) -> np.ndarray:
         """Front z-depth (0 on a miss) of (n, 6) float32 object-frame rays, one Open3D call."""
@@ -706,6 +716,7 @@ class _RegionData:
     R: np.ndarray | None = None          # (3, 3) room_from_camera
     floor: float = float("nan")          # room-frame height the floor hypotheses rest on (NaN: none)
     icp_stride: int = 1                  # stride of ``icp_cam`` (full-resolution pixels per step)
+    coarse: "_RegionData | None" = None  # the same region on the ``coarse_factor`` times coarser cost grid
 
 
 def _union(a, b):
@@ -769,14 +780,7 @@ def _prepare_region(depth, camera, region_mask, R, cfg, floor_y=float("nan")) ->
     k0 = int(cfg.work_stride)
     n_full = int(region_mask.sum())
     k = int(np.clip(np.floor(np.sqrt(n_full / max(cfg.work_pixels, 1))), k0, max(k0, int(cfg.max_work_stride))))
-    cam = subsample_camera(camera, k)
-    d_w = subsample(depth, k).astype(np.float64)
-    m_w = subsample(region_mask, k).astype(bool)
-    if not m_w.any():  # a region thinner than the grid: the grid pixels nearest to it
-        rr, cc = np.nonzero(region_mask)
-        m_w[np.minimum(rr // k, m_w.shape[0] - 1), np.minimum(cc // k, m_w.shape[1] - 1)] = True
-    rows, cols = np.nonzero(m_w)
-    bbox = (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1) if len(rows) else (0, 1, 0, 1)
+    cam, d_w, m_w, bbox = _cost_grid(depth, camera, region_mask, k)
     # ICP needs only ≤ max_points model points: render them on the coarsest grid that still
     # gives the region icp_oversample·max_points pixels (rays per pose: a small multiple of that)
     s_icp = icp_stride(n_full, cfg.max_points, cfg.icp_oversample)
@@ -785,10 +789,31 @@ def _prepare_region(depth, camera, region_mask, R, cfg, floor_y=float("nan")) ->
     if (cfg.support and np.isfinite(floor_y) and lo[1] - floor_y >= cfg.support_gap
             and bottom_hidden(d_w, m_w) >= cfg.hidden_fraction):
         floor = float(floor_y)
-    return _RegionData(cam, d_w, m_w, bbox, pts, cKDTree(pts), lo, hi, vxz, int(m_w.sum()), icp_cam,
-                       (k / k0) ** 2, _grid_rays(cam), _grid_rays(icp_cam),
-                       subsample(depth, s_icp).astype(np.float32), subsample(region_mask, s_icp).astype(bool),
-                       R, floor, int(s_icp))
+    rd = _RegionData(cam, d_w, m_w, bbox, pts, cKDTree(pts), lo, hi, vxz, int(m_w.sum()), icp_cam,
+                     (k / k0) ** 2, _grid_rays(cam), _grid_rays(icp_cam),
+                     subsample(depth, s_icp).astype(np.float32), subsample(region_mask, s_icp).astype(bool),
+                     R, floor, int(s_icp))
+    kc = k * int(cfg.coarse_factor)
+    if kc > k:
+        c_cam, c_d, c_m, c_bbox = _cost_grid(depth, camera, region_mask, kc)
+        if int(c_m.sum()) >= cfg.coarse_min_pixels:
+            rd.coarse = replace(rd, cam=c_cam, depth=c_d, mask=c_m, bbox=c_bbox, n_mask=int(c_m.sum()),
+                                unit=(kc / k0) ** 2, rays=_grid_rays(c_cam))
+    return rd
+
+
+def _cost_grid(depth, camera, region_mask, k: int):
+    """The FittingCost grid of stride ``k``: its camera, observed depth (float64), region mask and the
+    region's bounding window on it (a region thinner than the grid keeps the grid pixels nearest to it)."""
+    cam = subsample_camera(camera, k)
+    d_w = subsample(depth, k).astype(np.float64)
+    m_w = subsample(region_mask, k).astype(bool)
+    if not m_w.any():  # a region thinner than the grid: the grid pixels nearest to it
+        rr, cc = np.nonzero(region_mask)
+        m_w[np.minimum(rr // k, m_w.shape[0] - 1), np.minimum(cc // k, m_w.shape[1] - 1)] = True
+    rows, cols = np.nonzero(m_w)
+    bbox = (int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1) if len(rows) else (0, 1, 0, 1)
+    return cam, d_w, m_w, bbox
 
 
 def source_on_floor(exemplar, tol: float = 0.1) -> bool:
@@ -892,6 +917,21 @@ def _model_costs(caster, poses, rd: _RegionData, cfg, *, tag: str = "cost") -> l
         for i, cost in zip(ci, _pixel_costs(k, r, c, d, len(ci), rd, cfg)):
             out[i] = cost
     return out
+
+
+def _hypothesis_costs(caster, poses, rd: _RegionData, cfg) -> list[tuple[int, float]]:
+    """``(index, FittingCost)`` of the poses that may be an exemplar's best, in pose order.
+
+    Exhaustive (every pose on the cost grid) without a coarse grid
+    (``rd.coarse``); otherwise the ``cfg.coarse_keep`` poses of lowest cost
+    on the coarse grid (ties: the earlier pose), each with its cost on the
+    cost grid.
+    """
+    if rd.coarse is None or len(poses) <= cfg.coarse_keep:
+        return list(enumerate(_model_costs(caster, poses, rd, cfg)))
+    rough = np.asarray(_model_costs(caster, poses, rd.coarse, cfg, tag="coarse"))
+    top = np.sort(np.argsort(rough, kind="stable")[: cfg.coarse_keep])
+    return list(zip(top.tolist(), _model_costs(caster, [poses[i] for i in top], rd, cfg)))
 
 
 def _pixel_costs(k: np.ndarray, r: np.ndarray, c: np.ndarray, d: np.ndarray, n: int, rd: _RegionData,
@@ -1109,28 +1149,21 @@ def _icp_translation(model_pts: np.ndarray, rd: _RegionData, cfg) -> np.ndarray:
 
 def _icp_translation_batch(model_pts: Sequence[np.ndarray], rd: _RegionData, cfg,
                            fix_height: np.ndarray | None = None) -> np.ndarray:
-    """:func:`_icp_translation` for H hypotheses at once (brute-force neighbours).
+    """:func:`_icp_translation` for H hypotheses at once (brute-force neighbours, compiled:
+    :func:`scenelib.kernels.icp_translations`).
 
     Parameters
     ----------
     model_pts : H arrays (N_h, 3) of rendered model points (camera frame)
     rd : the region (its points ``rd.pts_cam``, (M, 3))
-
-    Returns
-    -------
     fix_height : (H,) bool, optional
         Hypotheses whose translation stays horizontal in the room frame
         (resting on a support): the room-vertical part of every step is removed.
 
+    Returns
+    -------
     t : (H, 3) translations; row h equals ``_icp_translation(model_pts[h], rd, cfg)``
-        up to ties between equidistant neighbours (hypotheses without ``fix_height``).
-
-    Notes
-    -----
-    One (H, N, M) matrix of squared distances per iteration gives both
-    directions (model → region: min over M; region → model: min over N);
-    hypotheses that converged (step < ``icp_tol``) or have fewer than 3
-    model points keep their translation.
+        up to rounding and ties between equidistant neighbours (hypotheses without ``fix_height``).
     """
     H = len(model_pts)
     t = np.zeros((H, 3))
@@ -1138,92 +1171,15 @@ def _icp_translation_batch(model_pts: Sequence[np.ndarray], rd: _RegionData, cfg
         return t
     N = max(1, max(len(p) for p in model_pts))
     P = np.zeros((H, N, 3))
-    valid = np.zeros((H, N), bool)
+    n_pts = np.zeros(H, np.int64)
     for h, p in enumerate(model_pts):
         P[h, :len(p)] = p
-        valid[h, :len(p)] = True
-    active = valid.sum(1) >= 3
+        n_pts[h] = len(p)
     fix = np.zeros(H, bool) if fix_height is None else np.asarray(fix_height, bool)
     # camera-frame room-up direction: its component is removed from the steps of fixed hypotheses
-    up = rd.R[1] if rd.R is not None else np.array([0.0, -1.0, 0.0])
-    # chunks of hypotheses whose (chunk, N, M) float32 distance block (~0.6 MB) stays in cache;
-    # the hypotheses are independent, so the chunking changes only the speed
-    chunk = max(1, int(600_000 // max(N * len(rd.pts_cam) * 4, 1)))
-    for a in range(0, H, chunk):
-        sl = slice(a, min(a + chunk, H))
-        t[sl] = _icp_block(P[sl], valid[sl], active[sl].copy(), rd.pts_cam, cfg, fix[sl], up)
-    return t
-
-
-def _icp_block(P: np.ndarray, valid: np.ndarray, active: np.ndarray, R: np.ndarray, cfg,
-               fix: np.ndarray | None = None, up: np.ndarray | None = None) -> np.ndarray:
-    """Batched translation ICP of hypotheses ``P`` (A, N, 3) (``valid`` (A, N)) against points R (M, 3).
-
-    Rows with ``fix`` move only perpendicular to ``up`` (unit, camera frame).
-    Every operation is row-wise, so a hypothesis' translation does not depend
-    on the others in the block.
-    """
-    A = len(P)
-    t = np.zeros((A, 3))
-    # padding points sit far away: never a neighbour, never within icp_max_dist
-    P = np.where(valid[..., None], P, 1e4)
-    P32 = P.astype(np.float32)
-    R32 = R.astype(np.float32)
-    r2 = (R32 ** 2).sum(1)
-    M = len(R)
-    md = float(cfg.icp_max_dist)
-    cols = np.arange(M)
-    for _ in range(cfg.icp_iterations):
-        if not active.any():
-            break
-        idx = np.flatnonzero(active)
-        a = len(idx)
-        rows = np.arange(a)[:, None]
-        ti = t[idx]
-        Pi, P32i, V = (P, P32, valid) if a == A else (P[idx], P32[idx], valid[idx])
-        Q = P32i + ti[:, None, :].astype(np.float32)          # (a, N, 3)
-        # squared distances (a, N, M) = max(|q|² + |r|² − 2 q·r, 0), evaluated as written with fewer passes:
-        # (2q)·r is exactly 2(q·r); |q|² summed left to right as np.sum does over 3 terms; the clip
-        # to 0 is applied where a minimum is negative (it changes the arg-min only there)
-        q2 = Q[..., 0] * Q[..., 0] + Q[..., 1] * Q[..., 1] + Q[..., 2] * Q[..., 2]
-        QR2 = (Q * 2) @ R32.T
-        D2 = q2[:, :, None] + r2[None, None, :]
-        D2 -= QR2
-        j1 = np.argmin(D2, axis=2)                             # model -> region (a, N)
-        m1 = D2[rows, np.arange(D2.shape[1])[None, :], j1]
-        i2 = np.argmin(D2, axis=1)                             # region -> model (a, M)
-        m2 = D2[rows, i2, cols[None, :]]
-        neg1, neg2 = m1 < 0, m2 < 0
-        if neg1.any():   # first index of a clipped zero
-            r_, n_ = np.nonzero(neg1)
-            j1[r_, n_] = np.argmax(D2[r_, n_, :] <= 0, axis=1)
-            m1[neg1] = 0
-        if neg2.any():
-            r_, c_ = np.nonzero(neg2)
-            i2[r_, c_] = np.argmax(D2[r_, :, c_] <= 0, axis=1)
-            m2[neg2] = 0
-        d1 = np.sqrt(m1).astype(np.float64)
-        d2 = np.sqrt(m2).astype(np.float64)
-        ok1 = V & (d1 < md)                                    # strict, as cKDTree's distance_upper_bound
-        ok2 = np.isfinite(d2) & (d2 < md)
-        n_ok = ok1.sum(1) + ok2.sum(1)
-        Qd = Pi + ti[:, None, :]
-        res1 = R[j1] - Qd                                      # (a, N, 3)
-        res2 = R[None, :, :] - Qd[rows, i2]                    # (a, M, 3)
-        k1 = ok1 & (d1 <= np.maximum(2.5 * _masked_median(d1, ok1), 0.02)[:, None])
-        k2 = ok2 & (d2 <= np.maximum(2.5 * _masked_median(d2, ok2), 0.02)[:, None])
-        cnt = k1.sum(1) + k2.sum(1)
-        # the kept residuals summed over the points in order (as (res * k).sum(1)), without the products array
-        step = (np.einsum("anc,an->ac", res1, k1.astype(np.float64))
-                + np.einsum("amc,am->ac", res2, k2.astype(np.float64))) / np.maximum(cnt, 1)[:, None]
-        stop = n_ok < 3
-        step[stop] = 0
-        if fix is not None and fix[idx].any():
-            f = fix[idx]
-            step[f] -= (step[f] @ up)[:, None] * up[None, :]
-        t[idx] += step
-        done = stop | (np.linalg.norm(step, axis=1) < cfg.icp_tol)
-        active[idx[done]] = False
+    up = np.asarray(rd.R[1] if rd.R is not None else (0.0, -1.0, 0.0), np.float64)
+    kernels.icp_translations(P, n_pts, np.ascontiguousarray(rd.pts_cam, np.float64), int(cfg.icp_iterations),
+                             float(cfg.icp_max_dist), float(cfg.icp_tol), fix, up, t)
     return t
 
 
@@ -1251,16 +1207,6 @@ def _stretched_pose(pose: np.ndarray, vertices: np.ndarray, scale: float, theta:
     out[:3, :3] = R.T @ (Ry * float(scale)) @ np.diag(f)
     out[:3, 3] = R.T @ (Ry @ (float(scale) * o) + c)
     return out
-
-
-def _masked_median(d: np.ndarray, ok: np.ndarray) -> np.ndarray:
-    """Median of each row of ``d`` over its ``ok`` entries (as ``np.median``); inf for a row without any."""
-    x = np.sort(np.where(ok, d, np.inf), axis=1)
-    n = ok.sum(1)
-    rows = np.arange(len(x))
-    lo = x[rows, np.maximum((n - 1) // 2, 0)]
-    hi = x[rows, np.minimum(n // 2, x.shape[1] - 1)]
-    return np.where(n > 0, (lo + hi) / 2, np.inf)
 
 
 #: Ray-casting scenes of the exemplars fitted in this process, kept across images; the least
@@ -1396,8 +1342,7 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
             p[:3, 3] += t
             aligned.append(p)
         best = None
-        costs = _model_costs(cs, aligned, rd, cfg)
-        for h, cost in enumerate(costs):
+        for h, cost in _hypothesis_costs(cs, aligned, rd, cfg):
             if best is None or cost < best[0] - 1e-12:
                 best = (cost, aligned[h], scales[h], hyps[h][1])
         if cfg.stretch != "off":

@@ -56,6 +56,13 @@ def test_incremental_state_matches_from_scratch_cost():
         c = int(rng.integers(len(prep.models)))
         st.toggle(c)
         np.testing.assert_allclose(st.terms, selection_cost(prep, np.flatnonzero(st.sel), cfg), atol=1e-6)
+        # the compiled deltas of adding any unselected model equal its own toggle's
+        adds = np.flatnonzero(~st.sel)
+        st.cache[:] = np.nan
+        st._fill(adds)
+        one_by_one = np.array([st._toggle(int(a), apply=False) for a in adds]).reshape(-1, 4)
+        np.testing.assert_allclose(st.cache[adds], one_by_one, rtol=1e-12, atol=1e-9)
+        assert (one_by_one[:, 0] != 0).any()
     # both chairs of region 0 selected: region term = pixels counted twice, overlap3d > 0
     sel = [0, 1, 3, 4]
     terms = selection_cost(prep, sel, cfg)

@@ -3,7 +3,7 @@
 import numpy as np
 import trimesh
 
-from scenelib.fitting import (FitConfig, ObjectCaster, _icp_translation, _icp_translation_batch, _masked_median,
+from scenelib.fitting import (FitConfig, ObjectCaster, _icp_translation, _icp_translation_batch,
                               _prepare_region, pose_to_camera)
 
 from ._objects_scene import CAM, planted_scene
@@ -24,17 +24,6 @@ def test_cast_many_equals_single_casts():
         both = (m > 0) & (ref > 0)
         np.testing.assert_allclose(m[both], ref[both], rtol=1e-5)
     assert any((m > 0).any() for m in many)
-
-
-def test_masked_median_equals_numpy_median():
-    rng = np.random.default_rng(0)
-    d = rng.random((6, 9))
-    ok = rng.random((6, 9)) > 0.4
-    ok[2] = False
-    got = _masked_median(d, ok)
-    for i in range(6):
-        want = np.median(d[i][ok[i]]) if ok[i].any() else np.inf
-        assert got[i] == want
 
 
 def test_batched_icp_equals_reference_icp():

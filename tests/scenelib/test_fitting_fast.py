@@ -1,9 +1,11 @@
-"""The fast paths of fitting equal the plain formulas they replace, bit for bit."""
+"""The fast paths of fitting equal the plain formulas they replace (bit for bit; the compiled ICP to rounding)."""
+
+from types import SimpleNamespace
 
 import numpy as np
 import trimesh
 
-from scenelib.fitting import (FitConfig, ObjectCaster, _cost, _icp_block, _masked_median, _model_costs,
+from scenelib.fitting import (FitConfig, ObjectCaster, _cost, _icp_translation_batch, _model_costs,
                               _model_points, _prepare_region, pose_to_camera)
 
 from ._objects_scene import CAM, planted_scene
@@ -105,58 +107,48 @@ def test_model_points_equal_backprojecting_every_hit():
     np.testing.assert_array_equal(got, want)
 
 
-def _icp_reference(P, valid, active, R, cfg, fix, up):
-    """Batched translation ICP written plainly (clip, then arg-min; gathers by take_along_axis)."""
-    t = np.zeros((len(P), 3))
-    P = np.where(valid[..., None], P, 1e4)
-    P32, R32 = P.astype(np.float32), R.astype(np.float32)
-    r2 = (R32 ** 2).sum(1)
+def _icp_reference(pts, R, cfg, fix, up):
+    """Translation ICP of one hypothesis written plainly: full float64 distance matrix, numpy arg-min and
+    median, boolean masks."""
+    t = np.zeros(3)
+    if len(pts) < 3:
+        return t
     for _ in range(cfg.icp_iterations):
-        if not active.any():
+        Q = pts + t
+        D2 = ((Q[:, None, :] - R[None, :, :]) ** 2).sum(2)
+        j1, i2 = np.argmin(D2, axis=1), np.argmin(D2, axis=0)
+        d1, d2 = np.sqrt(D2.min(1)), np.sqrt(D2.min(0))
+        ok1, ok2 = d1 < cfg.icp_max_dist, d2 < cfg.icp_max_dist
+        if ok1.sum() + ok2.sum() < 3:
             break
-        idx = np.flatnonzero(active)
-        Q = P32[idx] + t[idx, None, :].astype(np.float32)
-        D2 = np.maximum((Q ** 2).sum(2)[:, :, None] + r2[None, None, :] - 2 * (Q @ R32.T), 0)
-        j1 = np.argmin(D2, axis=2)
-        d1 = np.sqrt(np.take_along_axis(D2, j1[:, :, None], 2)[:, :, 0]).astype(np.float64)
-        i2 = np.argmin(D2, axis=1)
-        d2 = np.sqrt(np.take_along_axis(D2, i2[:, None, :], 1)[:, 0, :]).astype(np.float64)
-        ok1 = valid[idx] & (d1 < cfg.icp_max_dist)
-        ok2 = d2 < cfg.icp_max_dist
-        Qd = P[idx] + t[idx, None, :]
-        res1 = R[j1] - Qd
-        res2 = R[None] - np.take_along_axis(Qd, i2[:, :, None], 1)
-        k1 = ok1 & (d1 <= np.maximum(2.5 * _masked_median(d1, ok1), 0.02)[:, None])
-        k2 = ok2 & (d2 <= np.maximum(2.5 * _masked_median(d2, ok2), 0.02)[:, None])
-        cnt = k1.sum(1) + k2.sum(1)
-        step = ((res1 * k1[..., None]).sum(1) + (res2 * k2[..., None]).sum(1)) / np.maximum(cnt, 1)[:, None]
-        stop = ok1.sum(1) + ok2.sum(1) < 3
-        step[stop] = 0
-        f = fix[idx]
-        step[f] -= (step[f] @ up)[:, None] * up[None, :]
-        t[idx] += step
-        active[idx[stop | (np.linalg.norm(step, axis=1) < cfg.icp_tol)]] = False
+        k1 = ok1 & (d1 <= max(2.5 * (np.median(d1[ok1]) if ok1.any() else np.inf), 0.02))
+        k2 = ok2 & (d2 <= max(2.5 * (np.median(d2[ok2]) if ok2.any() else np.inf), 0.02))
+        res = np.concatenate([(R[j1] - Q)[k1], (R - Q[i2])[k2]])
+        step = res.sum(0) / max(len(res), 1)
+        if fix:
+            step = step - (step @ up) * up
+        t = t + step
+        if np.linalg.norm(step) < cfg.icp_tol:
+            break
     return t
 
 
-def test_icp_block_equals_plain_formula_with_coincident_points():
+def test_batched_icp_equals_plain_formula_with_coincident_points():
     rng = np.random.default_rng(3)
     cfg = FitConfig()
     R = rng.normal(size=(60, 3)) * 0.3 + [0.2, 0.5, 3.0]
-    R[30:40] = R[20:30]                       # duplicated region points: equal distances, clipped negatives
+    R[30:40] = R[20:30]                       # duplicated region points: equal distances (first index wins)
     A, N = 12, 50
     P = R[rng.integers(0, len(R), size=(A, N))]                # model points ON region points ...
     P = P + rng.normal(size=(A, 1, 3)) * 0.05 * (np.arange(A) % 3 != 0)[:, None, None]   # ... some shifted
     valid = rng.random((A, N)) > 0.1
     valid[1, 2:] = False                      # fewer than 3 points
-    active = valid.sum(1) >= 3
     fix = np.arange(A) % 2 == 0
-    up = np.array([0.0, -1.0, 0.0])
-    # the plain formula does give negative squared distances here (float32 cancellation)
-    P32, R32 = P.astype(np.float32), R.astype(np.float32)
-    D2 = (P32 ** 2).sum(2)[:, :, None] + (R32 ** 2).sum(1) - 2 * (P32 @ R32.T)
-    assert (D2 < 0).any()
-    got = _icp_block(P, valid, active.copy(), R, cfg, fix, up)
-    want = _icp_reference(P, valid, active.copy(), R, cfg, fix, up)
-    np.testing.assert_array_equal(got, want)
+    rd = SimpleNamespace(pts_cam=R, R=np.diag([1.0, -1.0, -1.0]))
+    up = rd.R[1]
+    pts = [P[h][valid[h]] for h in range(A)]
+    got = _icp_translation_batch(pts, rd, cfg, fix)
+    want = np.array([_icp_reference(p, R, cfg, f, up) for p, f in zip(pts, fix)])
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
     assert np.abs(got).max() > 0.01 and np.all(got[1] == 0)
+    assert np.abs(got[fix] @ up).max() < 1e-12      # resting hypotheses move horizontally only

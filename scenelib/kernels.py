@@ -1,0 +1,209 @@
+"""Compiled inner loops of model fitting and scene composition (Numba).
+
+Fitting builds and scores millions of rays per image, and composition's greedy
+search re-evaluates the cost change of hundreds of candidates after every
+move. The numpy formulation of these loops needs several full-length
+temporaries per element (index tables, gathers, masks, a transposed copy),
+which cost as much as Open3D's cast of a ray. The loops here compute the same
+quantities in one pass; the ray set-up with the same floating point
+operations in the same order (bit-identical rays, so the fits do not depend on
+which path computed them), the sums sequentially (numpy sums pairwise: the
+results agree to rounding).
+
+Compiled on first use and cached next to this file (``cache=True``): a fresh
+checkout compiles once per Python version, later processes load the cache.
+No ``fastmath``: IEEE semantics, no contraction to fused multiply-adds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def pixel_rays(cnt, r_loc, c_loc, win, full, Ainv, origin, fx, fy, cx, cy, ray, rows, cols, pose):
+    """Object-frame rays of the kept pixels of consecutive windows.
+
+    Parameters
+    ----------
+    cnt : (n_win,) int64, kept pixels per window
+    r_loc, c_loc : (n,) int64, window-local row / column of each kept pixel (window order, row-major);
+        ignored (may be empty) when ``full``
+    win : (n_win, 4) int64, (r0, r1, c0, c1) of each window on the camera grid
+    full : bool, every pixel of every window is kept (row-major)
+    Ainv : (n_win, 3, 3) float64, inverse of each pose's linear part
+    origin : (n_win, 3) float64, each pose's camera centre in the object frame
+    fx, fy, cx, cy : float, intrinsics of the grid
+    ray : (n, 6) float32, out: ``float32(origin)``, then ``float32(y · A⁻¹e₁ + (x · A⁻¹e₀ + A⁻¹e₂))``
+        with ``x = (col − cx) / fx``, ``y = (row − cy) / fy`` in float64
+    rows, cols, pose : (n,) int64, out: camera-grid row / column and window of each pixel
+    """
+    i = 0
+    for j in range(cnt.shape[0]):
+        o0, o1, o2 = np.float32(origin[j, 0]), np.float32(origin[j, 1]), np.float32(origin[j, 2])
+        w = win[j, 3] - win[j, 2]
+        for q in range(cnt[j]):
+            if full:
+                r = win[j, 0] + q // w
+                c = win[j, 2] + q % w
+            else:
+                r = win[j, 0] + r_loc[i]
+                c = win[j, 2] + c_loc[i]
+            y = (np.float64(r) - cy) / fy
+            x = (np.float64(c) - cx) / fx
+            ray[i, 0] = o0
+            ray[i, 1] = o1
+            ray[i, 2] = o2
+            for a in range(3):
+                ray[i, 3 + a] = np.float32(y * Ainv[j, a, 1] + (x * Ainv[j, a, 0] + Ainv[j, a, 2]))
+            rows[i] = r
+            cols[i] = c
+            pose[i] = j
+            i += 1
+
+
+@njit(cache=True, nogil=True)
+def _median_of(x, n):
+    """Median of the first ``n`` entries of ``x`` (as ``np.median``); inf for n = 0."""
+    if n == 0:
+        return np.inf
+    s = np.sort(x[:n])
+    return (s[(n - 1) // 2] + s[n // 2]) / 2
+
+
+@njit(cache=True, nogil=True)
+def icp_translations(P, n_pts, R, iterations, max_dist, tol, fix, up, out):
+    """Translation ICP of H hypotheses, each against the region points R (brute-force neighbours).
+
+    Parameters
+    ----------
+    P : (H, N, 3) float64, model points of each hypothesis (the first ``n_pts[h]`` rows are used)
+    n_pts : (H,) int64
+    R : (M, 3) float64, region points
+    iterations, max_dist, tol : ``FitConfig.icp_iterations`` / ``icp_max_dist`` / ``icp_tol``
+    fix : (H,) bool, hypotheses that move only perpendicular to ``up`` (resting on a support)
+    up : (3,) float64, unit room-up direction in the camera frame
+    out : (H, 3) float64, out: the translations
+
+    Notes
+    -----
+    Per iteration and hypothesis: the nearest region point of every model point
+    and the nearest model point of every region point (squared distances
+    summed over x, y, z in float64; the first index on ties); matches at
+    ``max_dist`` or farther are ignored; each direction keeps the matches
+    within max(2.5 · median distance, 2 cm) (adaptive trimming); the step is
+    the mean of the kept residuals of both directions. A hypothesis stops
+    when fewer than 3 matches remain (no step) or the step is shorter than
+    ``tol``; fewer than 3 model points: no translation.
+    """
+    H, M = P.shape[0], R.shape[0]
+    Nmax = P.shape[1]
+    d1 = np.empty(Nmax)
+    j1 = np.empty(Nmax, np.int64)
+    d2 = np.empty(M)
+    i2 = np.empty(M, np.int64)
+    D = np.empty((Nmax, M))
+    buf = np.empty(max(Nmax, M))
+    for h in range(H):
+        n = n_pts[h]
+        t0 = t1 = t2 = 0.0
+        if n >= 3:
+            for _ in range(iterations):
+                for a in range(n):
+                    q0, q1, q2 = P[h, a, 0] + t0, P[h, a, 1] + t1, P[h, a, 2] + t2
+                    for b in range(M):
+                        e0, e1, e2 = q0 - R[b, 0], q1 - R[b, 1], q2 - R[b, 2]
+                        D[a, b] = e0 * e0 + e1 * e1 + e2 * e2
+                for a in range(n):
+                    best, bj = np.inf, 0
+                    for b in range(M):
+                        if D[a, b] < best:
+                            best, bj = D[a, b], b
+                    d1[a], j1[a] = np.sqrt(best), bj
+                for b in range(M):
+                    best, ba = np.inf, 0
+                    for a in range(n):
+                        if D[a, b] < best:
+                            best, ba = D[a, b], a
+                    d2[b], i2[b] = np.sqrt(best), ba
+                k = 0
+                for a in range(n):
+                    if d1[a] < max_dist:
+                        buf[k] = d1[a]
+                        k += 1
+                n1 = k
+                thr1 = max(2.5 * _median_of(buf, k), 0.02)
+                k = 0
+                for b in range(M):
+                    if d2[b] < max_dist:
+                        buf[k] = d2[b]
+                        k += 1
+                n2 = k
+                thr2 = max(2.5 * _median_of(buf, k), 0.02)
+                if n1 + n2 < 3:
+                    break
+                s0 = s1 = s2 = 0.0
+                cnt = 0
+                for a in range(n):
+                    if d1[a] < max_dist and d1[a] <= thr1:
+                        b = j1[a]
+                        s0 += R[b, 0] - (P[h, a, 0] + t0)
+                        s1 += R[b, 1] - (P[h, a, 1] + t1)
+                        s2 += R[b, 2] - (P[h, a, 2] + t2)
+                        cnt += 1
+                for b in range(M):
+                    if d2[b] < max_dist and d2[b] <= thr2:
+                        a = i2[b]
+                        s0 += R[b, 0] - (P[h, a, 0] + t0)
+                        s1 += R[b, 1] - (P[h, a, 1] + t1)
+                        s2 += R[b, 2] - (P[h, a, 2] + t2)
+                        cnt += 1
+                c = max(cnt, 1)
+                s0, s1, s2 = s0 / c, s1 / c, s2 / c
+                if fix[h]:
+                    u = s0 * up[0] + s1 * up[1] + s2 * up[2]
+                    s0, s1, s2 = s0 - u * up[0], s1 - u * up[1], s2 - u * up[2]
+                t0, t1, t2 = t0 + s0, t1 + s1, t2 + s2
+                if np.sqrt(s0 * s0 + s1 * s1 + s2 * s2) < tol:
+                    break
+        out[h, 0], out[h, 1], out[h, 2] = t0, t1, t2
+
+
+@njit(cache=True, nogil=True)
+def add_deltas(adds, poff, pix, pkey, pdt, pot, roff, rpix, Z, DT, OT, C, out):
+    """Composition: the change of the depth, object and region terms of adding each unselected model.
+
+    Parameters
+    ----------
+    adds : (n,) int64, model indices
+    poff : (N + 1,) int64, model m's rendered pixels are entries ``poff[m]:poff[m + 1]`` of
+        ``pix`` (flat image index), ``pkey`` (z-test key), ``pdt`` / ``pot`` (its own depth / object term)
+    roff, rpix : the same for the pixels of each object's region (empty for layouts)
+    Z, DT, OT : (P,) the composite's z-test keys and per-pixel depth / object terms
+    C : (P,) int64, regions of selected objects covering each pixel
+    out : (n, 4) float64, out: the three deltas per model (column 3, the overlap term, is left at 0)
+
+    Notes
+    -----
+    The model's rendering wins the pixels where its key is in front of the
+    composite's; there the terms become its own. Each region pixel already
+    covered by a selected object adds one to the region term.
+    """
+    for k in range(adds.shape[0]):
+        m = adds[k]
+        d0 = 0.0
+        d1 = 0.0
+        for i in range(poff[m], poff[m + 1]):
+            p = pix[i]
+            if pkey[i] < Z[p]:
+                d0 += pdt[i] - DT[p]
+                d1 += pot[i] - OT[p]
+        n2 = 0
+        for i in range(roff[m], roff[m + 1]):
+            if C[rpix[i]] >= 1:
+                n2 += 1
+        out[k, 0] = d0
+        out[k, 1] = d1
+        out[k, 2] = n2
+        out[k, 3] = 0.0
