@@ -474,6 +474,15 @@ class ObjectCaster:
         n_win = len(cw)
         wa = np.array([w if w is not None else (0, 0, 0, 0) for w in cw], np.int64).reshape(n_win, 4)
         ww = wa[:, 3] - wa[:, 2]
+        o = np.array([-(Ainv[i] @ P[i, :3, 3]) for i in range(len(P))]).reshape(-1, 3)    # object-frame origins
+        Ainv = np.ascontiguousarray(Ainv, np.float64)
+        intr = (float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy))
+        args = getattr(keep, "kernel_args", None)
+        if args is not None:             # a fitting rule: evaluated in the compiled pass itself
+            ray = np.empty((total, 6), np.float32)
+            kp, rows, cols, idx = (np.empty(total, np.int64) for _ in range(4))
+            n = kernels.kept_pixel_rays(wa, *args(), Ainv, o, *intr, ray, rows, cols, kp, idx)
+            return ray[:n], kp[:n], rows[:n], cols[:n], idx[:n]
         if keep is not None:             # a rule that gives each window's map: its kept pixels by np.nonzero
             rc = [np.nonzero(keep.window(j, w)) if n else (np.zeros(0, np.int64),) * 2
                   for j, (w, n) in enumerate(zip(cw, sizes))]
@@ -487,12 +496,9 @@ class ObjectCaster:
             r_loc = c_loc = np.zeros(0, np.int64)
             idx = None
         n = int(cnt.sum())
-        o = np.array([-(Ainv[i] @ P[i, :3, 3]) for i in range(len(P))]).reshape(-1, 3)
         ray = np.empty((n, 6), np.float32)
         kp, rows, cols = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
-        kernels.pixel_rays(cnt, r_loc, c_loc, wa, keep is None, np.ascontiguousarray(Ainv, np.float64), o,
-                           float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy),
-                           ray, rows, cols, kp)
+        kernels.pixel_rays(cnt, r_loc, c_loc, wa, keep is None, Ainv, o, *intr, ray, rows, cols, kp)
         return ray, kp, rows, cols, idx   # (keep None: every pixel, in order)
 
     def _cast_rays(self, ray: np.ndarray, tag: str) -> np.ndarray:
@@ -986,6 +992,10 @@ class _CostPixels:
         r0, r1, c0, c1 = w
         return self.mask[r0:r1, c0:c1] | (self.depth[r0:r1, c0:c1] > self.thr[k])
 
+    def kernel_args(self):
+        """The rule as :func:`scenelib.kernels.kept_pixel_rays` evaluates it (the same maps)."""
+        return self.mask, self.depth, 1.0, self.thr, 0
+
 
 def _window_cost(d: np.ndarray | None, w, rd: _RegionData, cfg) -> float:
     """FittingCost (work_stride-grid units) of a model depth map ``d`` cast in its projection window ``w``.
@@ -1050,6 +1060,10 @@ class _IcpPixels:
         r0, r1, c0, c1 = w
         o = self.obs[r0:r1, c0:c1].astype(np.float64)
         return self.reg[r0:r1, c0:c1] | (o <= 0) | (o * self.f >= self.thr[k])
+
+    def kernel_args(self):
+        """The rule as :func:`scenelib.kernels.kept_pixel_rays` evaluates it (the same maps)."""
+        return self.reg, self.obs, self.f, self.thr, 1
 
 
 def _icp_model_points(cs: ObjectCaster, poses, rd: _RegionData, cfg, depth: np.ndarray, camera: Camera,

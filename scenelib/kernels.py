@@ -207,3 +207,54 @@ def add_deltas(adds, poff, pix, pkey, pdt, pot, roff, rpix, Z, DT, OT, C, out):
         out[k, 1] = d1
         out[k, 2] = n2
         out[k, 3] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def kept_pixel_rays(win, A, B, f, thr, kind, Ainv, origin, fx, fy, cx, cy, ray, rows, cols, pose, idx):
+    """:func:`pixel_rays` of the pixels a fitting rule keeps in each window, the rule evaluated here.
+
+    Parameters
+    ----------
+    win : (n_win, 4) int64, (r0, r1, c0, c1) of each window on the grid of the maps ``A`` / ``B``
+    A : (H, W) bool, pixels always kept (the region)
+    B : (H, W) float, observed depth, metres (0 = missing)
+    f : float, factor of ``B`` in rule 1
+    thr : (n_win,) float64, per window (pose) threshold
+    kind : 0 keeps ``A | (B > thr)`` (FittingCost pixels), 1 keeps ``A | (B <= 0) | (B · f ≥ thr)``
+        (ICP model-point pixels); ``B`` taken as float64
+    ray, rows, cols, pose : out, as :func:`pixel_rays`, sized for every pixel of every window
+    idx : (n,) int64, out: each kept pixel's flat index into the concatenated windows
+
+    Returns
+    -------
+    n : int, the kept pixels (the first n entries of the outputs; window order, row-major)
+    """
+    i = 0
+    base = 0
+    for j in range(win.shape[0]):
+        r0, r1, c0, c1 = win[j, 0], win[j, 1], win[j, 2], win[j, 3]
+        o0, o1, o2 = np.float32(origin[j, 0]), np.float32(origin[j, 1]), np.float32(origin[j, 2])
+        t = thr[j]
+        for r in range(r0, r1):
+            y = (np.float64(r) - cy) / fy
+            for c in range(c0, c1):
+                b = np.float64(B[r, c])
+                if kind == 0:
+                    keep = A[r, c] or b > t
+                else:
+                    keep = A[r, c] or b <= 0 or b * f >= t
+                if not keep:
+                    continue
+                x = (np.float64(c) - cx) / fx
+                ray[i, 0] = o0
+                ray[i, 1] = o1
+                ray[i, 2] = o2
+                for a in range(3):
+                    ray[i, 3 + a] = np.float32(y * Ainv[j, a, 1] + (x * Ainv[j, a, 0] + Ainv[j, a, 2]))
+                rows[i] = r
+                cols[i] = c
+                pose[i] = j
+                idx[i] = base + (r - r0) * (c1 - c0) + (c - c0)
+                i += 1
+        base += (r1 - r0) * (c1 - c0)
+    return i

@@ -136,3 +136,24 @@ def test_culled_icp_points_equal_points_of_full_window_renders():
         want = _model_points(d, w, rd.icp_rays, cfg.max_points, rd.icp_depth, rd.icp_mask, cfg.occlusion_tol)
         assert len(want) > 10
         np.testing.assert_array_equal(g, want)
+
+
+def test_compiled_rules_keep_the_pixels_of_their_maps():
+    scene, depth, mask, (v, f) = _occluded_region()
+    cfg = FitConfig()
+    rd = _prepare_region(depth, CAM, mask, scene.room_from_camera, cfg)
+    oc = ObjectCaster(v, f)
+    poses = _perturbed(scene.objects[0].object_to_camera, ((0.0, 0.0, 1.0), (0.2, -0.3, 1.1), (-0.1, 0.9, 0.8)))
+    P = np.asarray(poses)
+    Ainv = np.linalg.inv(P[:, :3, :3])
+    for cam, rule in ((rd.cam, fitting._CostPixels(np.array([1.5, 2.0, 3.2]), rd)),
+                      (rd.icp_cam, fitting._IcpPixels(np.array([1.5, 2.0, 3.2]), rd.icp_depth, rd.icp_mask, 0.05))):
+        wins = oc.windows_of(poses, cam)
+        sizes = [(w[1] - w[0]) * (w[3] - w[2]) for w in wins]
+        got = oc._pixel_rays(P, Ainv, cam, wins, sizes, sum(sizes), rule)             # evaluated compiled
+        want = oc._pixel_rays(P, Ainv, cam, wins, sizes, sum(sizes), _Maps([rule.window(k, w)
+                                                                           for k, w in enumerate(wins)]))
+        kept = [m.sum() for m in _Maps([rule.window(k, w) for k, w in enumerate(wins)]).masks]
+        assert 0 < sum(kept) < sum(sizes)                  # the rule drops some pixels, keeps others
+        for g, w_ in zip(got, want):
+            np.testing.assert_array_equal(g, w_)
