@@ -21,6 +21,19 @@ import numpy as np
 from numba import njit
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _put_ray(ray, rows, cols, pose, i, j, r, c, origin, Ainv, fx, fy, cx, cy):
+    """Write entry i: the ray of grid pixel (r, c) under pose j (see :func:`pixel_rays`)."""
+    y = (np.float64(r) - cy) / fy
+    x = (np.float64(c) - cx) / fx
+    for a in range(3):
+        ray[i, a] = np.float32(origin[j, a])
+        ray[i, 3 + a] = np.float32(y * Ainv[j, a, 1] + (x * Ainv[j, a, 0] + Ainv[j, a, 2]))
+    rows[i] = r
+    cols[i] = c
+    pose[i] = j
+
+
 @njit(cache=True, nogil=True)
 def pixel_rays(cnt, r_loc, c_loc, win, full, Ainv, origin, fx, fy, cx, cy, ray, rows, cols, pose):
     """Object-frame rays of the kept pixels of consecutive windows.
@@ -41,7 +54,6 @@ def pixel_rays(cnt, r_loc, c_loc, win, full, Ainv, origin, fx, fy, cx, cy, ray, 
     """
     i = 0
     for j in range(cnt.shape[0]):
-        o0, o1, o2 = np.float32(origin[j, 0]), np.float32(origin[j, 1]), np.float32(origin[j, 2])
         w = win[j, 3] - win[j, 2]
         for q in range(cnt[j]):
             if full:
@@ -50,16 +62,7 @@ def pixel_rays(cnt, r_loc, c_loc, win, full, Ainv, origin, fx, fy, cx, cy, ray, 
             else:
                 r = win[j, 0] + r_loc[i]
                 c = win[j, 2] + c_loc[i]
-            y = (np.float64(r) - cy) / fy
-            x = (np.float64(c) - cx) / fx
-            ray[i, 0] = o0
-            ray[i, 1] = o1
-            ray[i, 2] = o2
-            for a in range(3):
-                ray[i, 3 + a] = np.float32(y * Ainv[j, a, 1] + (x * Ainv[j, a, 0] + Ainv[j, a, 2]))
-            rows[i] = r
-            cols[i] = c
-            pose[i] = j
+            _put_ray(ray, rows, cols, pose, i, j, r, c, origin, Ainv, fx, fy, cx, cy)
             i += 1
 
 
@@ -70,6 +73,45 @@ def _median_of(x, n):
         return np.inf
     s = np.sort(x[:n])
     return (s[(n - 1) // 2] + s[n // 2]) / 2
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _nearest(D, n_rows, n_cols, dist, arg):
+    """Per row of ``D[:n_rows, :n_cols]`` (squared distances): the square root of its minimum and the
+    first column attaining it."""
+    for a in range(n_rows):
+        best, bj = np.inf, 0
+        for b in range(n_cols):
+            if D[a, b] < best:
+                best, bj = D[a, b], b
+        dist[a], arg[a] = np.sqrt(best), bj
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _trim(d, n, max_dist, buf):
+    """The matches of ``d[:n]`` nearer than ``max_dist`` and the trimming threshold
+    max(2.5 · their median, 2 cm)."""
+    k = 0
+    for a in range(n):
+        if d[a] < max_dist:
+            buf[k] = d[a]
+            k += 1
+    return k, max(2.5 * _median_of(buf, k), 0.02)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _add_kept(acc, P, h, R, t, d, nn, n, max_dist, thr, from_model):
+    """Add to ``acc`` the residuals region − (model + t) of the kept matches of one direction
+    (``from_model``: entry a is model point a matched to region point nn[a]; else entry b is region
+    point b matched to model point nn[b]); return their number."""
+    cnt = 0
+    for e in range(n):
+        if d[e] < max_dist and d[e] <= thr:
+            a, b = (e, nn[e]) if from_model else (nn[e], e)
+            for x in range(3):
+                acc[x] += R[b, x] - (P[h, a, x] + t[x])
+            cnt += 1
+    return cnt
 
 
 @njit(cache=True, nogil=True)
@@ -105,69 +147,36 @@ def icp_translations(P, n_pts, R, iterations, max_dist, tol, fix, up, out):
     i2 = np.empty(M, np.int64)
     D = np.empty((Nmax, M))
     buf = np.empty(max(Nmax, M))
+    t = np.zeros(3)
+    acc = np.zeros(3)
     for h in range(H):
         n = n_pts[h]
-        t0 = t1 = t2 = 0.0
+        t[:] = 0.0
         if n >= 3:
             for _ in range(iterations):
                 for a in range(n):
-                    q0, q1, q2 = P[h, a, 0] + t0, P[h, a, 1] + t1, P[h, a, 2] + t2
+                    q0, q1, q2 = P[h, a, 0] + t[0], P[h, a, 1] + t[1], P[h, a, 2] + t[2]
                     for b in range(M):
                         e0, e1, e2 = q0 - R[b, 0], q1 - R[b, 1], q2 - R[b, 2]
                         D[a, b] = e0 * e0 + e1 * e1 + e2 * e2
-                for a in range(n):
-                    best, bj = np.inf, 0
-                    for b in range(M):
-                        if D[a, b] < best:
-                            best, bj = D[a, b], b
-                    d1[a], j1[a] = np.sqrt(best), bj
-                for b in range(M):
-                    best, ba = np.inf, 0
-                    for a in range(n):
-                        if D[a, b] < best:
-                            best, ba = D[a, b], a
-                    d2[b], i2[b] = np.sqrt(best), ba
-                k = 0
-                for a in range(n):
-                    if d1[a] < max_dist:
-                        buf[k] = d1[a]
-                        k += 1
-                n1 = k
-                thr1 = max(2.5 * _median_of(buf, k), 0.02)
-                k = 0
-                for b in range(M):
-                    if d2[b] < max_dist:
-                        buf[k] = d2[b]
-                        k += 1
-                n2 = k
-                thr2 = max(2.5 * _median_of(buf, k), 0.02)
+                _nearest(D, n, M, d1, j1)                   # model -> region
+                _nearest(D.T, M, n, d2, i2)                 # region -> model
+                n1, thr1 = _trim(d1, n, max_dist, buf)
+                n2, thr2 = _trim(d2, M, max_dist, buf)
                 if n1 + n2 < 3:
                     break
-                s0 = s1 = s2 = 0.0
-                cnt = 0
-                for a in range(n):
-                    if d1[a] < max_dist and d1[a] <= thr1:
-                        b = j1[a]
-                        s0 += R[b, 0] - (P[h, a, 0] + t0)
-                        s1 += R[b, 1] - (P[h, a, 1] + t1)
-                        s2 += R[b, 2] - (P[h, a, 2] + t2)
-                        cnt += 1
-                for b in range(M):
-                    if d2[b] < max_dist and d2[b] <= thr2:
-                        a = i2[b]
-                        s0 += R[b, 0] - (P[h, a, 0] + t0)
-                        s1 += R[b, 1] - (P[h, a, 1] + t1)
-                        s2 += R[b, 2] - (P[h, a, 2] + t2)
-                        cnt += 1
+                acc[:] = 0.0
+                cnt = _add_kept(acc, P, h, R, t, d1, j1, n, max_dist, thr1, True)
+                cnt += _add_kept(acc, P, h, R, t, d2, i2, M, max_dist, thr2, False)
                 c = max(cnt, 1)
-                s0, s1, s2 = s0 / c, s1 / c, s2 / c
+                s0, s1, s2 = acc[0] / c, acc[1] / c, acc[2] / c
                 if fix[h]:
                     u = s0 * up[0] + s1 * up[1] + s2 * up[2]
                     s0, s1, s2 = s0 - u * up[0], s1 - u * up[1], s2 - u * up[2]
-                t0, t1, t2 = t0 + s0, t1 + s1, t2 + s2
+                t[0], t[1], t[2] = t[0] + s0, t[1] + s1, t[2] + s2
                 if np.sqrt(s0 * s0 + s1 * s1 + s2 * s2) < tol:
                     break
-        out[h, 0], out[h, 1], out[h, 2] = t0, t1, t2
+        out[h, 0], out[h, 1], out[h, 2] = t[0], t[1], t[2]
 
 
 @njit(cache=True, nogil=True)
@@ -233,10 +242,8 @@ def kept_pixel_rays(win, A, B, f, thr, kind, Ainv, origin, fx, fy, cx, cy, ray, 
     base = 0
     for j in range(win.shape[0]):
         r0, r1, c0, c1 = win[j, 0], win[j, 1], win[j, 2], win[j, 3]
-        o0, o1, o2 = np.float32(origin[j, 0]), np.float32(origin[j, 1]), np.float32(origin[j, 2])
         t = thr[j]
         for r in range(r0, r1):
-            y = (np.float64(r) - cy) / fy
             for c in range(c0, c1):
                 b = np.float64(B[r, c])
                 if kind == 0:
@@ -245,15 +252,7 @@ def kept_pixel_rays(win, A, B, f, thr, kind, Ainv, origin, fx, fy, cx, cy, ray, 
                     keep = A[r, c] or b <= 0 or b * f >= t
                 if not keep:
                     continue
-                x = (np.float64(c) - cx) / fx
-                ray[i, 0] = o0
-                ray[i, 1] = o1
-                ray[i, 2] = o2
-                for a in range(3):
-                    ray[i, 3 + a] = np.float32(y * Ainv[j, a, 1] + (x * Ainv[j, a, 0] + Ainv[j, a, 2]))
-                rows[i] = r
-                cols[i] = c
-                pose[i] = j
+                _put_ray(ray, rows, cols, pose, i, j, r, c, origin, Ainv, fx, fy, cx, cy)
                 idx[i] = base + (r - r0) * (c1 - c0) + (c - c0)
                 i += 1
         base += (r1 - r0) * (c1 - c0)
