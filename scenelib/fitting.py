@@ -4,7 +4,9 @@ For each region, each of the k = 10 retrieved exemplars is placed from its
 source 3D box and the region's 3D points (objects stay upright: rotations are
 about the room's y axis), scored by ``FittingCost``; the best 3 are aligned by
 enumerating 6 scales × 5 rotations in [-90°, 90°], solving for translation with
-ICP for each, and keeping the pose of least ``FittingCost``.
+ICP for each, and keeping the pose of least ``FittingCost``. The aligned
+hypotheses of an exemplar are first ranked on a grid twice as coarse as the
+cost grid; the few best are scored on the cost grid (``FitConfig.coarse_*``).
 
 Support. The initial box sits on the region's lowest visible point; when
 that bottom is hidden (an occluder in front of it, or the image border) and
@@ -29,9 +31,9 @@ nothing to FittingCost (which sums the positive terms only) and is an
 occluded point ICP drops, so the costs, points and poses stay the same floats.
 Each ray is transformed as part of the window covering the region and the
 model (so its float32 direction, hence every depth, cost and fitted pose, is
-the one a cast of that whole window gives). The translation ICP of all
-scale × rotation hypotheses of an exemplar runs batched on brute-force float32
-squared distances. The exemplars' scenes are kept per process (:func:`_shared_caster`),
+the one a cast of that whole window gives). The ray set-up with these pixel
+rules and the translation ICP of all hypotheses of a region (brute-force
+float64 distances) are compiled loops (:mod:`scenelib.kernels`). The exemplars' scenes are kept per process (:func:`_shared_caster`),
 and the rays cast are counted by purpose (:data:`RAY_COUNTS`).
 """
 
