@@ -400,6 +400,15 @@ def selection_cost(prep: Prepared, selected: Sequence[int], cfg: CompositionConf
 
 
 # --------------------------------------------------------------------------- incremental state
+def _concat(per_model, dtypes):
+    """Offsets (N + 1,) and the concatenation of each of the models' parallel arrays (None: no entries)."""
+    n = [0 if a is None else len(a[0]) for a in per_model]
+    off = np.concatenate([[0], np.cumsum(n)]).astype(np.int64)
+    cols = tuple(np.concatenate([np.zeros(0, dt)] + [np.asarray(a[j], dt) for a in per_model if a is not None])
+                 for j, dt in enumerate(dtypes))
+    return off, cols
+
+
 class _State:
     """A selection with its composited maps, terms and cached move deltas.
 
@@ -430,17 +439,13 @@ class _State:
                       & (np.maximum(B[:, None, 2], B[None, :, 2]) < np.minimum(B[:, None, 3], B[None, :, 3])))
         self._pairs: dict = {}
         self._ovrow: dict = {}                   # model -> (objects it touches, their pair overlaps)
-        # every model's rendered pixels (and its region's) concatenated, for the compiled add deltas
+        # every model's rendered pixels (and its object region's) concatenated, for the compiled add deltas
         ms = prep.models
-        pm = [m for m in ms if m.pix is not None]
-        rp = [m.rpix for m in ms if m.kind == 1 and m.rpix is not None]
-        self._poff = np.cumsum([0] + [0 if m.pix is None else len(m.pix) for m in ms]).astype(np.int64)
-        self._roff = np.cumsum([0] + [len(m.rpix) if m.kind == 1 and m.rpix is not None else 0
-                                      for m in ms]).astype(np.int64)
-        cat = lambda xs, dt: np.concatenate([np.zeros(0, dt)] + [np.asarray(x, dt) for x in xs])  # noqa: E731
-        self._pix, self._pkey = cat([m.pix for m in pm], np.int64), cat([m.pkey for m in pm], np.float64)
-        self._pdt, self._pot = cat([m.pdt for m in pm], np.float64), cat([m.pot for m in pm], np.float64)
-        self._rpix = cat(rp, np.int64)
+        self._poff, (self._pix, self._pkey, self._pdt, self._pot) = _concat(
+            [None if m.pix is None else (m.pix, m.pkey, m.pdt, m.pot) for m in ms],
+            (np.int64, np.float64, np.float64, np.float64))
+        self._roff, (self._rpix,) = _concat(
+            [(m.rpix,) if m.kind == 1 and m.rpix is not None else None for m in ms], (np.int64,))
 
     def copy(self) -> "_State":
         s = object.__new__(_State)

@@ -200,6 +200,9 @@ class FitConfig:
             raise ValueError(f"FitConfig.coarse_factor must be a positive integer, got {self.coarse_factor!r}")
         if not (int(self.coarse_keep) == self.coarse_keep and self.coarse_keep >= 1):
             raise ValueError(f"FitConfig.coarse_keep must be a positive integer, got {self.coarse_keep!r}")
+        if not (int(self.coarse_min_pixels) == self.coarse_min_pixels and self.coarse_min_pixels >= 0):
+            raise ValueError(f"FitConfig.coarse_min_pixels must be a non-negative integer, "
+                             f"got {self.coarse_min_pixels!r}")
         if self.stretch not in ("off", "cost", "always"):
             raise ValueError(f"FitConfig.stretch must be 'off', 'cost' or 'always', got {self.stretch!r}")
         if not self.stretch_max >= 1.0:

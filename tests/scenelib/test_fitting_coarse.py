@@ -61,7 +61,8 @@ def test_small_regions_are_scored_exhaustively():
                                                                                coarse_min_pixels=1)).coarse is None
 
 
-@pytest.mark.parametrize("field,value", [("coarse_factor", 0), ("coarse_factor", 1.5), ("coarse_keep", 0)])
+@pytest.mark.parametrize("field,value", [("coarse_factor", 0), ("coarse_factor", 1.5), ("coarse_keep", 0),
+                                         ("coarse_min_pixels", -1)])
 def test_invalid_coarse_settings_are_clear_errors(field, value):
     with pytest.raises(ValueError, match=field):
         FitConfig(**{field: value})
