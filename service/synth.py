@@ -95,6 +95,10 @@ def calibration_report(split: str, sm: dict) -> str:
                   f"    bbox occupancy, eps  precision {sm['bbox_precision_eps']:.3f} recall {sm['bbox_recall_eps']:.3f}  "
                   f"(NYU {N['bbox_precision_eps']} / {N['bbox_recall_eps']})",
                   f"    bbox room frame err  {sm['bbox_frame_err_deg']:.2f} deg (no GT prior unless the frame has gravity)"]
+        top = list(sm.get("bbox_by_category", {}).items())[:6]
+        if top:
+            lines.append("    occupied voxels by category (share / bbox recall): "
+                         + ", ".join(f"{c} {sh:.2f}/{rc:.2f}" for c, (sh, rc) in top))
     return "\n".join(lines)
 
 

@@ -135,12 +135,16 @@ def evaluation_stats(frame, gt: SceneModel) -> dict:
     the ``bbox`` baseline), ``sensor_free_num`` / ``_den`` (the ``sensor``
     baseline's freespace recall), ``sensor_visible_num`` / ``_den`` (its
     layout depth error on visible pixels, m), ``layout_surfaces`` (GT layout
-    surfaces seen in the image) and ``bbox_frame_err_deg`` (the room frame the
-    ``bbox`` baseline estimated, against the GT, degrees).
+    surfaces seen in the image), ``bbox_frame_err_deg`` (the room frame the
+    ``bbox`` baseline estimated, against the GT, degrees) and
+    ``bbox_by_category`` (``{category: [GT occupied voxels in scope, of them
+    inside the bbox baseline's boxes]}``: which objects hold the occupied
+    space and how much of each the boxes recall, strict).
     """
     from ..baselines import bbox, sensor
     from ..evaluation.registry import MethodInputs
     from ..evaluation.scoring import prepare_ground_truth, score_counts
+    from ..evaluation.voxels import voxelize_in_scope
 
     g = prepare_ground_truth(frame, gt)
     out: dict = {}
@@ -155,6 +159,13 @@ def evaluation_stats(frame, gt: SceneModel) -> dict:
     fr, ld = cs["freespace"]["recall"], cs["layout_depth"]["err_visible"]
     out.update(sensor_free_num=float(fr.num), sensor_free_den=float(fr.den),
                sensor_visible_num=float(ld.num), sensor_visible_den=float(ld.den))
+    boxes = voxelize_in_scope(pb.scene.objects, g.scope)
+    by_cat: dict[str, list[int]] = {}
+    for cat in sorted({o.category for o in gt.objects}):
+        v = voxelize_in_scope([o for o in gt.objects if o.category == cat], g.scope)
+        if v.any():
+            by_cat[cat] = [int(v.sum()), int((v & boxes).sum())]
+    out["bbox_by_category"] = by_cat
     surf = render(gt, what="layout").surface
     out["layout_surfaces"] = int(len(np.unique(surf[surf >= 0])))
     return out
@@ -178,4 +189,15 @@ def summarize(rows: list[dict]) -> dict:
         out["sensor_visible_err_m"] = s("sensor_visible_num") / max(s("sensor_visible_den"), 1)
         out["layout_surfaces"] = s("layout_surfaces") / len(rows)
         out["bbox_frame_err_deg"] = s("bbox_frame_err_deg") / len(rows)
+    if all("bbox_by_category" in r for r in rows):
+        pooled: dict[str, list[int]] = {}
+        for r in rows:
+            for cat, (n, hit) in r["bbox_by_category"].items():
+                acc = pooled.setdefault(cat, [0, 0])
+                acc[0] += n
+                acc[1] += hit
+        total = sum(n for n, _ in pooled.values())
+        #: category -> (share of the occupied voxels, bbox recall of them), largest share first
+        out["bbox_by_category"] = {cat: (n / max(total, 1), hit / max(n, 1))
+                                   for cat, (n, hit) in sorted(pooled.items(), key=lambda kv: (-kv[1][0], kv[0]))}
     return out
