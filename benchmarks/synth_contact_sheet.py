@@ -1,7 +1,7 @@
 """Contact sheet: SynthRooms frames (colour + raw Kinect depth) beside the real RGB-D frames.
 
     python benchmarks/synth_contact_sheet.py OUT.png [--seed 21] [--scenes 12] [--size 320x240]
-        [--version synthrooms/6] [--real DIR] [--thumb 200] [--colors 256]
+        [--version synthrooms/7] [--real DIR] [--thumb 200] [--colors 256]
 
 Each tile is the colour image above its raw depth (turbo colour map, 0.5-6 m; missing depth
 black), so the holes of the depth model can be compared with the real sensors' at a glance. The

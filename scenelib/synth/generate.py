@@ -36,10 +36,12 @@ __all__ = ["DIFFICULTIES", "PRESETS", "VERSIONS", "GRAVITY_MODES", "SynthConfig"
 #: camera, in runs of equal depth, mostly fitted up to the ceiling, clear of the windows (the
 #: scene type's own wardrobes join the runs); fewer pieces in the middle ground, near the camera
 #: and in front of the wall furniture (and closer to it); dark surfaces lose their depth from a
-#: higher albedo.
-GENERATOR_VERSION = "synthrooms/6"
+#: higher albedo. 7: nothing seen through a door or window stands inside the room (in an L-shaped
+#: room a hall or distant scenery drawn behind an opening could reach into the room's other arm,
+#: in front of its walls); the presets are synthrooms/6's.
+GENERATOR_VERSION = "synthrooms/7"
 #: Generator versions that can still be produced by name (``SynthConfig(version=...)``).
-VERSIONS = ("synthrooms/3", "synthrooms/4", "synthrooms/5", "synthrooms/6")
+VERSIONS = ("synthrooms/3", "synthrooms/4", "synthrooms/5", "synthrooms/6", "synthrooms/7")
 #: What a frame stores as its accelerometer "up": nothing (NYU's labelled frames), an
 #: accelerometer-like reading 1-3° off, or (synthrooms/3 only) the old 0.5° reading.
 GRAVITY_MODES = ("none", "noisy", "legacy")
@@ -104,7 +106,7 @@ _PRESETS_V6 = {"easy": dict(_PRESETS_V5["easy"]),
                "hard": {**_V6_NYU, "clutter": 2.8, "focus": 0.95, "front": 5.0, "cover": 4.0, "under": 0.7}}
 #: Difficulty presets of every generator version.
 PRESETS = {"synthrooms/3": _PRESETS_V3, "synthrooms/4": _PRESETS_V4, "synthrooms/5": _PRESETS_V5,
-           "synthrooms/6": _PRESETS_V6}
+           "synthrooms/6": _PRESETS_V6, "synthrooms/7": _PRESETS_V6}
 #: The current version's presets.
 DIFFICULTIES = PRESETS[GENERATOR_VERSION]
 
@@ -351,7 +353,9 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
         else:
             m = _surface_material(s["kind"], mat_rng)
         lay_mats.append((s["kind"], m))
-    backdrops = [(world_to_cam(v), f) for v, f in room.backdrops(rs["room"])]
+    # synthrooms/7: nothing seen through a door or window stands inside the room (L-shapes)
+    outside = VERSIONS.index(cfg.version) >= VERSIONS.index("synthrooms/7")
+    backdrops = [(world_to_cam(v), f) for v, f in room.backdrops(rs["room"], outside=outside)]
 
     obj_meshes = []
     for p in placed:

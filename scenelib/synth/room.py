@@ -151,8 +151,16 @@ class Room:
                                              w.point(L, s.bottom, s.depth), w.point(0, s.bottom, s.depth)])})
         return out
 
-    def backdrops(self, rng: np.random.Generator) -> list[M.Mesh]:
-        """World-frame meshes seen through openings (not part of the room model)."""
+    def backdrops(self, rng: np.random.Generator, *, outside: bool = False) -> list[M.Mesh]:
+        """World-frame meshes seen through openings (not part of the room model).
+
+        With ``outside`` (synthrooms/7) no backdrop reaches into the room: behind a door or
+        window of an L-shaped room the other arm of the room can lie, and a hall or distant
+        scenery drawn there stood in front of the room's own walls (seen by the sensor, not in
+        the ground truth). A hall or recess that would enter the room is made shallower (and
+        no wider than its opening), distant scenery narrower; what still enters is left out
+        (the sensor sees nothing there). The random draws are the same either way.
+        """
         meshes: list[M.Mesh] = []
         for w in self.walls:
             t = np.array([w.direction[0], 0.0, w.direction[1]])
@@ -164,27 +172,53 @@ class Room:
                     dist = rng.uniform(3.0, 9.0)
                     pad = dist * 1.5
                     c = w.point(0.5 * (o.s0 + o.s1), 0.5 * (o.y0 + o.y1), -dist)
-                    meshes.append(M.box(c - pad * np.abs(t) - pad * np.array([0, 1, 0]) - 0.05 * np.abs(n),
-                                        c + pad * np.abs(t) + pad * np.array([0, 1, 0]) + 0.05 * np.abs(n)))
+
+                    def far_box(pad):
+                        return (c - pad * np.abs(t) - pad * np.array([0, 1, 0]) - 0.05 * np.abs(n),
+                                c + pad * np.abs(t) + pad * np.array([0, 1, 0]) + 0.05 * np.abs(n))
+                    lo, hi = far_box(pad)
+                    while outside and self._enters(lo, hi) and pad > 0.5 * (o.s1 - o.s0):
+                        pad *= 0.5
+                        lo, hi = far_box(pad)
+                    if not (outside and self._enters(lo, hi)):
+                        meshes.append(M.box(lo, hi))
                     continue
                 depth = rng.uniform(1.2, 4.0) if o.behind == "hall" else rng.uniform(0.25, 0.45)
                 extra = rng.uniform(0.3, 1.5) if o.behind == "hall" else 0.0
-                s0, s1 = o.s0 - extra, o.s1 + extra
                 y0, y1 = (0.0, max(o.y1, 2.3)) if o.behind == "hall" else (o.y0, o.y1)
-                a = w.point(s0, y0, -depth)
-                b = w.point(s1, y1, 0.0)
-                lo, hi = np.minimum(a, b), np.maximum(a, b)
+
+                def shell_box(depth, extra):
+                    a = w.point(o.s0 - extra, y0, -depth)
+                    b = w.point(o.s1 + extra, y1, 0.0)
+                    return np.minimum(a, b), np.maximum(a, b)
+                lo, hi = shell_box(depth, extra)
+                keep = True
+                if outside and self._enters(lo, hi):
+                    extra = 0.0
+                    while self._enters(*shell_box(depth, extra)) and depth > 0.2:
+                        depth *= 0.7
+                    lo, hi = shell_box(depth, extra)
+                    keep = not self._enters(lo, hi)
                 th = 0.05
                 # a hollow box behind the hole: back, sides, floor, top (each closed)
-                for axis_lo, axis_hi in _shell(lo, hi, n, th):
+                for axis_lo, axis_hi in _shell(lo, hi, n, th) if keep else []:
                     meshes.append(M.box(axis_lo, axis_hi))
                 if o.behind == "recess":
-                    for k in range(int(rng.integers(0, 3))):
+                    boards = int(rng.integers(0, 3))   # drawn even when the recess is left out
+                    for k in range(boards if keep else 0):
                         y = o.y0 + (k + 1) * (o.y1 - o.y0) / (k + 2)
                         p = w.point(o.s0, y - 0.015, -depth)
                         q = w.point(o.s1, y + 0.015, -0.02)
                         meshes.append(M.box(np.minimum(p, q), np.maximum(p, q)))
         return meshes
+
+    def _enters(self, lo: np.ndarray, hi: np.ndarray, step: float = 0.05) -> bool:
+        """Whether the floor-plan footprint of the box ``lo``-``hi`` reaches 2 cm or more into the room
+        (sampled every ``step`` metres; touching a wall from outside does not count)."""
+        xs = np.linspace(lo[0], hi[0], max(2, int(np.ceil((hi[0] - lo[0]) / step)) + 1))
+        zs = np.linspace(lo[2], hi[2], max(2, int(np.ceil((hi[2] - lo[2]) / step)) + 1))
+        X, Z = np.meshgrid(xs, zs)
+        return bool(self.inside(X.ravel(), Z.ravel(), margin=0.02).any())
 
 
 def _shell(lo: np.ndarray, hi: np.ndarray, n: np.ndarray, th: float):

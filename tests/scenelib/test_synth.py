@@ -81,6 +81,9 @@ _V3_HASHES = {1: "32a1fe893919ad9a54de31bd88e1a3517b5fb4b95af57d81703d191e827f62
 _V4_HASHES = {1: "67c820e418307a3d0241d1358ebd9eab3f33094ef9eab9134959f7a832528a09"}
 #: made by the synthrooms/5 generator before synthrooms/6 existed (seed 3, scene 1, 160x120)
 _V5_HASHES = {1: "cd9d11934677c8ae2588fcc80948583fc8cb59557bbe3a2e76f7b11b30d6a0f1"}
+#: made by the synthrooms/6 generator before synthrooms/7 existed (seed 103, scene 34, 160x120:
+#: an L-shaped office whose hall behind a door reached into the room)
+_V6_HASHES = {(103, 34): "55a80c349ccf7e1e6aa8ca2f5bd4ebeff8fafff61ae889d6830b1577590bdae9"}
 
 
 def _scene_hash(s) -> str:
@@ -106,9 +109,41 @@ def test_old_generator_version_reproduces_its_scenes():
     v5 = generate_scene(3, 1, SynthConfig(width=160, height=120, version="synthrooms/5"))
     assert v5.attrs["generator"] == "synthrooms/5" and v5.frame.gravity is None
     assert _scene_hash(v5) == _V5_HASHES[1]
+    v6 = generate_scene(103, 34, SynthConfig(width=160, height=120, version="synthrooms/6"))
+    assert v6.attrs["generator"] == "synthrooms/6" and _scene_hash(v6) == _V6_HASHES[(103, 34)]
     new = generate_scene(3, 1, SynthConfig(width=160, height=120))
-    assert new.attrs["generator"] == "synthrooms/6" and new.frame.gravity is None
+    assert new.attrs["generator"] == "synthrooms/7" and new.frame.gravity is None
     assert _scene_hash(new) not in (_V3_HASHES[1], _V4_HASHES[1], _V5_HASHES[1])
+    assert _scene_hash(generate_scene(103, 34, SynthConfig(width=160, height=120))) != _V6_HASHES[(103, 34)]
+
+
+def test_nothing_seen_through_an_opening_stands_inside_the_room():
+    """synthrooms/7: the hall behind a door of an L-shaped room no longer reaches into its other arm.
+
+    In synthrooms/6 scene (103, 34) the hall's back plate stood 0.7 m in front of the room's walls
+    across most of the view: in the sensor's depth and colour, not in the ground truth.
+    """
+    from scenelib.synth import room as room_module
+    from scenelib.synth.stats import image_stats
+
+    entered = {}
+    real = room_module.Room.backdrops
+
+    def spy(self, rng, *, outside=False):
+        meshes = real(self, rng, outside=outside)
+        entered[outside] = any(self._enters(v.min(0), v.max(0)) for v, _ in meshes)
+        return meshes
+
+    room_module.Room.backdrops = spy
+    try:
+        old = generate_scene(103, 34, SynthConfig(width=160, height=120, version="synthrooms/6"))
+        new = generate_scene(103, 34, SynthConfig(width=160, height=120))
+    finally:
+        room_module.Room.backdrops = real
+    assert entered == {False: True, True: False}
+    assert image_stats(old.gt, old.frame.depth, freespace=False)["visible_err_m"] > 0.5
+    # the sensor now sees the room's own walls where the ground truth has them
+    assert image_stats(new.gt, new.frame.depth, freespace=False)["visible_err_m"] < 0.03
 
 
 def test_gt_render_reproduces_clean_depth_and_maps(scenes):
@@ -377,6 +412,7 @@ def test_cli_synth_writes_dataset(tmp_path, capsys):
                  "--dataset", "mini", "--workspace", ws]) == 0
     out = capsys.readouterr().out
     assert "generated 3 scenes" in out and "occluded pixels" in out
+    assert "occupied voxels by category" in out
     ds = Workspace(ws).dataset("mini")
     assert ds.image_ids() == ["000000", "000001", "000002"]
     for i in ds.image_ids():
@@ -388,6 +424,31 @@ def test_cli_synth_writes_dataset(tmp_path, capsys):
         assert ds.image_attrs(i)["split"] == ref.split
     assert main(["synth", "--scenes", "2", "--size", "80x80", "--workspace", ws]) == 2
     assert "4:3" in capsys.readouterr().err
+
+
+def test_bbox_recall_by_category_adds_up(scenes):
+    """The per-category breakdown of the calibration covers the GT occupancy and pools into shares."""
+    from scenelib.evaluation.scoring import prepare_ground_truth
+    from scenelib.synth.stats import evaluation_stats, summarize
+
+    rows = []
+    for s in scenes[:2]:
+        r = evaluation_stats(s.frame, s.gt)
+        cats = r["bbox_by_category"]
+        assert set(cats) <= {o.category for o in s.gt.objects}
+        occupied = int(prepare_ground_truth(s.frame, s.gt).occupied.sum())
+        total = sum(n for n, _ in cats.values())
+        # objects touch but never interpenetrate: the union is the sum up to shared boundary voxels
+        assert occupied <= total <= 1.1 * occupied, (occupied, total)
+        assert all(0 <= hit <= n for n, hit in cats.values())
+        hits = sum(hit for _, hit in cats.values())
+        assert hits == pytest.approx(r["bbox_recall_num"], rel=0.1, abs=5)
+        rows.append(r)
+    sm = summarize(rows)["bbox_by_category"]
+    assert sum(share for share, _ in sm.values()) == pytest.approx(1.0)
+    shares = [share for share, _ in sm.values()]
+    assert shares == sorted(shares, reverse=True)
+    assert all(0.0 <= rc <= 1.0 for _, rc in sm.values())
 
 
 @pytest.mark.slow
@@ -700,10 +761,11 @@ def test_remove_last_frees_the_space_again():
 
 
 def test_v6_scenes_supported_not_floating_not_interpenetrating():
-    """More synthrooms/6 scenes on the 3D GT: no object below the floor, none floating, none overlapping."""
+    """More synthrooms/6 (and 7: same furniture) scenes on the 3D GT: no object below the floor, none
+    floating, none overlapping."""
     for i in range(8, 12):
         s = generate_scene(13, i, SynthConfig(width=40, height=30))
-        assert s.attrs["generator"] == "synthrooms/6" and s.frame.gravity is None
+        assert s.attrs["generator"] == "synthrooms/7" and s.frame.gravity is None
         R = s.gt.room_from_camera
         floor_y = (np.array([l.polygon for l in s.gt.layouts if l.label == 1][0]) @ R.T)[:, 1].mean()
         walls = [l for l in s.gt.layouts if l.label >= 3]
