@@ -197,7 +197,7 @@ def summarize(rows: list[dict]) -> dict:
                 acc[0] += n
                 acc[1] += hit
         total = sum(n for n, _ in pooled.values())
-        #: category -> (share of the occupied voxels, bbox recall of them), largest share first
+        # category -> (share of the occupied voxels, bbox recall of them), largest share first
         out["bbox_by_category"] = {cat: (n / max(total, 1), hit / max(n, 1))
                                    for cat, (n, hit) in sorted(pooled.items(), key=lambda kv: (-kv[1][0], kv[0]))}
     return out
