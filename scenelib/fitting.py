@@ -46,7 +46,6 @@ from functools import lru_cache
 from typing import Sequence
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from . import kernels
 from .camera import Camera
@@ -713,7 +712,6 @@ class _RegionData:
     mask: np.ndarray            # working-resolution region mask
     bbox: tuple[int, int, int, int]
     pts_cam: np.ndarray         # (N, 3) region points, camera frame (full resolution, subsampled)
-    tree: cKDTree
     lo: np.ndarray              # robust room-frame box of the region
     hi: np.ndarray
     view_xz: np.ndarray         # horizontal unit viewing direction (room frame, x/z)
@@ -800,7 +798,7 @@ def _prepare_region(depth, camera, region_mask, R, cfg, floor_y=float("nan")) ->
     if (cfg.support and np.isfinite(floor_y) and lo[1] - floor_y >= cfg.support_gap
             and bottom_hidden(d_w, m_w) >= cfg.hidden_fraction):
         floor = float(floor_y)
-    rd = _RegionData(cam, d_w, m_w, bbox, pts, cKDTree(pts), lo, hi, vxz, int(m_w.sum()), icp_cam,
+    rd = _RegionData(cam, d_w, m_w, bbox, pts, lo, hi, vxz, int(m_w.sum()), icp_cam,
                      (k / k0) ** 2, _grid_rays(cam), _grid_rays(icp_cam),
                      subsample(depth, s_icp).astype(np.float32), subsample(region_mask, s_icp).astype(bool),
                      R, floor, int(s_icp))
@@ -1137,39 +1135,10 @@ def _pixel_model_points(k, r, c, d, n: int, rays: np.ndarray, max_points: int, o
     return np.split(P, np.cumsum(cnt)[:-1]) if n else []
 
 
-def _icp_translation(model_pts: np.ndarray, rd: _RegionData, cfg) -> np.ndarray:
-    """Translation (3,) aligning model points to region points (both directions, trimmed)."""
-    t = np.zeros(3)
-    if len(model_pts) < 3:
-        return t
-    mtree = cKDTree(model_pts)
-    for _ in range(cfg.icp_iterations):
-        d1, i1 = rd.tree.query(model_pts + t, distance_upper_bound=cfg.icp_max_dist)
-        ok1 = np.isfinite(d1)
-        d2, i2 = mtree.query(rd.pts_cam - t, distance_upper_bound=cfg.icp_max_dist)
-        ok2 = np.isfinite(d2)
-        if ok1.sum() + ok2.sum() < 3:
-            break
-        # adaptive trimming: drop the worst matches of each direction
-        res = []
-        for dd, ok, r in ((d1, ok1, lambda: rd.pts_cam[i1[ok1]] - (model_pts[ok1] + t)),
-                          (d2, ok2, lambda: rd.pts_cam[ok2] - (model_pts[i2[ok2]] + t))):
-            if ok.sum() == 0:
-                continue
-            rr = r()
-            thr = max(2.5 * np.median(dd[ok]), 0.02)
-            res.append(rr[dd[ok] <= thr])
-        step = np.concatenate(res).mean(0)
-        t = t + step
-        if np.linalg.norm(step) < cfg.icp_tol:
-            break
-    return t
-
-
 def _icp_translation_batch(model_pts: Sequence[np.ndarray], rd: _RegionData, cfg,
                            fix_height: np.ndarray | None = None) -> np.ndarray:
-    """:func:`_icp_translation` for H hypotheses at once (brute-force neighbours, compiled:
-    :func:`scenelib.kernels.icp_translations`).
+    """Translation ICP (both directions, adaptively trimmed) of H hypotheses at once
+    (brute-force neighbours, compiled: :func:`scenelib.kernels.icp_translations`).
 
     Parameters
     ----------
@@ -1181,8 +1150,9 @@ def _icp_translation_batch(model_pts: Sequence[np.ndarray], rd: _RegionData, cfg
 
     Returns
     -------
-    t : (H, 3) translations; row h equals ``_icp_translation(model_pts[h], rd, cfg)``
-        up to rounding and ties between equidistant neighbours (hypotheses without ``fix_height``).
+    t : (H, 3) translations; row h is that of hypothesis h aligned alone (the tests compare it
+        with a k-d-tree formulation), up to rounding and ties between equidistant neighbours
+        (hypotheses without ``fix_height``).
     """
     H = len(model_pts)
     t = np.zeros((H, 3))
