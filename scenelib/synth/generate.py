@@ -20,7 +20,7 @@ from .library import CATEGORY_ID, TEX
 from .placement import SCENE_TYPES, FurnishStyle, furnish
 from .pose import sample_pose, wall_label
 from .room import make_room
-from .sensor import KinectModel, cast, fill_depth, kinect_depth, occluded, shade_rgb, texture
+from .sensor import KinectModel, calibration_field, cast, fill_depth, kinect_depth, occluded, shade_rgb, texture
 
 __all__ = ["DIFFICULTIES", "PRESETS", "VERSIONS", "GRAVITY_MODES", "SynthConfig", "SynthScene", "generate_scene",
            "split_of", "image_id_of", "GENERATOR_VERSION"]
@@ -39,9 +39,9 @@ __all__ = ["DIFFICULTIES", "PRESETS", "VERSIONS", "GRAVITY_MODES", "SynthConfig"
 #: higher albedo. 7: nothing seen through a door or window stands inside the room (in an L-shaped
 #: room a hall or distant scenery drawn behind an opening could reach into the room's other arm,
 #: in front of its walls); the presets are synthrooms/6's.
-GENERATOR_VERSION = "synthrooms/7"
+GENERATOR_VERSION = "synthrooms/8"
 #: Generator versions that can still be produced by name (``SynthConfig(version=...)``).
-VERSIONS = ("synthrooms/3", "synthrooms/4", "synthrooms/5", "synthrooms/6", "synthrooms/7")
+VERSIONS = ("synthrooms/3", "synthrooms/4", "synthrooms/5", "synthrooms/6", "synthrooms/7", "synthrooms/8")
 #: What a frame stores as its accelerometer "up": nothing (NYU's labelled frames), an
 #: accelerometer-like reading 1-3° off, or (synthrooms/3 only) the old 0.5° reading.
 GRAVITY_MODES = ("none", "noisy", "legacy")
@@ -106,7 +106,8 @@ _PRESETS_V6 = {"easy": dict(_PRESETS_V5["easy"]),
                "hard": {**_V6_NYU, "clutter": 2.8, "focus": 0.95, "front": 5.0, "cover": 4.0, "under": 0.7}}
 #: Difficulty presets of every generator version.
 PRESETS = {"synthrooms/3": _PRESETS_V3, "synthrooms/4": _PRESETS_V4, "synthrooms/5": _PRESETS_V5,
-           "synthrooms/6": _PRESETS_V6, "synthrooms/7": _PRESETS_V6}
+           "synthrooms/6": _PRESETS_V6, "synthrooms/7": _PRESETS_V6,
+           "synthrooms/8": _PRESETS_V6}
 #: The current version's presets.
 DIFFICULTIES = PRESETS[GENERATOR_VERSION]
 
@@ -115,7 +116,9 @@ _ROOM_SIZE = {"bedroom": ((3.0, 5.0), (3.2, 5.5)), "living_room": ((3.8, 7.0), (
               "bathroom": ((2.5, 3.2), (2.5, 3.6)), "dining_room": ((3.2, 5.5), (3.5, 6.0)),
               "classroom": ((5.5, 7.0), (5.5, 7.0))}
 _SHAPE_P = {"rectangle": 0.5, "l_shape": 0.25, "niche": 0.25}
-_STREAMS = ("style", "room", "pose", "furniture", "rgb", "depth")
+#: Random streams of a scene (spawned in this order: a new stream goes last, so the others keep
+#: their draws).
+_STREAMS = ("style", "room", "pose", "furniture", "rgb", "depth", "calibration")
 
 
 @dataclass(frozen=True)
@@ -440,7 +443,12 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
     dr = rs["depth"]
     projector = np.array([cfg.kinect.baseline, 0.0, 0.0])
     proj_shadow = occluded(rscene, hits.points, projector, hit)
-    raw = kinect_depth(hits.depth, hits.normal, lum_ir, proj_shadow, cam, dr, cfg.kinect)
+    # synthrooms/8: the sensor's disparity calibration error (its own stream: every other draw
+    # is synthrooms/7's)
+    calib, calib_terms = None, None
+    if VERSIONS.index(cfg.version) >= VERSIONS.index("synthrooms/8"):
+        calib, calib_terms = calibration_field(rs["calibration"], hits.depth.shape, cfg.kinect)
+    raw = kinect_depth(hits.depth, hits.normal, lum_ir, proj_shadow, cam, dr, cfg.kinect, calibration=calib)
     # NYU's colourisation fill follows colour edges, which are the surfaces' outlines
     filled = fill_depth(raw, guide=hits.mesh if v4 else None)
 
@@ -476,5 +484,7 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
                          else int(placed[k].support) for k in keep]}
     if v4:
         attrs["gravity_mode"] = cfg.gravity
+    if calib_terms is not None:
+        attrs["disparity_calibration_px"] = calib_terms
     return SynthScene(frame=frame, gt=gt, depth_clean=r.depth, categories=categories,
                       layout=lay_only.layout, split=split, attrs=attrs)

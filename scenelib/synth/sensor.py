@@ -10,6 +10,12 @@ Nguyen et al. 2012): depth is measured as disparity ``δ = f·b / z`` in
 
 - disparity noise: i.i.d. plus a spatially correlated component, then
   quantisation to 1/8 px (σ_z ≈ 0.0017·z² m at the defaults);
+- calibration error (synthrooms/8): NYU converted every Kinect's disparity to
+  depth with one fixed formula, so each sensor (and session) is off by a
+  disparity offset plus a smooth low-order distortion across the image
+  (Smisek et al. 2011, Herrera et al. 2012): a depth error growing with z²
+  that keeps planes planar but not exactly where they are
+  (:func:`calibration_field`);
 - dropout: projector shadows (ray-cast from the projector, 7.5 cm to the
   right of the camera: bands beside depth edges), ragged depth edges,
   oblique surfaces (incidence > ~70°), dark/specular surfaces (screens,
@@ -22,7 +28,7 @@ The filled depth imitates NYU's ``depths`` (their colourisation fill of
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import ndimage
@@ -30,7 +36,7 @@ from scipy import ndimage
 from ..camera import Camera
 from ..threads import native_threads, raycasting_scene
 
-__all__ = ["KinectModel", "RayHits", "cast", "occluded", "kinect_depth", "fill_depth",
+__all__ = ["KinectModel", "RayHits", "cast", "occluded", "calibration_field", "kinect_depth", "fill_depth",
            "value_noise", "texture", "shade_rgb"]
 
 
@@ -57,6 +63,8 @@ class KinectModel:
     border_px: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     # px (at 640): the invalid band at the left border drawn in [0, 1], at the right in [2, 3]
     # (the IR camera's and the colour camera's views do not overlap there)
+    offset_sd: float = 0.0           # px, sd of the per-frame disparity offset (calibration error)
+    distortion_sd: float = 0.0       # px, sd of each low-order disparity distortion term
 
     @classmethod
     def for_version(cls, version: str) -> "KinectModel":
@@ -67,6 +75,8 @@ class KinectModel:
         walls), dropout on dark surfaces from a higher albedo, far dropout
         from 4.5 m, and the invalid band at the left and right borders.
         synthrooms/6: dark surfaces drop out from a higher albedo luminance (0.25).
+        synthrooms/8: the calibration error of :func:`calibration_field` (offset sd 0.15 px,
+        distortion terms 0.04 px: about 1 % of the depth at 3 m).
         """
         if version == "synthrooms/3":
             return cls()
@@ -75,8 +85,11 @@ class KinectModel:
                        border_px=(8.0, 36.0, 0.0, 14.0))
         # synthrooms/6: dark wood, dark paint and black plastic drop out in patches (the real
         # Kinect v1 frames lose most of a dark bookshelf), not only near-black surfaces
-        return cls(dark_lum=0.25, far=(4.5, 9.0), far_max=0.9, far_blob_px=10.0,
-                   border_px=(8.0, 36.0, 0.0, 14.0))
+        v6 = cls(dark_lum=0.25, far=(4.5, 9.0), far_max=0.9, far_blob_px=10.0,
+                 border_px=(8.0, 36.0, 0.0, 14.0))
+        if version in ("synthrooms/6", "synthrooms/7"):
+            return v6
+        return replace(v6, offset_sd=0.15, distortion_sd=0.04)
 
 
 @dataclass
@@ -157,9 +170,33 @@ def _depth_edges(depth: np.ndarray, jump: float) -> np.ndarray:
     return (depth > 0) & ((mx - mn) > jump * np.maximum(depth, 1e-6))
 
 
+def calibration_field(rng: np.random.Generator, shape: tuple[int, int],
+                      model: KinectModel) -> tuple[np.ndarray, dict]:
+    """A Kinect's disparity calibration error over the image (px, 640-px units).
+
+    ``o + a·x + b·y + c·(x² + y² − 2/3)`` with ``x, y`` in [−1, 1] across the
+    image, ``o ~ N(0, offset_sd)`` and ``a, b, c ~ N(0, distortion_sd)``. Added
+    to the disparity before the noise, it moves a surface at depth z by about
+    ``−z²·field / (f·b)``: 3.1 cm at 3 m and 8.6 cm at 5 m for 0.15 px. A constant offset maps
+    planes to planes; the distortion bends them a little.
+
+    Returns
+    -------
+    field : (H, W) float64, px
+    terms : dict with ``offset``, ``tilt_x``, ``tilt_y``, ``radial`` (px)
+    """
+    o = float(rng.normal(0.0, model.offset_sd)) if model.offset_sd > 0 else 0.0
+    a, b, c = (rng.normal(0.0, model.distortion_sd, 3) if model.distortion_sd > 0 else np.zeros(3))
+    H, W = shape
+    y = (np.arange(H) + 0.5) / H * 2.0 - 1.0
+    x = (np.arange(W) + 0.5) / W * 2.0 - 1.0
+    field = o + a * x[None, :] + b * y[:, None] + c * (x[None, :] ** 2 + y[:, None] ** 2 - 2.0 / 3.0)
+    return field, {"offset": o, "tilt_x": float(a), "tilt_y": float(b), "radial": float(c)}
+
+
 def kinect_depth(depth: np.ndarray, normals: np.ndarray, albedo_lum: np.ndarray,
                  shadow: np.ndarray, camera: Camera, rng: np.random.Generator,
-                 model: KinectModel = KinectModel()) -> np.ndarray:
+                 model: KinectModel = KinectModel(), calibration: np.ndarray | None = None) -> np.ndarray:
     """Apply the Kinect v1 model to true depth.
 
     Parameters
@@ -171,6 +208,8 @@ def kinect_depth(depth: np.ndarray, normals: np.ndarray, albedo_lum: np.ndarray,
     shadow : (H, W) bool, pixels the projector cannot see
     camera : Camera (its width sets the pixel scale of the model)
     rng : numpy.random.Generator
+    calibration : (H, W) float, optional, px: the sensor's disparity calibration error
+        (:func:`calibration_field`), added before the noise
 
     Returns
     -------
@@ -183,6 +222,8 @@ def kinect_depth(depth: np.ndarray, normals: np.ndarray, albedo_lum: np.ndarray,
     z = np.where(valid, depth, 1.0).astype(np.float64)
     fb = model.focal * model.baseline
     disp = fb / z
+    if calibration is not None:
+        disp = disp + calibration
     disp = disp + model.sigma_disp * rng.standard_normal((H, W)) \
         + model.sigma_disp_smooth * _smooth_noise(rng, (H, W), model.smooth_px * scale)
     disp = np.round(disp / model.quant) * model.quant

@@ -84,6 +84,8 @@ _V5_HASHES = {1: "cd9d11934677c8ae2588fcc80948583fc8cb59557bbe3a2e76f7b11b30d6a0
 #: made by the synthrooms/6 generator before synthrooms/7 existed (seed 103, scene 34, 160x120:
 #: an L-shaped office whose hall behind a door reached into the room)
 _V6_HASHES = {(103, 34): "55a80c349ccf7e1e6aa8ca2f5bd4ebeff8fafff61ae889d6830b1577590bdae9"}
+#: made by the synthrooms/7 generator before synthrooms/8 existed (seed 3, scene 1, 160x120)
+_V7_HASHES = {(3, 1): "b422306edb03cfd0cc6c5c2a61efc55a0c6cb12ebb6a1ef8c4ea255b98f9f0df"}
 
 
 def _scene_hash(s) -> str:
@@ -111,10 +113,49 @@ def test_old_generator_version_reproduces_its_scenes():
     assert _scene_hash(v5) == _V5_HASHES[1]
     v6 = generate_scene(103, 34, SynthConfig(width=160, height=120, version="synthrooms/6"))
     assert v6.attrs["generator"] == "synthrooms/6" and _scene_hash(v6) == _V6_HASHES[(103, 34)]
+    v7 = generate_scene(3, 1, SynthConfig(width=160, height=120, version="synthrooms/7"))
+    assert v7.attrs["generator"] == "synthrooms/7" and _scene_hash(v7) == _V7_HASHES[(3, 1)]
     new = generate_scene(3, 1, SynthConfig(width=160, height=120))
-    assert new.attrs["generator"] == "synthrooms/7" and new.frame.gravity is None
-    assert _scene_hash(new) not in (_V3_HASHES[1], _V4_HASHES[1], _V5_HASHES[1])
+    assert new.attrs["generator"] == "synthrooms/8" and new.frame.gravity is None
+    assert _scene_hash(new) not in (_V3_HASHES[1], _V4_HASHES[1], _V5_HASHES[1], _V7_HASHES[(3, 1)])
     assert _scene_hash(generate_scene(103, 34, SynthConfig(width=160, height=120))) != _V6_HASHES[(103, 34)]
+
+
+def test_sensor_calibration_error_moves_only_the_depth_by_its_disparity_field():
+    """synthrooms/8: the same scene as synthrooms/7 (colour, labels, ground truth), seen by a Kinect
+    whose disparity is off by the recorded calibration field: a depth error growing with z²."""
+    from scenelib.synth.sensor import KinectModel, calibration_field
+
+    old = generate_scene(3, 1, SynthConfig(width=160, height=120, version="synthrooms/7"))
+    new = generate_scene(3, 1, SynthConfig(width=160, height=120))
+    for a in ("rgb", "labels", "instances"):
+        assert np.array_equal(getattr(old.frame, a), getattr(new.frame, a)), a
+    assert np.array_equal(old.depth_clean, new.depth_clean) and old.gt.to_json() == new.gt.to_json()
+    assert "disparity_calibration_px" not in old.attrs
+    terms = new.attrs["disparity_calibration_px"]
+    assert set(terms) == {"offset", "tilt_x", "tilt_y", "radial"} and terms["offset"] != 0.0
+    k = KinectModel.for_version("synthrooms/8")
+    assert k.offset_sd > 0 and k.distortion_sd > 0
+    assert KinectModel.for_version("synthrooms/7").offset_sd == 0.0
+
+    # the field the generator drew, rebuilt from its terms, is what separates the two raw depths
+    H, W = new.frame.depth_raw.shape
+    y = ((np.arange(H) + 0.5) / H * 2 - 1)[:, None]
+    x = ((np.arange(W) + 0.5) / W * 2 - 1)[None, :]
+    field = terms["offset"] + terms["tilt_x"] * x + terms["tilt_y"] * y + terms["radial"] * (x**2 + y**2 - 2 / 3)
+    fb = k.focal * k.baseline
+    both = (old.frame.depth_raw > 0) & (new.frame.depth_raw > 0)
+    shift = fb / new.frame.depth_raw[both] - fb / old.frame.depth_raw[both]
+    # the same noise draws, then 1/8-px quantisation: each pixel within a step of the field
+    assert np.abs(shift - field[both]).max() <= k.quant + 1e-4
+    assert abs(np.mean(shift - field[both])) < 0.02
+
+    # the field itself: a constant offset sd, low-order terms, drawn from its own stream
+    rng = np.random.default_rng(0)
+    offsets = [calibration_field(rng, (12, 16), k)[1]["offset"] for _ in range(400)]
+    assert 0.12 < np.std(offsets) < 0.18
+    f0, t0 = calibration_field(np.random.default_rng(5), (12, 16), KinectModel())
+    assert not f0.any() and t0 == {"offset": 0.0, "tilt_x": 0.0, "tilt_y": 0.0, "radial": 0.0}
 
 
 def test_nothing_seen_through_an_opening_stands_inside_the_room():
@@ -761,11 +802,11 @@ def test_remove_last_frees_the_space_again():
 
 
 def test_v6_scenes_supported_not_floating_not_interpenetrating():
-    """More synthrooms/6 (and 7: same furniture) scenes on the 3D GT: no object below the floor, none
+    """More synthrooms/6 (and 7, 8: same furniture) scenes on the 3D GT: no object below the floor, none
     floating, none overlapping."""
     for i in range(8, 12):
         s = generate_scene(13, i, SynthConfig(width=40, height=30))
-        assert s.attrs["generator"] == "synthrooms/7" and s.frame.gravity is None
+        assert s.attrs["generator"] == "synthrooms/8" and s.frame.gravity is None
         R = s.gt.room_from_camera
         floor_y = (np.array([l.polygon for l in s.gt.layouts if l.label == 1][0]) @ R.T)[:, 1].mean()
         walls = [l for l in s.gt.layouts if l.label >= 3]
