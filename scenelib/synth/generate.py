@@ -38,7 +38,9 @@ __all__ = ["DIFFICULTIES", "PRESETS", "VERSIONS", "GRAVITY_MODES", "SynthConfig"
 #: and in front of the wall furniture (and closer to it); dark surfaces lose their depth from a
 #: higher albedo. 7: nothing seen through a door or window stands inside the room (in an L-shaped
 #: room a hall or distant scenery drawn behind an opening could reach into the room's other arm,
-#: in front of its walls); the presets are synthrooms/6's.
+#: in front of its walls); the presets are synthrooms/6's. 8: the Kinect's disparity calibration
+#: error (a per-frame offset and a low-order distortion, ``sensor.calibration_field``), drawn from
+#: a stream of its own; everything else is synthrooms/7's.
 GENERATOR_VERSION = "synthrooms/8"
 #: Generator versions that can still be produced by name (``SynthConfig(version=...)``).
 VERSIONS = ("synthrooms/3", "synthrooms/4", "synthrooms/5", "synthrooms/6", "synthrooms/7", "synthrooms/8")
