@@ -11,7 +11,7 @@ Nguyen et al. 2012): depth is measured as disparity ``δ = f·b / z`` in
 - disparity noise: i.i.d. plus a spatially correlated component, then
   quantisation to 1/8 px (σ_z ≈ 0.0017·z² m at the defaults);
 - calibration error (synthrooms/8): NYU converted every Kinect's disparity to
-  depth with one fixed formula, so each sensor (and session) is off by a
+  depth with one fixed formula, so each sensor (and each recording) is off by a
   disparity offset plus a smooth low-order distortion across the image
   (Smisek et al. 2011, Herrera et al. 2012): a depth error growing with z²
   that keeps planes planar but not exactly where they are
