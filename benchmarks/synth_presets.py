@@ -4,7 +4,8 @@
         [--version synthrooms/7] [--difficulty nyu] 'tall=4.5' 'tall=1.5,fitted=0.3' 'tall=0'
 
 Each argument is one variant: comma-separated ``knob=value`` overrides of the version's preset
-(the knobs of ``scenelib.synth.generate.PRESETS``; an empty string is the shipped preset). Every
+(the knobs of ``scenelib.synth.generate.PRESETS``; an empty string is the shipped preset; a range
+knob takes ``lo:hi``, e.g. ``'view_range=1.8:3.8,height=0.9:1.3'``). Every
 variant generates the same scenes (seed, indices ``0 .. scenes-1``) in memory, nothing is stored,
 and prints the calibration statistics of ``scene3d synth`` for all its scenes pooled, with the
 occupied voxels by category (share of the occupied voxels and the ``bbox`` baseline's recall of
@@ -24,17 +25,26 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def parse_variant(text: str, preset: dict) -> dict:
-    """``"tall=1.5,fitted=0.3"`` -> overrides of ``preset`` (known knobs only, numbers)."""
+    """``"tall=1.5,view_range=1.8:3.8"`` -> overrides of ``preset`` (known knobs only; numbers,
+    and ``lo:hi`` for the knobs the preset holds as ranges)."""
     out: dict = {}
     for part in filter(None, (p.strip() for p in text.split(","))):
         key, sep, value = part.partition("=")
         if not sep or key not in preset:
             raise SystemExit(f"variant {text!r}: expected knob=value with a knob of the preset "
                              f"({', '.join(sorted(preset))}), got {part!r}")
+        ranged = isinstance(preset[key], (tuple, list))
         try:
-            out[key] = float(value)
+            parts = tuple(float(v) for v in value.split(":"))
         except ValueError:
-            raise SystemExit(f"variant {text!r}: {key} must be a number, got {value!r}") from None
+            parts = ()
+        if ranged and len(parts) == len(preset[key]):
+            out[key] = parts
+        elif not ranged and len(parts) == 1:
+            out[key] = parts[0]
+        else:
+            want = ":".join(["number"] * len(preset[key])) if ranged else "a number"
+            raise SystemExit(f"variant {text!r}: {key} must be {want}, got {value!r}")
     return out
 
 

@@ -827,3 +827,22 @@ def test_v6_scenes_supported_not_floating_not_interpenetrating():
                 pv = s.gt.objects[sup].camera_vertices() @ R.T
                 assert np.isclose(pv[:, 1], v[:, 1].min(), atol=2e-5).any(), o.category
         assert count.max() <= 1, "objects interpenetrate"
+
+
+def test_preset_variants_take_numbers_and_ranges():
+    """``benchmarks/synth_presets.py``: a variant overrides known knobs, numbers or ``lo:hi`` ranges."""
+    import importlib.util
+    from pathlib import Path
+
+    from scenelib.synth.generate import GENERATOR_VERSION, PRESETS
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "synth_presets.py"
+    spec = importlib.util.spec_from_file_location("synth_presets", path)
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    preset = PRESETS[GENERATOR_VERSION]["nyu"]
+    assert tool.parse_variant("", preset) == {}
+    assert tool.parse_variant("tall=1.5, view_range=1.8:3.8", preset) == {"tall": 1.5, "view_range": (1.8, 3.8)}
+    for bad in ("tall=1:2", "view_range=2", "view_range=a:b", "nonsense=1", "tall"):
+        with pytest.raises(SystemExit, match="variant"):
+            tool.parse_variant(bad, preset)
