@@ -445,10 +445,10 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
     dr = rs["depth"]
     projector = np.array([cfg.kinect.baseline, 0.0, 0.0])
     proj_shadow = occluded(rscene, hits.points, projector, hit)
-    # synthrooms/8: the sensor's disparity calibration error (its own stream: every other draw
-    # is synthrooms/7's)
+    # the sensor's disparity calibration error (synthrooms/8's Kinect has one; its own stream:
+    # every other draw is the same without it)
     calib, calib_terms = None, None
-    if VERSIONS.index(cfg.version) >= VERSIONS.index("synthrooms/8"):
+    if cfg.kinect.offset_sd > 0 or cfg.kinect.distortion_sd > 0:
         calib, calib_terms = calibration_field(rs["calibration"], hits.depth.shape, cfg.kinect)
     raw = kinect_depth(hits.depth, hits.normal, lum_ir, proj_shadow, cam, dr, cfg.kinect, calibration=calib)
     # NYU's colourisation fill follows colour edges, which are the surfaces' outlines
