@@ -39,6 +39,7 @@ and the rays cast are counted by purpose (:data:`RAY_COUNTS`).
 
 from __future__ import annotations
 
+import hashlib
 import time
 from collections import Counter, OrderedDict
 from dataclasses import dataclass, field, replace
@@ -154,6 +155,16 @@ class FitConfig:
         Flat models (smallest extent below this fraction of the largest:
         pictures, boards, screens) are not stretched: stretched over a
         large region they explain its visible surface as a billboard.
+    size_margin : float or None
+        No fitted object is larger than the largest training exemplar of its
+        category (height, long side, short side: ``ExemplarLibrary.size_limits``)
+        by more than this fraction: scales beyond it are not tried and no axis is
+        stretched past it. A region spanning several objects (a desk with its
+        drawers and the shelf above it) otherwise gets one exemplar blown up over
+        all of them. ``None``: no limit (the paper's scales alone).
+    size_min_exemplars : int
+        Only categories with at least this many exemplars in the library are
+        limited: the largest of one or two is not the category's range.
     coarse_factor : int
         The aligned scale × rotation (× support) hypotheses of an exemplar
         are first ranked by their FittingCost on a grid ``coarse_factor``
@@ -190,6 +201,8 @@ class FitConfig:
     stretch: str = "cost"
     stretch_max: float = 1.5
     stretch_min_thickness: float = 0.15
+    size_margin: float | None = 0.25
+    size_min_exemplars: int = 3
     coarse_factor: int = 2
     coarse_keep: int = 5
     coarse_min_pixels: int = 150
@@ -208,6 +221,11 @@ class FitConfig:
             raise ValueError(f"FitConfig.stretch_max must be at least 1, got {self.stretch_max!r}")
         if not 0.0 <= self.stretch_min_thickness < 1.0:
             raise ValueError(f"FitConfig.stretch_min_thickness must lie in [0, 1), got {self.stretch_min_thickness!r}")
+        if self.size_margin is not None and not self.size_margin >= 0.0:
+            raise ValueError(f"FitConfig.size_margin must be None or at least 0, got {self.size_margin!r}")
+        if not (int(self.size_min_exemplars) == self.size_min_exemplars and self.size_min_exemplars >= 1):
+            raise ValueError(f"FitConfig.size_min_exemplars must be a positive integer, "
+                             f"got {self.size_min_exemplars!r}")
 
 
 # --------------------------------------------------------------------------- geometry helpers
@@ -883,6 +901,31 @@ def _base_scale(ex_extents, rd: _RegionData, cfg, on_floor: bool = False) -> flo
     return float(np.clip(max(ratios), *cfg.init_scale_range))
 
 
+def _size_caps(ex, size_limits, cfg: FitConfig) -> tuple[float, np.ndarray] | None:
+    """``(largest uniform scale, per-axis caps in metres)`` of an exemplar under ``cfg.size_margin``
+    (its category's limits from ``size_limits``), or None when there is no limit."""
+    if cfg.size_margin is None or not size_limits:
+        return None
+    lim = size_limits.get(str(getattr(ex, "category", "")))
+    if lim is None:
+        return None
+    h, long_, short = (1.0 + float(cfg.size_margin)) * np.asarray(lim, np.float64)
+    e = np.maximum(np.asarray(ex.extents, np.float64), 1e-6)
+    caps = np.array([long_, h, short]) if e[0] >= e[2] else np.array([short, h, long_])
+    return float(np.min(caps / e)), caps
+
+
+def _capped_scales(s0: float, scales, s_cap: float | None) -> list[float]:
+    """The relative scales whose absolute scale ``s0 · rel`` stays within ``s_cap``, and in place of
+    those beyond it the cap itself (the largest object the limit allows)."""
+    if s_cap is None:
+        return list(scales)
+    kept = [rel for rel in scales if s0 * rel <= s_cap * (1 + 1e-9)]
+    if len(kept) < len(scales) and not (kept and np.isclose(s0 * kept[-1], s_cap)):
+        kept.append(s_cap / s0)
+    return kept
+
+
 def _render(caster, pose, rd: _RegionData, *, extra=True):
     """Depth of the posed model in the window of region ∪ model projection."""
     win = rd.bbox
@@ -1173,8 +1216,9 @@ def _icp_translation_batch(model_pts: Sequence[np.ndarray], rd: _RegionData, cfg
 
 
 def _stretched_pose(pose: np.ndarray, vertices: np.ndarray, scale: float, theta: float, rd: _RegionData,
-                    cfg: FitConfig) -> np.ndarray | None:
-    """The pose stretched along the model's own axes to cover the region's robust visible extent."""
+                    cfg: FitConfig, axis_caps: np.ndarray | None = None) -> np.ndarray | None:
+    """The pose stretched along the model's own axes to cover the region's robust visible extent
+    (no axis beyond ``cfg.stretch_max`` times its size, nor beyond ``axis_caps`` metres)."""
     v = np.asarray(vertices, np.float64)
     vmin, vmax = v.min(0), v.max(0)
     ext = vmax - vmin
@@ -1188,6 +1232,8 @@ def _stretched_pose(pose: np.ndarray, vertices: np.ndarray, scale: float, theta:
     nlo, nhi = np.minimum(vmin, lo), np.maximum(vmax, hi)
     f = (nhi - nlo) / np.maximum(ext, 1e-6)
     bad = f > cfg.stretch_max
+    if axis_caps is not None:
+        bad |= float(scale) * (nhi - nlo) > axis_caps + 1e-9
     nlo[bad], nhi[bad], f[bad] = vmin[bad], vmax[bad], 1.0
     if np.all(f <= 1.0 + 1e-6) and np.allclose(nlo, vmin):
         return None
@@ -1207,9 +1253,12 @@ _SHARED_MAX = 256
 
 
 def _shared_caster(exemplar) -> ObjectCaster:
-    """The process-wide :class:`ObjectCaster` of an exemplar (keyed by id, sizes and a checksum of its mesh)."""
+    """The process-wide :class:`ObjectCaster` of an exemplar (keyed by id and a digest of its mesh: a
+    sum would not tell two boxes of different sizes centred on the origin apart)."""
     v, f = np.asarray(exemplar.vertices), np.asarray(exemplar.faces)
-    key = (str(exemplar.id), v.shape, f.shape, float(np.asarray(v, np.float64).sum()), int(np.asarray(f).sum()))
+    digest = hashlib.blake2b(np.ascontiguousarray(v, np.float64).tobytes(), digest_size=16)
+    digest.update(np.ascontiguousarray(f, np.int64).tobytes())
+    key = (str(exemplar.id), v.shape, f.shape, digest.hexdigest())
     cs = _SHARED_CASTERS.get(key)
     if cs is None:
         cs = _SHARED_CASTERS[key] = ObjectCaster(v, f)
@@ -1223,7 +1272,8 @@ def _shared_caster(exemplar) -> ObjectCaster:
 def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
                candidates: Sequence, cfg: FitConfig = FitConfig(), *,
                room_from_camera: np.ndarray, region: int = -1,
-               casters: dict | None = None, floor_y: float = float("nan")) -> list[FitCandidate]:
+               casters: dict | None = None, floor_y: float = float("nan"),
+               size_limits: dict | None = None) -> list[FitCandidate]:
     """Fit retrieved exemplars to one region (paper §3.3 "Fitting 3D object models").
 
     Parameters
@@ -1246,6 +1296,10 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
     floor_y : float, optional
         Room-frame height of the floor (``Preprocessed.floor_y``; NaN =
         unknown): enables the floor-supported hypotheses of ``cfg.support``.
+    size_limits : dict, optional
+        ``{category: (height, long side, short side)}``, the largest exemplar
+        of each category (:meth:`scenelib.retrieval.ExemplarLibrary.size_limits`):
+        with ``cfg.size_margin`` no fit exceeds it by more than that fraction.
 
     Returns
     -------
@@ -1291,8 +1345,11 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
     init = []
     for k, (ex, cs) in enumerate(zip(candidates, casters)):
         poses, sup = [], ((False, True) if floor_ok and source_on_floor(ex) else (False,))
+        cap = _size_caps(ex, size_limits, cfg)
         for fl in sup:
             s0 = _base_scale(ex.extents, rd, cfg, fl)
+            if cap is not None:
+                s0 = min(s0, cap[0])
             s, c = _initial_pose(ex.extents, rd, 1.0, 0.0, cfg, s0, fl)
             poses.append(pose_to_camera(R, s, 0.0, c))
         costs = _model_costs(cs, poses, rd, cfg, tag="screening")
@@ -1307,8 +1364,11 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
     kept = []
     for init_cost, k, supports in init[: cfg.keep]:
         ex, cs = candidates[k], casters[k]
-        hyps = [(rel, theta, fl) for fl in supports for rel in cfg.scales for theta in cfg.rotations_deg]
+        cap = _size_caps(ex, size_limits, cfg)
         s0 = {fl: _base_scale(ex.extents, rd, cfg, fl) for fl in supports}
+        hyps = [(rel, theta, fl) for fl in supports
+                for rel in _capped_scales(s0[fl], cfg.scales, None if cap is None else cap[0])
+                for theta in cfg.rotations_deg]
         poses, scales = [], []
         for rel, theta, fl in hyps:
             s, c = _initial_pose(ex.extents, rd, rel, theta, cfg, s0[fl], fl)
@@ -1317,11 +1377,11 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
         # the model points ICP needs (≤ max_points) are rendered on the region's ICP grid (icp_stride),
         # a pose whose window there is much larger than the region on a coarser one
         pts = _icp_model_points(cs, poses, rd, cfg, depth, camera, mask)
-        kept.append((init_cost, k, hyps, poses, scales, pts))
-    T_all = _icp_translation_batch([p for *_, pts in kept for p in pts], rd, cfg,
+        kept.append((init_cost, k, hyps, poses, scales, pts, cap))
+    T_all = _icp_translation_batch([p for *_, pts, _ in kept for p in pts], rd, cfg,
                                    np.array([h[2] for _, _, hyps, *_ in kept for h in hyps], bool))
     start = 0
-    for init_cost, k, hyps, poses, scales, pts in kept:
+    for init_cost, k, hyps, poses, scales, pts, cap in kept:
         ex, cs = candidates[k], casters[k]
         T = T_all[start:start + len(poses)]
         start += len(poses)
@@ -1335,7 +1395,8 @@ def fit_models(depth: np.ndarray, camera: Camera, region_mask: np.ndarray,
             if best is None or cost < best[0] - 1e-12:
                 best = (cost, aligned[h], scales[h], hyps[h][1])
         if cfg.stretch != "off":
-            st = _stretched_pose(best[1], ex.vertices, best[2], best[3], rd, cfg)
+            st = _stretched_pose(best[1], ex.vertices, best[2], best[3], rd, cfg,
+                                 None if cap is None else cap[1])
             if st is not None:
                 c2 = _model_costs(cs, [st], rd, cfg)[0]
                 if cfg.stretch == "always" or c2 <= best[0]:

@@ -173,10 +173,11 @@ def fitting_stage(frame: Frame, pre: Preprocessed, regions: RegionProposals, ret
     fits = []
     lib = models.library
     casters: dict = {}  # one ray-casting scene per exemplar, shared by the regions
+    limits = lib.size_limits(cfg.size_min_exemplars) if cfg.size_margin is not None else None
     for r in range(len(regions)):
         cands = [lib[int(j)] for j in retrievals.rows[r]]
         fits += fit_models(depth, frame.camera, regions.mask(r), cands, cfg, room_from_camera=pre.R_room, region=r,
-                           casters=casters, floor_y=float(pre.floor_y))
+                           casters=casters, floor_y=float(pre.floor_y), size_limits=limits)
     return FitResults(fits)
 
 

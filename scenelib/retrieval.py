@@ -40,6 +40,7 @@ __all__ = [
     "GROUP_ORDER", "Codebook", "ImageContext", "CCAMetric", "EuclideanMetric", "Exemplar",
     "ExemplarLibrary", "dense_descriptors", "learn_codebook", "prepare_image", "region_features",
     "region_features_batch", "feature_groups", "feature_columns", "retrieve", "exemplar_geometry",
+    "box_dims",
 ]
 
 GROUP_ORDER = ("normal", "bbox", "color", "sift")
@@ -679,6 +680,21 @@ class ExemplarLibrary:
         return Exemplar(self.ids[i], self.categories[i], self.vertices[i], self.faces[i],
                         self.extents[i], self.features[i])
 
+    def size_limits(self, min_count: int = 1) -> dict[str, np.ndarray]:
+        """The largest source box of each category with at least ``min_count`` exemplars:
+        ``{category: (height, long side, short side)}``, each the maximum over the category's
+        exemplars (see :func:`box_dims`)."""
+        out: dict[str, np.ndarray] = {}
+        if not len(self):
+            return out
+        dims = box_dims(self.extents)
+        cats = np.asarray(self.categories)
+        for c in np.unique(cats):
+            sel = cats == c
+            if np.count_nonzero(sel) >= min_count:
+                out[str(c)] = dims[sel].max(axis=0)
+        return out
+
     def to_store(self) -> tuple[dict[str, np.ndarray], dict]:
         nv = np.array([len(v) for v in self.vertices], np.int64)
         nf = np.array([len(f) for f in self.faces], np.int64)
@@ -705,3 +721,10 @@ class ExemplarLibrary:
                    faces=[F[fo[i]:fo[i + 1]] for i in range(n)],
                    extents=np.asarray(arrays["extents"], np.float64).reshape(-1, 3),
                    features=np.asarray(arrays["features"], np.float64).reshape(n, -1))
+
+
+def box_dims(extents: np.ndarray) -> np.ndarray:
+    """(…, 3) room-frame box extents (x, y up, z) → (height, long side, short side): the sizes of
+    an object that do not depend on its heading."""
+    e = np.asarray(extents, np.float64)
+    return np.stack([e[..., 1], np.maximum(e[..., 0], e[..., 2]), np.minimum(e[..., 0], e[..., 2])], axis=-1)
