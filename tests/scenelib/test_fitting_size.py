@@ -38,15 +38,20 @@ def test_size_limits_are_each_categorys_largest_box_whatever_its_heading():
     assert sorted(lib.size_limits(min_count=2)) == ["shelf"]        # one cup is not a range of sizes
 
 
-def test_a_region_spanning_a_long_run_does_not_blow_the_exemplar_up_past_its_category():
-    """A 2.4 m long, 0.8 m tall counter-like block; the only exemplar is a 0.7 m cabinet."""
+def _block_region(length, z):
+    """Depth and mask of one 0.8 m tall, 0.5 m deep block on the floor ``length`` long, ``z`` ahead."""
     R = room_from_camera()
-    block = trimesh.creation.box([2.4, 0.8, 0.5])
+    block = trimesh.creation.box([length, 0.8, 0.5])
     scene = SceneModel(CAM, R, layouts(R, FLOOR),
                        [SceneObject(block.vertices, block.faces,
-                                    pose_to_camera(R, 1.0, 0.0, [0.0, FLOOR + 0.4, -3.2]), "cabinet", id=2)])
+                                    pose_to_camera(R, 1.0, 0.0, [0.0, FLOOR + 0.4, z]), "cabinet", id=2)])
     r = render(scene)
-    mask = r.instance == 2
+    return R, r, r.instance == 2
+
+
+def test_a_region_spanning_a_long_run_does_not_blow_the_exemplar_up_past_its_category():
+    """A 2.4 m long, 0.8 m tall counter-like block; the only exemplar is a 0.7 m cabinet."""
+    R, r, mask = _block_region(2.4, -3.2)
     ex = _exemplar("lib/cab-0.7", "cabinet", [0.7, 0.8, 0.5])
     limits = {"cabinet": np.array([0.9, 1.0, 0.55])}      # the library's largest cabinet
     cfg = FitConfig(keep=1, init_scale_range=(0.6, 3.0))
@@ -62,13 +67,7 @@ def test_a_region_spanning_a_long_run_does_not_blow_the_exemplar_up_past_its_cat
 
 
 def test_a_category_without_limits_is_fitted_as_before():
-    R = room_from_camera()
-    block = trimesh.creation.box([1.2, 0.8, 0.5])
-    scene = SceneModel(CAM, R, layouts(R, FLOOR),
-                       [SceneObject(block.vertices, block.faces,
-                                    pose_to_camera(R, 1.0, 0.0, [0.0, FLOOR + 0.4, -3.0]), "cabinet", id=2)])
-    r = render(scene)
-    mask = r.instance == 2
+    R, r, mask = _block_region(1.2, -3.0)
     ex = _exemplar("lib/cab-0.7", "cabinet", [0.7, 0.8, 0.5])
     a = fit_models(r.depth, CAM, mask, [ex], FitConfig(keep=1), room_from_camera=R)[0]
     b = fit_models(r.depth, CAM, mask, [ex], FitConfig(keep=1), room_from_camera=R,
