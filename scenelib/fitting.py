@@ -158,8 +158,8 @@ class FitConfig:
     size_margin : float or None
         No fitted object is larger than the largest training exemplar of its
         category (height, long side, short side: ``ExemplarLibrary.size_limits``)
-        by more than this fraction: scales beyond it are not tried and no axis is
-        stretched past it. A region spanning several objects (a desk with its
+        by more than this fraction: the largest scale it allows replaces those
+        beyond it, and no axis is stretched past it. A region spanning several objects (a desk with its
         drawers and the shelf above it) otherwise gets one exemplar blown up over
         all of them. ``None``: no limit (the paper's scales alone).
     size_min_exemplars : int
