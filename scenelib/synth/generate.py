@@ -9,7 +9,7 @@ scenes are made.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -17,7 +17,7 @@ from ..camera import NYU_CAMERA, Camera
 from ..render import render
 from ..scene import Frame, LayoutSurface, SceneModel, SceneObject, triangulate_surface
 from .library import CATEGORY_ID, TEX
-from .placement import SCENE_TYPES, FurnishStyle, furnish
+from .placement import SCENE_TYPES, FurnishStyle, Placed, furnish
 from .pose import sample_pose, wall_label
 from .room import make_room
 from .sensor import KinectModel, calibration_field, cast, fill_depth, kinect_depth, occluded, shade_rgb, texture
@@ -40,10 +40,14 @@ __all__ = ["DIFFICULTIES", "PRESETS", "VERSIONS", "GRAVITY_MODES", "SynthConfig"
 #: room a hall or distant scenery drawn behind an opening could reach into the room's other arm,
 #: in front of its walls); the presets are synthrooms/6's. 8: the Kinect's disparity calibration
 #: error (a per-frame offset and a low-order distortion, ``sensor.calibration_field``), drawn from
-#: a stream of its own; everything else is synthrooms/7's.
-GENERATOR_VERSION = "synthrooms/8"
+#: a stream of its own; everything else is synthrooms/7's. 9: objects labelled as NYU labels them
+#: (a kitchen counter's base cabinets are "cabinet" and its worktop "counter", a vanity's cabinet
+#: "cabinet", ``library.ObjectShape.labelled_pieces``) and the Kinect's dropout where the
+#: disparity is steep (``sensor.disparity_gradient``); the same draws as synthrooms/8.
+GENERATOR_VERSION = "synthrooms/9"
 #: Generator versions that can still be produced by name (``SynthConfig(version=...)``).
-VERSIONS = ("synthrooms/3", "synthrooms/4", "synthrooms/5", "synthrooms/6", "synthrooms/7", "synthrooms/8")
+VERSIONS = ("synthrooms/3", "synthrooms/4", "synthrooms/5", "synthrooms/6", "synthrooms/7", "synthrooms/8",
+            "synthrooms/9")
 #: What a frame stores as its accelerometer "up": nothing (NYU's labelled frames), an
 #: accelerometer-like reading 1-3° off, or (synthrooms/3 only) the old 0.5° reading.
 GRAVITY_MODES = ("none", "noisy", "legacy")
@@ -109,7 +113,7 @@ _PRESETS_V6 = {"easy": dict(_PRESETS_V5["easy"]),
 #: Difficulty presets of every generator version.
 PRESETS = {"synthrooms/3": _PRESETS_V3, "synthrooms/4": _PRESETS_V4, "synthrooms/5": _PRESETS_V5,
            "synthrooms/6": _PRESETS_V6, "synthrooms/7": _PRESETS_V6,
-           "synthrooms/8": _PRESETS_V6}
+           "synthrooms/8": _PRESETS_V6, "synthrooms/9": _PRESETS_V6}
 #: The current version's presets.
 DIFFICULTIES = PRESETS[GENERATOR_VERSION]
 
@@ -228,6 +232,40 @@ def image_id_of(index: int) -> str:
     return f"{int(index):06d}"
 
 
+def labelled_pieces(placed: list[Placed]) -> list[Placed]:
+    """The placed objects as NYU's annotators label them: a shape whose parts carry other
+    categories (``ObjectShape.labelled_pieces``) becomes one placed object per category, in the
+    same pose, the piece of its own category first and still the support of what stands on it.
+    A piece that does not reach down to the object's bottom (a worktop) stands on one that does
+    (the base cabinets)."""
+    out: list[Placed] = []
+    first: list[int] = []          # placed index -> index of its first piece in ``out``
+    on_piece: dict[int, int] = {}  # piece -> the piece it stands on
+    for p in placed:
+        first.append(len(out))
+        pieces = p.shape.labelled_pieces()
+        bottom = p.shape.lo[1] + 1e-9
+        base = first[-1] + next(j for j, sh in enumerate(pieces) if sh.lo[1] <= bottom)
+        for shape in pieces:
+            if shape.lo[1] > bottom:
+                on_piece[len(out)] = base
+            out.append(replace(p, shape=shape, boxes=p.boxes[_part_rows(p.shape, shape)]))
+    for k, q in enumerate(out):
+        if k in on_piece:
+            q.support, q.role = on_piece[k], "on"
+        elif q.support >= 0:
+            q.support = first[q.support]
+    return out
+
+
+def _part_rows(whole, piece) -> np.ndarray:
+    """Indices of ``piece``'s parts among ``whole``'s (both are one shape's parts, in order)."""
+    if piece is whole:
+        return np.arange(len(whole.part_boxes))
+    cats = np.asarray(whole.part_category)
+    return np.flatnonzero(cats == piece.category)
+
+
 def split_of(index: int, train_fraction: float = 0.55) -> str:
     """Train/test split of image ``index`` by a hash of the index (seed independent)."""
     h = hashlib.sha256(f"synthrooms-split:{int(index)}".encode()).digest()
@@ -337,6 +375,8 @@ def generate_scene(seed: int, index: int, cfg: SynthConfig = SynthConfig()) -> S
                      camera_xz=c[[0, 2]], middle=preset.get("middle", 2.0),
                      style=FurnishStyle.from_preset(preset) if v4 else FurnishStyle(),
                      camera_yaw=np.deg2rad(pose["yaw_deg"]) if v4 else None)
+    if VERSIONS.index(cfg.version) >= VERSIONS.index("synthrooms/9"):
+        placed = labelled_pieces(placed)
 
     # -- camera-frame geometry ---------------------------------------------------
     T_cw = np.eye(4)

@@ -72,6 +72,10 @@ class ObjectShape:
     palette_tex : (K,) int32, texture kind (``TEX``)
     supports : (S, 6) float64, horizontal support rectangles
         ``(x0, x1, z0, z1, y, clearance)`` other objects may stand on.
+    part_category : tuple of str (one per part), optional: parts NYU's annotators
+        label as another object (a kitchen counter's base cabinets are "cabinet",
+        its top "counter"); None = every part is ``category``. See
+        :meth:`labelled_pieces`.
     """
 
     category: str
@@ -83,6 +87,34 @@ class ObjectShape:
     palette: np.ndarray
     palette_tex: np.ndarray
     supports: np.ndarray = field(default_factory=lambda: np.empty((0, 6)))
+    part_category: tuple[str, ...] | None = None
+
+    def labelled_pieces(self) -> list["ObjectShape"]:
+        """The shape as the objects an annotator labels: one shape per part category.
+
+        The piece of the shape's own category comes first and keeps the support
+        rectangles; every piece keeps the palette, so part materials stay valid.
+        A shape without ``part_category`` is its own single piece.
+        """
+        if self.part_category is None:
+            return [self]
+        cats = np.asarray(self.part_category)
+        order = [self.category] + sorted(set(self.part_category) - {self.category})
+        pieces = []
+        for cat in order:
+            parts = np.flatnonzero(cats == cat)
+            if not len(parts):
+                continue
+            fsel = np.isin(self.face_part, parts)
+            used, inv = np.unique(self.faces[fsel], return_inverse=True)
+            remap = np.full(len(self.part_boxes), -1, np.int32)
+            remap[parts] = np.arange(len(parts), dtype=np.int32)
+            pieces.append(ObjectShape(
+                category=str(cat), vertices=self.vertices[used], faces=inv.reshape(-1, 3).astype(np.int64),
+                face_part=remap[self.face_part[fsel]], part_boxes=self.part_boxes[parts],
+                part_material=self.part_material[parts], palette=self.palette, palette_tex=self.palette_tex,
+                supports=self.supports if cat == self.category else np.empty((0, 6))))
+        return pieces
 
     @property
     def lo(self) -> np.ndarray:
@@ -106,6 +138,8 @@ class _Builder:
         self.palette: list[np.ndarray] = []
         self.ptex: list[int] = []
         self.supports: list[tuple] = []
+        self.pcat: list[str | None] = []
+        self.part_cat: str | None = None  # the category parts added now are labelled with (None: the shape's)
 
     # materials ---------------------------------------------------------------
     def mat(self, table: np.ndarray | tuple, tex: str = "plain", jitter: float = 0.06) -> int:
@@ -121,6 +155,7 @@ class _Builder:
     def add(self, mesh: M.Mesh, mat: int) -> None:
         self.meshes.append(mesh)
         self.pmat.append(mat)
+        self.pcat.append(self.part_cat)
 
     def box(self, x0, x1, y0, y1, z0, z1, mat: int) -> None:
         self.add(M.box((min(x0, x1), min(y0, y1), min(z0, z1)), (max(x0, x1), max(y0, y1), max(z0, z1))), mat)
@@ -145,7 +180,9 @@ class _Builder:
                            face_part=np.concatenate(fpart), part_boxes=np.array(boxes),
                            part_material=np.array(self.pmat, np.int32),
                            palette=np.array(self.palette), palette_tex=np.array(self.ptex, np.int32),
-                           supports=np.array(self.supports, float).reshape(-1, 6))
+                           supports=np.array(self.supports, float).reshape(-1, 6),
+                           part_category=(tuple(c or category for c in self.pcat)
+                                          if any(c is not None for c in self.pcat) else None))
 
 
 # -- furniture ------------------------------------------------------------------
@@ -438,13 +475,18 @@ def _counter(b: _Builder) -> None:
     w, d, h = b.u(1.2, 3.4), b.u(0.58, 0.66), b.u(0.86, 0.93)
     m = b.mat(_WOOD if b.rng.random() < 0.5 else _NEUTRAL, "wood")
     kick = b.u(0.08, 0.12)
+    # NYU labels the base cabinets "cabinet" and the worktop "counter"
+    b.part_cat = "cabinet"
     b.box(-w / 2, w / 2, 0, kick + 0.01, -d / 2, d / 2 - 0.07, b.mat(_NEUTRAL[3:6], "plain"))
     b.box(-w / 2, w / 2, kick, h - 0.035, -d / 2, d / 2 - 0.03, m)
     top = b.mat(_NEUTRAL if b.rng.random() < 0.6 else _WOOD, "glossy")
+    b.part_cat = None
     b.box(-w / 2, w / 2, h - 0.035, h, -d / 2, d / 2 + 0.01, top)
     cols = max(1, int(round(w / b.u(0.4, 0.6))))
+    b.part_cat = "cabinet"
     _fronts(b, w, kick, h - 0.035, d / 2 - 0.03, cols, 1, b.mat(b.palette[m], "wood", 0.03),
             b.mat(_METAL, "metal"))
+    b.part_cat = None
     b.support(-w / 2 + 0.02, w / 2 - 0.02, -d / 2 + 0.02, d / 2 - 0.02, h, 1.0)
 
 
@@ -480,9 +522,11 @@ def _sink(b: _Builder, kind: str | None = None) -> None:
         b.add(M.prism(M.rounded_rect(w, d, 0.08), h - 0.16, h), p)
     else:
         m = b.mat(_WOOD if b.rng.random() < 0.5 else _NEUTRAL, "wood")
+        b.part_cat = "cabinet"  # a vanity: NYU labels the cabinet under the basin "cabinet"
         b.box(-w / 2, w / 2, 0, h - 0.04, -d / 2, d / 2 - 0.02, m)
         _fronts(b, w, 0.02, h - 0.04, d / 2 - 0.02, 1 if w < 0.6 else 2, 1,
                 b.mat(b.palette[m], "wood", 0.04), b.mat(_METAL, "metal"))
+        b.part_cat = None
         b.box(-w / 2 - 0.01, w / 2 + 0.01, h - 0.04, h, -d / 2, d / 2 + 0.01, p)
     b.add(M.cylinder(0.016, h, h + b.u(0.1, 0.2), 0, -d / 2 + 0.05, n=8), met)
     b.box(-0.012, 0.012, h + 0.08, h + 0.1, -d / 2 + 0.05, -d / 2 + 0.17, met)

@@ -20,6 +20,16 @@ Nguyen et al. 2012): depth is measured as disparity ``δ = f·b / z`` in
   right of the camera: bands beside depth edges), ragged depth edges,
   oblique surfaces (incidence > ~70°), dark/specular surfaces (screens,
   black plastic), far surfaces (rising from 4 m), outside 0.5–10 m;
+- steep disparity (synthrooms/9): the Kinect matches the projected pattern in
+  a window of about 9×9 px, which fails where the disparity changes by more
+  than about 2-3 px across it. On a plane ``n·X = c`` the disparity's image
+  gradient is ``b·|n_xy| / |c|`` px per px whatever the resolution: surfaces
+  that pass close to the camera's centre and are seen edge-on (the side of a
+  wardrobe a little beside the camera, a top just below eye level) lose their
+  depth, a floor seen at the same incidence far away keeps it. Calibrated on
+  the real Kinect v1 frames of the shared data (Kinect v1 office, TUM desk):
+  0.2-0.3 % of their smooth measured pixels have a gradient above 0.25 px/px,
+  0.05 % above 0.3 and none above 0.35;
 - openings: glass gives no return, what lies behind a window is far.
 
 The filled depth imitates NYU's ``depths`` (their colourisation fill of
@@ -36,7 +46,7 @@ from scipy import ndimage
 from ..camera import Camera
 from ..threads import native_threads, raycasting_scene
 
-__all__ = ["KinectModel", "RayHits", "cast", "occluded", "calibration_field", "kinect_depth", "fill_depth",
+__all__ = ["KinectModel", "RayHits", "cast", "occluded", "calibration_field", "disparity_gradient", "kinect_depth", "fill_depth",
            "value_noise", "texture", "shade_rgb"]
 
 
@@ -65,6 +75,8 @@ class KinectModel:
     # (the IR camera's and the colour camera's views do not overlap there)
     offset_sd: float = 0.0           # px, sd of the per-frame disparity offset (calibration error)
     distortion_sd: float = 0.0       # px, sd of each low-order disparity distortion term
+    steep: tuple[float, float] = (0.0, 0.0)
+    # px per px: the disparity gradient where dropout rises 0 -> 1 ((0, 0): none)
 
     @classmethod
     def for_version(cls, version: str) -> "KinectModel":
@@ -77,6 +89,8 @@ class KinectModel:
         synthrooms/6: dark surfaces drop out from a higher albedo luminance (0.25).
         synthrooms/8: the calibration error of :func:`calibration_field` (offset sd 0.15 px,
         distortion terms 0.04 px: about 1 % of the depth at 3 m).
+        synthrooms/9: dropout where the disparity is steep (:func:`disparity_gradient`, rising
+        from 0.25 to 0.4 px per px).
         """
         if version == "synthrooms/3":
             return cls()
@@ -89,7 +103,10 @@ class KinectModel:
                  border_px=(8.0, 36.0, 0.0, 14.0))
         if version in ("synthrooms/6", "synthrooms/7"):
             return v6
-        return replace(v6, offset_sd=0.15, distortion_sd=0.04)
+        v8 = replace(v6, offset_sd=0.15, distortion_sd=0.04)
+        if version == "synthrooms/8":
+            return v8
+        return replace(v8, steep=(0.25, 0.4))
 
 
 @dataclass
@@ -194,6 +211,32 @@ def calibration_field(rng: np.random.Generator, shape: tuple[int, int],
     return field, {"offset": o, "tilt_x": float(a), "tilt_y": float(b), "radial": float(c)}
 
 
+def disparity_gradient(depth: np.ndarray, normals: np.ndarray, camera: Camera,
+                       baseline: float = 0.075) -> np.ndarray:
+    """The image gradient of the Kinect's disparity on each pixel's surface.
+
+    On a plane ``n·X = c`` the disparity ``f·b / z`` is linear in the pixel
+    coordinates with gradient ``b·(n_x, n_y) / c``: the magnitude is in pixels of
+    disparity per pixel, the same at every image resolution.
+
+    Parameters
+    ----------
+    depth : (H, W) float, metres, z-depth (0 = no surface)
+    normals : (H, W, 3) float, unit, camera frame
+    camera : Camera
+    baseline : float, m, projector to IR camera
+
+    Returns
+    -------
+    (H, W) float64, px per px (0 where there is no surface)
+    """
+    n = np.asarray(normals, np.float64)
+    X = camera.rays().astype(np.float64) * np.asarray(depth, np.float64)[..., None]
+    c = np.abs(np.sum(n * X, -1))
+    g = baseline * np.hypot(n[..., 0], n[..., 1]) / np.maximum(c, 1e-9)
+    return np.where(np.asarray(depth) > 0, g, 0.0)
+
+
 def kinect_depth(depth: np.ndarray, normals: np.ndarray, albedo_lum: np.ndarray,
                  shadow: np.ndarray, camera: Camera, rng: np.random.Generator,
                  model: KinectModel = KinectModel(), calibration: np.ndarray | None = None) -> np.ndarray:
@@ -235,6 +278,10 @@ def kinect_depth(depth: np.ndarray, normals: np.ndarray, albedo_lum: np.ndarray,
     inc = np.rad2deg(np.arccos(np.clip(cosi, 0, 1)))
     a0, a1 = model.oblique_deg
     p = np.clip((inc - a0) / (a1 - a0), 0, 1) ** 1.5
+    g0, g1 = model.steep
+    if g1 > g0:
+        grad = disparity_gradient(depth, normals, camera, model.baseline)
+        p = np.maximum(p, np.clip((grad - g0) / (g1 - g0), 0, 1))
     lum = np.asarray(albedo_lum, float)
     p_dark = np.where(lum < 0, 0.9, np.clip(1 - lum / model.dark_lum, 0, 1) * 0.9)
     f0, f1 = model.far

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -86,6 +87,9 @@ _V5_HASHES = {1: "cd9d11934677c8ae2588fcc80948583fc8cb59557bbe3a2e76f7b11b30d6a0
 _V6_HASHES = {(103, 34): "55a80c349ccf7e1e6aa8ca2f5bd4ebeff8fafff61ae889d6830b1577590bdae9"}
 #: made by the synthrooms/7 generator before synthrooms/8 existed (seed 3, scene 1, 160x120)
 _V7_HASHES = {(3, 1): "b422306edb03cfd0cc6c5c2a61efc55a0c6cb12ebb6a1ef8c4ea255b98f9f0df"}
+#: made by the synthrooms/8 generator before synthrooms/9 existed (seed 2026, scene 26, 160x120:
+#: a kitchen with a counter)
+_V8_HASHES = {(2026, 26): "928e8fbc16c6fd54501a4fa3600c98d2511bbb82b03c1e4a6d40cfa69a99fd2d"}
 
 
 def _scene_hash(s) -> str:
@@ -115,8 +119,11 @@ def test_old_generator_version_reproduces_its_scenes():
     assert v6.attrs["generator"] == "synthrooms/6" and _scene_hash(v6) == _V6_HASHES[(103, 34)]
     v7 = generate_scene(3, 1, SynthConfig(width=160, height=120, version="synthrooms/7"))
     assert v7.attrs["generator"] == "synthrooms/7" and _scene_hash(v7) == _V7_HASHES[(3, 1)]
+    v8 = generate_scene(2026, 26, SynthConfig(width=160, height=120, version="synthrooms/8"))
+    assert v8.attrs["generator"] == "synthrooms/8" and _scene_hash(v8) == _V8_HASHES[(2026, 26)]
+    assert _scene_hash(generate_scene(2026, 26, SynthConfig(width=160, height=120))) != _V8_HASHES[(2026, 26)]
     new = generate_scene(3, 1, SynthConfig(width=160, height=120))
-    assert new.attrs["generator"] == "synthrooms/8" and new.frame.gravity is None
+    assert new.attrs["generator"] == "synthrooms/9" and new.frame.gravity is None
     assert _scene_hash(new) not in (_V3_HASHES[1], _V4_HASHES[1], _V5_HASHES[1], _V7_HASHES[(3, 1)])
     assert _scene_hash(generate_scene(103, 34, SynthConfig(width=160, height=120))) != _V6_HASHES[(103, 34)]
 
@@ -127,7 +134,7 @@ def test_sensor_calibration_error_moves_only_the_depth_by_its_disparity_field():
     from scenelib.synth.sensor import KinectModel, calibration_field
 
     old = generate_scene(3, 1, SynthConfig(width=160, height=120, version="synthrooms/7"))
-    new = generate_scene(3, 1, SynthConfig(width=160, height=120))
+    new = generate_scene(3, 1, SynthConfig(width=160, height=120, version="synthrooms/8"))
     for a in ("rgb", "labels", "instances"):
         assert np.array_equal(getattr(old.frame, a), getattr(new.frame, a)), a
     assert np.array_equal(old.depth_clean, new.depth_clean) and old.gt.to_json() == new.gt.to_json()
@@ -237,6 +244,95 @@ def test_noise_grows_with_depth_squared():
     assert 1.7 < p < 2.3, p
     # Kinect v1 magnitude: a few mm at 1 m, several cm at 5 m
     assert 0.0005 < sig[0] < 0.006 and 0.02 < sig[-1] < 0.12
+
+
+def _plane(cam, normal, offset):
+    """z-depth and normals of the plane ``n·X = offset`` (camera frame), 0 where it is behind."""
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    z = offset / (cam.rays().astype(float) @ n)
+    z = np.where(z > 0, z, 0.0)
+    return z.astype(np.float32), np.broadcast_to(n * -np.sign(offset), cam.shape + (3,)).astype(np.float32)
+
+
+def test_disparity_gradient_of_a_plane_and_steep_dropout():
+    """synthrooms/9: the disparity's image gradient on a plane is b·|n_xy|/|c| px per px (checked
+    against finite differences of f·b/z); a surface seen edge-on close beside the camera loses its
+    depth, a floor at the same incidence far away keeps it."""
+    from scenelib.synth.sensor import disparity_gradient
+
+    cam = NYU_CAMERA.scaled(0.5)
+    k9, k8 = KinectModel.for_version("synthrooms/9"), KinectModel.for_version("synthrooms/8")
+    assert k8.steep == (0.0, 0.0) and k9.steep[1] > k9.steep[0] > 0
+    # a tilted plane 2 m away: the analytic gradient is the finite-difference one, at any scale
+    z, n = _plane(cam, [0.3, -0.2, -1.0], -2.0)
+    g = disparity_gradient(z, n, cam, k9.baseline)
+    d = cam.fx * k9.baseline / z.astype(float)
+    fd = np.hypot(np.gradient(d, axis=1), np.gradient(d, axis=0))
+    assert np.allclose(g[5:-5, 5:-5], fd[5:-5, 5:-5], rtol=1e-3)
+    assert np.allclose(disparity_gradient(*_plane(NYU_CAMERA, [0.3, -0.2, -1.0], -2.0), NYU_CAMERA).mean(),
+                       g.mean(), rtol=1e-3)
+
+    lit, no_shadow = np.full(cam.shape, 0.6), np.zeros(cam.shape, bool)
+    # the side of a cabinet 0.15 m (0.5 px per px) and 0.2 m (0.375) to the right of the camera,
+    # seen edge-on: lost, mostly lost; kept by synthrooms/8's sensor
+    kept = []
+    for x in (0.15, 0.2):
+        z, n = _plane(cam, [1.0, 0.0, 0.0], x)
+        side = (z > 0.6) & (z < 4.0)
+        assert np.allclose(disparity_gradient(z, n, cam)[side], 0.075 / x)
+        raw9 = kinect_depth(z, n, lit, no_shadow, cam, np.random.default_rng(1), k9)
+        raw8 = kinect_depth(z, n, lit, no_shadow, cam, np.random.default_rng(1), k8)
+        kept.append(((raw9[side] > 0).mean(), (raw8[side] > 0).mean()))
+    assert kept[0][0] < 0.01 < kept[1][0] < 0.3 < 0.6 < min(kept[0][1], kept[1][1])
+    # a floor 1.3 m below the camera, 5-8 m away (incidence 75-81°): 0.058 px per px, kept
+    z, n = _plane(cam, [0.0, 1.0, 0.0], 1.3)
+    far = (z > 5.0) & (z < 8.0)
+    assert far.sum() > 50 and np.allclose(disparity_gradient(z, n, cam)[far], 0.075 / 1.3)
+    k_near = replace(k9, far=(50.0, 60.0))
+    raw = kinect_depth(z, n, lit, no_shadow, cam, np.random.default_rng(1), k_near)
+    ref = kinect_depth(z, n, lit, no_shadow, cam, np.random.default_rng(1), replace(k_near, steep=(0.0, 0.0)))
+    assert np.array_equal(raw > 0, ref > 0)
+
+
+def test_counters_and_vanities_are_labelled_as_nyu_labels_them():
+    """synthrooms/9: a kitchen counter is its base cabinets ("cabinet") with a worktop ("counter")
+    standing on them, a vanity a cabinet with the sink on it; synthrooms/8 had one object."""
+    from scenelib.synth.library import build_object
+
+    rng = np.random.default_rng(4)
+    for cat, kw, other in (("counter", {}, "cabinet"), ("sink", {"kind": "vanity"}, "cabinet")):
+        shape = build_object(cat, rng, **kw)
+        pieces = shape.labelled_pieces()
+        assert [p.category for p in pieces] == [cat, other]
+        assert sum(len(p.faces) for p in pieces) == len(shape.faces)
+        assert sum(len(p.part_boxes) for p in pieces) == len(shape.part_boxes)
+        assert len(pieces[0].supports) == len(shape.supports) and not len(pieces[1].supports)
+        top, base = pieces
+        assert base.lo[1] == shape.lo[1] and top.lo[1] == pytest.approx(base.hi[1], abs=0.02)
+        for p in pieces:  # every face indexes the piece's own vertices, every part a material
+            assert p.faces.max() == len(p.vertices) - 1 and p.face_part.max() == len(p.part_boxes) - 1
+    bed = build_object("bed", rng)
+    assert bed.part_category is None and bed.labelled_pieces() == [bed]
+
+    cfg = SynthConfig(width=160, height=120)
+    new = generate_scene(2026, 26, cfg)
+    old = generate_scene(2026, 26, SynthConfig(width=160, height=120, version="synthrooms/8"))
+    R = new.gt.room_from_camera
+    ext = {o.id: (o.camera_vertices() @ R.T) for o in new.gt.objects}
+    counters = [o for o in new.gt.objects if o.category == "counter"]
+    assert counters
+    for c in counters:
+        v = ext[c.id]
+        assert np.ptp(v[:, 1]) < 0.05  # the worktop only
+        below = new.gt.objects[new.attrs["support"][c.id]]
+        assert below.category == "cabinet"
+        assert ext[below.id][:, 1].max() == pytest.approx(v[:, 1].min(), abs=1e-6)
+        assert (new.frame.instances == c.id + 1).any()
+    old_counters = [o for o in old.gt.objects if o.category == "counter"]
+    assert len(old_counters) == len(counters)
+    assert all(np.ptp((o.camera_vertices() @ R.T)[:, 1]) > 0.8 for o in old_counters)
+    # the same furniture in the same poses: the union of the meshes is unchanged
+    assert sum(len(o.faces) for o in new.gt.objects) == sum(len(o.faces) for o in old.gt.objects)
 
 
 def test_noise_on_generated_scenes_grows_with_depth(scenes):
@@ -802,11 +898,11 @@ def test_remove_last_frees_the_space_again():
 
 
 def test_v6_scenes_supported_not_floating_not_interpenetrating():
-    """More synthrooms/6 (and 7, 8: same furniture) scenes on the 3D GT: no object below the floor, none
+    """More synthrooms/6 (and 7-9: same furniture) scenes on the 3D GT: no object below the floor, none
     floating, none overlapping."""
     for i in range(8, 12):
         s = generate_scene(13, i, SynthConfig(width=40, height=30))
-        assert s.attrs["generator"] == "synthrooms/8" and s.frame.gravity is None
+        assert s.attrs["generator"] == "synthrooms/9" and s.frame.gravity is None
         R = s.gt.room_from_camera
         floor_y = (np.array([l.polygon for l in s.gt.layouts if l.label == 1][0]) @ R.T)[:, 1].mean()
         walls = [l for l in s.gt.layouts if l.label >= 3]
