@@ -17,7 +17,7 @@ from ..camera import NYU_CAMERA, Camera
 from ..render import render
 from ..scene import Frame, LayoutSurface, SceneModel, SceneObject, triangulate_surface
 from .library import CATEGORY_ID, TEX
-from .placement import SCENE_TYPES, FurnishStyle, Placed, _world_boxes, furnish
+from .placement import SCENE_TYPES, FurnishStyle, Placed, furnish
 from .pose import sample_pose, wall_label
 from .room import make_room
 from .sensor import KinectModel, calibration_field, cast, fill_depth, kinect_depth, occluded, shade_rgb, texture
@@ -245,19 +245,25 @@ def labelled_pieces(placed: list[Placed]) -> list[Placed]:
         first.append(len(out))
         pieces = p.shape.labelled_pieces()
         bottom = p.shape.lo[1] + 1e-9
-        standing = [j for j, sh in enumerate(pieces) if sh.lo[1] <= bottom]
+        base = first[-1] + next(j for j, sh in enumerate(pieces) if sh.lo[1] <= bottom)
         for shape in pieces:
-            if shape.lo[1] > bottom:  # on the standing piece under its centre
-                cx = 0.5 * (shape.lo[0] + shape.hi[0])
-                under = [j for j in standing if pieces[j].lo[0] - 1e-9 <= cx <= pieces[j].hi[0] + 1e-9]
-                on_piece[len(out)] = first[-1] + (under or standing)[0]
-            out.append(replace(p, shape=shape, boxes=_world_boxes(shape.part_boxes, p.yaw, p.pos)))
+            if shape.lo[1] > bottom:
+                on_piece[len(out)] = base
+            out.append(replace(p, shape=shape, boxes=p.boxes[_part_rows(p.shape, shape)]))
     for k, q in enumerate(out):
         if k in on_piece:
             q.support, q.role = on_piece[k], "on"
         elif q.support >= 0:
             q.support = first[q.support]
     return out
+
+
+def _part_rows(whole, piece) -> np.ndarray:
+    """Indices of ``piece``'s parts among ``whole``'s (both are one shape's parts, in order)."""
+    if piece is whole:
+        return np.arange(len(whole.part_boxes))
+    cats = np.asarray(whole.part_category)
+    return np.flatnonzero(cats == piece.category)
 
 
 def split_of(index: int, train_fraction: float = 0.55) -> str:

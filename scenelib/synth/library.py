@@ -76,8 +76,6 @@ class ObjectShape:
         label as another object (a kitchen counter's base cabinets are "cabinet",
         its top "counter"); None = every part is ``category``. See
         :meth:`labelled_pieces`.
-    unit_cuts : tuple of float, x (object frame) where the parts of another category are
-        split into separate objects (the units of a run of base cabinets).
     """
 
     category: str
@@ -90,68 +88,33 @@ class ObjectShape:
     palette_tex: np.ndarray
     supports: np.ndarray = field(default_factory=lambda: np.empty((0, 6)))
     part_category: tuple[str, ...] | None = None
-    unit_cuts: tuple[float, ...] = ()
 
     def labelled_pieces(self) -> list["ObjectShape"]:
         """The shape as the objects an annotator labels: one shape per part category.
 
         The piece of the shape's own category comes first and keeps the support
-        rectangles. The parts of another category are split at ``unit_cuts`` (x in the
-        object frame) into one piece per unit, a box part spanning several units cut
-        into one box per unit (the base cabinets under a worktop, one per unit as NYU
-        labels them). Every piece keeps the palette, so part materials stay valid. A
-        shape without ``part_category`` is its own single piece.
+        rectangles; every piece keeps the palette, so part materials stay valid.
+        A shape without ``part_category`` is its own single piece.
         """
         if self.part_category is None:
             return [self]
         cats = np.asarray(self.part_category)
-        pieces = [self._piece(self.category, [self._part_mesh(p) for p in np.flatnonzero(cats == self.category)],
-                              self.supports)]
-        edges = np.r_[-np.inf, np.sort(np.asarray(self.unit_cuts, float)), np.inf]
-        for cat in sorted(set(self.part_category) - {self.category}):
+        order = [self.category] + sorted(set(self.part_category) - {self.category})
+        pieces = []
+        for cat in order:
             parts = np.flatnonzero(cats == cat)
-            for x0, x1 in zip(edges[:-1], edges[1:]):
-                meshes = []
-                for p in parts:
-                    lo, hi = self.part_boxes[p]
-                    a, b = max(lo[0], x0), min(hi[0], x1)
-                    if b - a <= 1e-9:
-                        continue
-                    if a <= lo[0] + 1e-9 and b >= hi[0] - 1e-9:
-                        meshes.append(self._part_mesh(p))
-                        continue
-                    v, _, _ = self._part_mesh(p)
-                    if len(v) != 8:
-                        raise ValueError(f"{self.category}: part {p} spans a unit cut but is not a box")
-                    bv, bf = M.box((a, lo[1], lo[2]), (b, hi[1], hi[2]))
-                    meshes.append((bv, bf, int(self.part_material[p])))
-                if meshes:
-                    pieces.append(self._piece(str(cat), meshes, np.empty((0, 6))))
-        return [p for p in pieces if len(p.faces)]
-
-    def _part_mesh(self, part: int) -> tuple[np.ndarray, np.ndarray, int]:
-        """(vertices, faces, material) of one part, its faces indexing its own vertices."""
-        fsel = self.face_part == part
-        used, inv = np.unique(self.faces[fsel], return_inverse=True)
-        return self.vertices[used], inv.reshape(-1, 3).astype(np.int64), int(self.part_material[part])
-
-    def _piece(self, category: str, meshes: list, supports: np.ndarray) -> "ObjectShape":
-        verts, faces, fpart, boxes, mats = [], [], [], [], []
-        off = 0
-        for k, (v, f, m) in enumerate(meshes):
-            verts.append(v)
-            faces.append(f + off)
-            fpart.append(np.full(len(f), k, np.int32))
-            boxes.append(np.stack([v.min(0), v.max(0)]))
-            mats.append(m)
-            off += len(v)
-        if not meshes:
-            return ObjectShape(category, np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros(0, np.int32),
-                               np.zeros((0, 2, 3)), np.zeros(0, np.int32), self.palette, self.palette_tex)
-        return ObjectShape(category=category, vertices=np.vstack(verts), faces=np.vstack(faces),
-                           face_part=np.concatenate(fpart), part_boxes=np.array(boxes),
-                           part_material=np.array(mats, np.int32), palette=self.palette,
-                           palette_tex=self.palette_tex, supports=supports)
+            if not len(parts):
+                continue
+            fsel = np.isin(self.face_part, parts)
+            used, inv = np.unique(self.faces[fsel], return_inverse=True)
+            remap = np.full(len(self.part_boxes), -1, np.int32)
+            remap[parts] = np.arange(len(parts), dtype=np.int32)
+            pieces.append(ObjectShape(
+                category=str(cat), vertices=self.vertices[used], faces=inv.reshape(-1, 3).astype(np.int64),
+                face_part=remap[self.face_part[fsel]], part_boxes=self.part_boxes[parts],
+                part_material=self.part_material[parts], palette=self.palette, palette_tex=self.palette_tex,
+                supports=self.supports if cat == self.category else np.empty((0, 6))))
+        return pieces
 
     @property
     def lo(self) -> np.ndarray:
@@ -177,7 +140,6 @@ class _Builder:
         self.supports: list[tuple] = []
         self.pcat: list[str | None] = []
         self.part_cat: str | None = None  # the category parts added now are labelled with (None: the shape's)
-        self.unit_cuts: tuple[float, ...] = ()
 
     # materials ---------------------------------------------------------------
     def mat(self, table: np.ndarray | tuple, tex: str = "plain", jitter: float = 0.06) -> int:
@@ -220,8 +182,7 @@ class _Builder:
                            palette=np.array(self.palette), palette_tex=np.array(self.ptex, np.int32),
                            supports=np.array(self.supports, float).reshape(-1, 6),
                            part_category=(tuple(c or category for c in self.pcat)
-                                          if any(c is not None for c in self.pcat) else None),
-                           unit_cuts=self.unit_cuts)
+                                          if any(c is not None for c in self.pcat) else None))
 
 
 # -- furniture ------------------------------------------------------------------
@@ -526,8 +487,6 @@ def _counter(b: _Builder) -> None:
     _fronts(b, w, kick, h - 0.035, d / 2 - 0.03, cols, 1, b.mat(b.palette[m], "wood", 0.03),
             b.mat(_METAL, "metal"))
     b.part_cat = None
-    # one base unit per two doors (the last may have one), as NYU labels a run of cabinets
-    b.unit_cuts = tuple(float(x) for x in np.linspace(-w / 2, w / 2, cols + 1)[2:-1:2])
     b.support(-w / 2 + 0.02, w / 2 - 0.02, -d / 2 + 0.02, d / 2 - 0.02, h, 1.0)
 
 
