@@ -46,8 +46,8 @@ from scipy import ndimage
 from ..camera import Camera
 from ..threads import native_threads, raycasting_scene
 
-__all__ = ["KinectModel", "RayHits", "cast", "occluded", "calibration_field", "disparity_gradient", "kinect_depth", "fill_depth",
-           "value_noise", "texture", "shade_rgb"]
+__all__ = ["KinectModel", "RayHits", "cast", "occluded", "calibration_field", "disparity_gradient", "kinect_depth",
+           "fill_depth", "value_noise", "texture", "shade_rgb"]
 
 
 @dataclass(frozen=True)
