@@ -78,6 +78,12 @@ class KinectModel:
     steep: tuple[float, float] = (0.0, 0.0)
     # px per px: the disparity gradient where dropout rises 0 -> 1 ((0, 0): none)
 
+    def __post_init__(self):
+        g0, g1 = (float(g) for g in self.steep)
+        if (g0, g1) != (0.0, 0.0) and not 0.0 <= g0 < g1:
+            raise ValueError(f"KinectModel.steep must be (0, 0) (no steep-disparity dropout) or (start, end) "
+                             f"px per px with 0 <= start < end, got {self.steep!r}")
+
     @classmethod
     def for_version(cls, version: str) -> "KinectModel":
         """The sensor of a generator version (synthrooms/3: the defaults).

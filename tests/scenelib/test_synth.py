@@ -263,6 +263,9 @@ def test_disparity_gradient_of_a_plane_and_steep_dropout():
     cam = NYU_CAMERA.scaled(0.5)
     k9, k8 = KinectModel.for_version("synthrooms/9"), KinectModel.for_version("synthrooms/8")
     assert k8.steep == (0.0, 0.0) and k9.steep[1] > k9.steep[0] > 0
+    for bad in ((0.4, 0.25), (-0.1, 0.3), (0.3, 0.3)):
+        with pytest.raises(ValueError, match="KinectModel.steep"):
+            KinectModel(steep=bad)
     # a tilted plane 2 m away: the analytic gradient is the finite-difference one, at any scale
     z, n = _plane(cam, [0.3, -0.2, -1.0], -2.0)
     g = disparity_gradient(z, n, cam, k9.baseline)
