@@ -44,10 +44,12 @@ __all__ = ["DIFFICULTIES", "PRESETS", "VERSIONS", "GRAVITY_MODES", "SynthConfig"
 #: (a kitchen counter's base cabinets are "cabinet" and its worktop "counter", a vanity's cabinet
 #: "cabinet", ``library.ObjectShape.labelled_pieces``) and the Kinect's dropout where the
 #: disparity is steep (``sensor.disparity_gradient``); the same draws as synthrooms/8.
-GENERATOR_VERSION = "synthrooms/9"
+#: 10: shot at NYU's close range: the wall straight ahead 1.8-3.8 m away (was 2.2-4.6 m), more
+#: box-outs on the walls (Poisson mean 1.2 per room, was 0.8); otherwise synthrooms/9.
+GENERATOR_VERSION = "synthrooms/10"
 #: Generator versions that can still be produced by name (``SynthConfig(version=...)``).
 VERSIONS = ("synthrooms/3", "synthrooms/4", "synthrooms/5", "synthrooms/6", "synthrooms/7", "synthrooms/8",
-            "synthrooms/9")
+            "synthrooms/9", "synthrooms/10")
 #: What a frame stores as its accelerometer "up": nothing (NYU's labelled frames), an
 #: accelerometer-like reading 1-3° off, or (synthrooms/3 only) the old 0.5° reading.
 GRAVITY_MODES = ("none", "noisy", "legacy")
@@ -110,10 +112,19 @@ _V6_NYU = {"clutter": 2.0, "focus": 0.9, "near_clear": 0.3, "view_range": (2.2, 
 _PRESETS_V6 = {"easy": dict(_PRESETS_V5["easy"]),
                "nyu": _V6_NYU,
                "hard": {**_V6_NYU, "clutter": 2.8, "focus": 0.95, "front": 5.0, "cover": 4.0, "under": 0.7}}
+#: synthrooms/10 presets: synthrooms/6's, shot closer. NYU's rooms are small apartment rooms
+#: photographed from a few steps away: with the wall ahead at 1.8-3.8 m the sensor's freespace
+#: recall rises towards NYU's and the `bbox` recall falls (the tall storage fills more of the
+#: view, seen from the front); the extra box-outs keep the layout surfaces per image in NYU's 4-8.
+_V10_NYU = {**_V6_NYU, "view_range": (1.8, 3.8), "jogs": 1.2}
+_PRESETS_V10 = {"easy": dict(_PRESETS_V5["easy"]),
+                "nyu": _V10_NYU,
+                "hard": {**_V10_NYU, "clutter": 2.8, "focus": 0.95, "front": 5.0, "cover": 4.0, "under": 0.7}}
 #: Difficulty presets of every generator version.
 PRESETS = {"synthrooms/3": _PRESETS_V3, "synthrooms/4": _PRESETS_V4, "synthrooms/5": _PRESETS_V5,
            "synthrooms/6": _PRESETS_V6, "synthrooms/7": _PRESETS_V6,
-           "synthrooms/8": _PRESETS_V6, "synthrooms/9": _PRESETS_V6}
+           "synthrooms/8": _PRESETS_V6, "synthrooms/9": _PRESETS_V6,
+           "synthrooms/10": _PRESETS_V10}
 #: The current version's presets.
 DIFFICULTIES = PRESETS[GENERATOR_VERSION]
 

@@ -90,6 +90,9 @@ _V7_HASHES = {(3, 1): "b422306edb03cfd0cc6c5c2a61efc55a0c6cb12ebb6a1ef8c4ea255b9
 #: made by the synthrooms/8 generator before synthrooms/9 existed (seed 2026, scene 26, 160x120:
 #: a kitchen with a counter)
 _V8_HASHES = {(2026, 26): "928e8fbc16c6fd54501a4fa3600c98d2511bbb82b03c1e4a6d40cfa69a99fd2d"}
+#: made by the synthrooms/9 generator before synthrooms/10 existed (seed 3, scene 2, 160x120: its
+#: wall ahead is 4.3 m away, beyond synthrooms/10's range)
+_V9_HASHES = {(3, 2): "50cdd00cafb9cfc4b45ce01cf2fdf03d5ff3fe549612142790233cea634ce9b2"}
 
 
 def _scene_hash(s) -> str:
@@ -122,10 +125,28 @@ def test_old_generator_version_reproduces_its_scenes():
     v8 = generate_scene(2026, 26, SynthConfig(width=160, height=120, version="synthrooms/8"))
     assert v8.attrs["generator"] == "synthrooms/8" and _scene_hash(v8) == _V8_HASHES[(2026, 26)]
     assert _scene_hash(generate_scene(2026, 26, SynthConfig(width=160, height=120))) != _V8_HASHES[(2026, 26)]
+    v9 = generate_scene(3, 2, SynthConfig(width=160, height=120, version="synthrooms/9"))
+    assert v9.attrs["generator"] == "synthrooms/9" and _scene_hash(v9) == _V9_HASHES[(3, 2)]
+    assert _scene_hash(generate_scene(3, 2, SynthConfig(width=160, height=120))) != _V9_HASHES[(3, 2)]
     new = generate_scene(3, 1, SynthConfig(width=160, height=120))
-    assert new.attrs["generator"] == "synthrooms/9" and new.frame.gravity is None
+    assert new.attrs["generator"] == "synthrooms/10" and new.frame.gravity is None
     assert _scene_hash(new) not in (_V3_HASHES[1], _V4_HASHES[1], _V5_HASHES[1], _V7_HASHES[(3, 1)])
     assert _scene_hash(generate_scene(103, 34, SynthConfig(width=160, height=120))) != _V6_HASHES[(103, 34)]
+
+
+def test_v10_shoots_closer_than_v9():
+    """synthrooms/10: the wall straight ahead is 1.8-3.8 m from the camera (synthrooms/9: 2.2-4.6 m),
+    with more box-outs; the rest of the preset is synthrooms/9's."""
+    from scenelib.synth.generate import PRESETS
+
+    v9, v10 = PRESETS["synthrooms/9"]["nyu"], PRESETS["synthrooms/10"]["nyu"]
+    assert {k for k in v9 if v9[k] != v10[k]} == {"view_range", "jogs"}
+    assert PRESETS["synthrooms/10"]["hard"]["view_range"] == (1.8, 3.8)
+    dist = {v: [generate_scene(5, i, SynthConfig(width=40, height=30, version=v)).attrs["pose"]["view_distance"]
+                for i in range(6)] for v in ("synthrooms/9", "synthrooms/10")}
+    assert all(1.8 <= d <= 3.8 for d in dist["synthrooms/10"]), dist
+    assert all(2.2 <= d <= 4.6 for d in dist["synthrooms/9"]), dist
+    assert np.mean(dist["synthrooms/10"]) < np.mean(dist["synthrooms/9"])
 
 
 def test_sensor_calibration_error_moves_only_the_depth_by_its_disparity_field():
@@ -901,11 +922,11 @@ def test_remove_last_frees_the_space_again():
 
 
 def test_v6_scenes_supported_not_floating_not_interpenetrating():
-    """More synthrooms/6 (and 7-9: same furniture) scenes on the 3D GT: no object below the floor, none
+    """More synthrooms/6 (and 7-10: same furniture) scenes on the 3D GT: no object below the floor, none
     floating, none overlapping."""
     for i in range(8, 12):
         s = generate_scene(13, i, SynthConfig(width=40, height=30))
-        assert s.attrs["generator"] == "synthrooms/9" and s.frame.gravity is None
+        assert s.attrs["generator"] == "synthrooms/10" and s.frame.gravity is None
         R = s.gt.room_from_camera
         floor_y = (np.array([l.polygon for l in s.gt.layouts if l.label == 1][0]) @ R.T)[:, 1].mean()
         walls = [l for l in s.gt.layouts if l.label >= 3]
