@@ -619,8 +619,7 @@ def test_calibrated_to_nyu():
     Bands: occluded pixels 0.55-0.75 (NYU 0.66), gap 0.55-0.95 m (0.74), sensor freespace
     recall 0.70-0.90 (0.804), visible layout depth error 0.01-0.08 m (0.059), 4-8 layout
     surfaces per image, ``bbox`` occupancy precision 0.54 ± 0.12 (NYU 0.537) and recall
-    below 0.36 (NYU 0.262 ± 0.08: the generator's objects are still a little easier to
-    box than NYU's).
+    0.26 ± 0.08 (NYU 0.262).
     """
     from scenelib.synth.stats import evaluation_stats, image_stats, summarize
 
@@ -642,8 +641,8 @@ def test_calibrated_to_nyu():
     assert abs(sm["freespace_recall"] - sm["sensor_freespace_recall"]) < 0.02, sm
     assert 0.01 <= sm["sensor_visible_err_m"] <= 0.08, sm
     assert 0.42 <= sm["bbox_precision"] <= 0.66, sm
-    # NYU's band is 0.18-0.34; this seed gives 0.347 (0.367 at 320x240; synthrooms/5 0.357 / 0.398)
-    assert 0.18 <= sm["bbox_recall"] <= 0.36, sm
+    # this seed gives 0.273 (synthrooms/6: 0.347, and 0.367 at 320x240; synthrooms/5 0.357 / 0.398)
+    assert 0.18 <= sm["bbox_recall"] <= 0.34, sm
     assert 4.0 <= sm["layout_surfaces"] <= 8.0, sm
 
 
