@@ -338,20 +338,25 @@ def test_counters_and_vanities_are_labelled_as_nyu_labels_them():
     bed = build_object("bed", rng)
     assert bed.part_category is None and bed.labelled_pieces() == [bed]
 
-    cfg = SynthConfig(width=160, height=120)
-    new = generate_scene(2026, 26, cfg)
+    def worktops_on_cabinets(scene):
+        R = scene.gt.room_from_camera
+        ext = {o.id: (o.camera_vertices() @ R.T) for o in scene.gt.objects}
+        counters = [o for o in scene.gt.objects if o.category == "counter"]
+        assert counters
+        for c in counters:
+            v = ext[c.id]
+            assert np.ptp(v[:, 1]) < 0.05  # the worktop only
+            below = scene.gt.objects[scene.attrs["support"][c.id]]
+            assert below.category == "cabinet"
+            assert ext[below.id][:, 1].max() == pytest.approx(v[:, 1].min(), abs=1e-6)
+            assert (scene.frame.instances == c.id + 1).any()
+        return counters, R
+
+    # synthrooms/9 makes synthrooms/8's scenes (the same draws); synthrooms/10 labels its kitchens alike
+    worktops_on_cabinets(generate_scene(2026, 34, SynthConfig(width=160, height=120)))
+    new = generate_scene(2026, 26, SynthConfig(width=160, height=120, version="synthrooms/9"))
     old = generate_scene(2026, 26, SynthConfig(width=160, height=120, version="synthrooms/8"))
-    R = new.gt.room_from_camera
-    ext = {o.id: (o.camera_vertices() @ R.T) for o in new.gt.objects}
-    counters = [o for o in new.gt.objects if o.category == "counter"]
-    assert counters
-    for c in counters:
-        v = ext[c.id]
-        assert np.ptp(v[:, 1]) < 0.05  # the worktop only
-        below = new.gt.objects[new.attrs["support"][c.id]]
-        assert below.category == "cabinet"
-        assert ext[below.id][:, 1].max() == pytest.approx(v[:, 1].min(), abs=1e-6)
-        assert (new.frame.instances == c.id + 1).any()
+    counters, R = worktops_on_cabinets(new)
     old_counters = [o for o in old.gt.objects if o.category == "counter"]
     assert len(old_counters) == len(counters)
     assert all(np.ptp((o.camera_vertices() @ R.T)[:, 1]) > 0.8 for o in old_counters)
