@@ -345,9 +345,25 @@ def _confine_pass(o: SceneObject, V: np.ndarray, bounds: list, tol: float, min_f
             continue
         if float(np.mean(u)) <= 0 or u_max <= 0:
             ctr = V.mean(0)[others]
-            if srf.name != "floor" or any(np.all((ctr >= a) & (ctr <= b)) for a, b in holes):
+            if srf.name != "floor":
                 continue                                          # behind a wall: seen through an opening, or hidden
-            factor = 0.0                                          # under the floor: lifted onto it
+            if not any(np.all((ctr >= a) & (ctr <= b)) for a, b in holes):
+                factor = 0.0                                      # under the floor: lifted onto it
+            elif E is None or not len(E):
+                continue                                          # under an opening of the floor, nothing seen of it
+            else:
+                # under an opening of the floor: the floor is open there, and what was observed of the
+                # object above its footprint bounds its hidden bottom (down to the lowest such point)
+                f_lo, f_hi = np.maximum(V[:, others].min(0), lo), np.minimum(V[:, others].max(0), hi)
+                e_in = np.all((E[:, others] >= f_lo - 1e-9) & (E[:, others] <= f_hi + 1e-9), axis=1)
+                if not e_in.any():
+                    continue
+                c = c + sgn * min(0.0, float((sgn * (E[e_in, axis] - c)).min()))
+                u = sgn * (V[:, axis] - c)
+                u_min, u_max, lo_all = float(u[inside].min()), float(u.max()), float(u.min())
+                if u_min >= -tol or u_max <= 0:
+                    continue
+                factor = u_max / (u_max - lo_all)
         else:
             factor = u_max / (u_max - lo_all)
         if on > touch * n_seen:
@@ -564,7 +580,9 @@ class SceneModel:
         that would shrink below ``min_factor`` of its extent along that axis is
         moved instead (it rests on the floor / against the wall). An object
         whose centre is under the floor (outside the floor's openings) is
-        lifted onto it; one whose centre is behind a wall is left alone (it is
+        lifted onto it; one whose centre is under an opening of the floor ends
+        at the lowest of its observed points above its footprint (``evidence``;
+        without any it is left alone); one whose centre is behind a wall is left alone (it is
         seen through an opening, or hidden). Compressing against one surface
         can bring an object's centre in front of another, so the passes repeat
         (at most three). Poses stay rigid: the object-frame vertices change.

@@ -133,22 +133,30 @@ def test_real_frame_glb(parsed, name):
     assert np.allclose(cam[:3, :3] @ cam[:3, :3].T, np.eye(3), atol=1e-6)
     if name in FLOOR_VISIBLE:
         assert floors, f"{name}: no floor although the floor is visible ({sorted(nodes)})"
+    from scenelib.camera import backproject
+
+    T = scene.room_transform()
+    depth = np.nan_to_num(np.asarray(frame.depth, float), nan=0.0)
+    seen = backproject(depth, frame.camera)[depth > 0] @ T[:3, :3].T + T[:3, 3]
     if floors:
         fy = nodes[floors[0]][:, 1]
         assert np.abs(fy).max() <= 0.02, f"{name}: floor y in [{fy.min():.3f}, {fy.max():.3f}]"
         assert 0.3 < cam[1, 3] < 3.0, f"{name}: camera {cam[1, 3]:.2f} m above the floor"
         # y up: the camera looks roughly horizontally or down, never with the room upside down
         assert (cam[:3, :3] @ [0, 1.0, 0])[1] > 0.3
+        # no object sinks into the floor, unless the sensor saw points below the floor under it (the
+        # floor lies above what was observed there and is cut open): then no deeper than those points
+        # (SceneModel.confine_objects)
         for o in objects:
-            assert nodes[o][:, 1].min() >= -SINK_TOL, f"{name}: {o} sinks {-nodes[o][:, 1].min():.2f} m into the floor"
+            P = nodes[o]
+            at = np.all((seen[:, [0, 2]] >= P[:, [0, 2]].min(0)) & (seen[:, [0, 2]] <= P[:, [0, 2]].max(0)), axis=1)
+            below = seen[at, 1][seen[at, 1] < -SINK_TOL / 2]
+            floor_there = float(below.min()) if len(below) >= 20 else 0.0
+            assert P[:, 1].min() >= floor_there - SINK_TOL, \
+                f"{name}: {o} sinks {-P[:, 1].min():.2f} m into the floor ({len(below)} points seen below it)"
     # no object through a wall: an object on the room side reaches no farther than WALL_TOL beyond its plane,
     # unless the sensor saw points behind that wall there (the wall is misplaced in front of what was
     # observed; confinement keeps what was observed of an object, SceneModel.confine_objects)
-    from scenelib.camera import backproject
-
-    T = scene.room_transform()
-    depth = np.nan_to_num(np.asarray(frame.depth, float), nan=0.0)
-    seen = backproject(depth, frame.camera)[depth > 0] @ T[:3, :3].T + T[:3, 3]
     for w in (n for n in nodes if n.startswith("layout_") and n.endswith("_wall")):
         V = nodes[w]
         axis = int(np.argmin(np.ptp(V, axis=0)))

@@ -253,6 +253,32 @@ def test_confine_objects_lifts_an_object_under_the_floor():
     assert V[:, 1].min() == pytest.approx(-1.4, abs=1e-9) and np.ptp(V[:, 1]) == pytest.approx(0.4)
 
 
+def test_confine_objects_under_a_floor_opening_ends_at_what_was_seen():
+    """An object whose centre is under an opening of the floor (observed points lay below it there)
+    keeps what was observed of it, and its hidden bottom ends at its lowest observed point; seen
+    nowhere, it is left alone."""
+    s = _tilted_scene()
+    R = s.room_from_camera
+    floor = next(l for l in s.layouts if l.name == "floor")
+    # an opening of the floor at x 0.6-1.4, z -2.4..-1.6 (room frame), as cut_outs makes it
+    floor.holes = [np.array([[0.6, -1.4, -2.4], [1.4, -1.4, -2.4], [1.4, -1.4, -1.6], [0.6, -1.4, -1.6]]) @ R]
+    box = trimesh.creation.box([0.4, 0.4, 0.4])
+    T = np.eye(4)
+    T[:3, :3] = R.T
+    T[:3, 3] = R.T @ np.array([1.0, -1.4 - 0.1, -2.0])           # 0.3 m under the floor, 0.1 m above it
+    s.objects.append(SceneObject(box.vertices, box.faces, T, "books", id=8))
+    seen = np.array([[0.9, -1.4 + 0.1, -2.2], [1.1, -1.4 - 0.1, -2.2]]) @ R   # down to 0.1 m under the floor
+    notes = s.confine_objects(evidence=[None] * (len(s.objects) - 1) + [seen])
+    assert len(notes) == 1 and "compressed" in notes[0]
+    V = s.objects[-1].camera_vertices() @ R.T
+    assert V[:, 1].min() == pytest.approx(-1.5, abs=1e-9) and V[:, 1].max() == pytest.approx(-1.3, abs=1e-9)
+    assert s.confine_objects(evidence=[None] * (len(s.objects) - 1) + [seen]) == []
+    # nothing observed of it: left where the fit put it
+    s.objects[-1] = SceneObject(box.vertices, box.faces, T, "books", id=8)
+    assert s.confine_objects() == []
+    assert (s.objects[-1].camera_vertices() @ R.T)[:, 1].min() == pytest.approx(-1.7, abs=1e-9)
+
+
 def test_confine_objects_evidence_does_not_move_the_floor():
     """Observed points under the floor are sensor noise (the floor is measured from the same
     depth): the object is still cut at the floor."""
