@@ -260,21 +260,13 @@ def labelled_pieces(placed: list[Placed]) -> list[Placed]:
         for shape in pieces:
             if shape.lo[1] > bottom:
                 on_piece[len(out)] = base
-            out.append(replace(p, shape=shape, boxes=p.boxes[_part_rows(p.shape, shape)]))
+            out.append(replace(p, shape=shape, boxes=p.boxes[p.shape.parts_of(shape.category)]))
     for k, q in enumerate(out):
         if k in on_piece:
             q.support, q.role = on_piece[k], "on"
         elif q.support >= 0:
             q.support = first[q.support]
     return out
-
-
-def _part_rows(whole, piece) -> np.ndarray:
-    """Indices of ``piece``'s parts among ``whole``'s (both are one shape's parts, in order)."""
-    if piece is whole:
-        return np.arange(len(whole.part_boxes))
-    cats = np.asarray(whole.part_category)
-    return np.flatnonzero(cats == piece.category)
 
 
 def split_of(index: int, train_fraction: float = 0.55) -> str:

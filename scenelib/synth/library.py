@@ -98,11 +98,10 @@ class ObjectShape:
         """
         if self.part_category is None:
             return [self]
-        cats = np.asarray(self.part_category)
         order = [self.category] + sorted(set(self.part_category) - {self.category})
         pieces = []
         for cat in order:
-            parts = np.flatnonzero(cats == cat)
+            parts = self.parts_of(cat)
             if not len(parts):
                 continue
             fsel = np.isin(self.face_part, parts)
@@ -115,6 +114,13 @@ class ObjectShape:
                 part_material=self.part_material[parts], palette=self.palette, palette_tex=self.palette_tex,
                 supports=self.supports if cat == self.category else np.empty((0, 6))))
         return pieces
+
+    def parts_of(self, category: str) -> np.ndarray:
+        """Indices of the parts labelled ``category`` (every part is the shape's own without
+        ``part_category``)."""
+        if self.part_category is None:
+            return np.arange(len(self.part_boxes)) if category == self.category else np.empty(0, np.int64)
+        return np.flatnonzero(np.asarray(self.part_category) == category)
 
     @property
     def lo(self) -> np.ndarray:
